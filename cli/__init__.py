@@ -1,0 +1,1 @@
+"""The ``hgait`` command line: thin typer commands that call the library."""

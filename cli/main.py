@@ -1,0 +1,26 @@
+"""``hgait``: the command-line entry point. Each command lives in its own module and imports
+Warp, MuJoCo and torch only when it runs, so ``hgait validate`` stays fast and GPU-free."""
+
+from __future__ import annotations
+
+import typer
+
+from cli import validate
+
+app = typer.Typer(
+    name="hgait",
+    help="Learn multiple quadruped gaits with hierarchical RL on MuJoCo Warp.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("validate")(validate.validate)
+app.command("schema")(validate.schema)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,384 @@
+"""The gait experiment spec: pydantic models that are the one source of truth.
+
+Every default is the value the paper or its public code used (see the README's spec reference), so a
+spec can be as short as a name and a gait. Cross-field rules (rates that divide, bands that tile the
+command range, gaits that exist) are model validators, so an invalid spec never exists as an object.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from typing import Annotated, ClassVar, Literal
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    field_validator,
+    model_validator,
+)
+
+from gaitspec.phase import format_phase, parse_phase
+
+LEGS = ("FR", "FL", "RR", "RL")
+RATIO_TOL = 1e-6
+
+
+def _finite(value: float) -> float:
+    if not math.isfinite(value):
+        raise ValueError("must be a finite number")
+    return value
+
+
+Finite = Annotated[float, AfterValidator(_finite)]
+Positive = Annotated[float, AfterValidator(_finite), Field(gt=0)]
+NonNegative = Annotated[float, AfterValidator(_finite), Field(ge=0)]
+UnitOpen = Annotated[float, AfterValidator(_finite), Field(gt=0, lt=1)]
+Phase = Annotated[
+    float,
+    BeforeValidator(parse_phase),
+    PlainSerializer(format_phase, when_used="json-unless-none"),
+]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+def _interval(value: tuple[float, float]) -> tuple[float, float]:
+    lo, hi = value
+    if not lo < hi:
+        raise ValueError(f"interval is empty: lower {lo} must be below upper {hi}")
+    return value
+
+
+Interval = Annotated[tuple[Finite, Finite], AfterValidator(_interval)]
+
+
+# --------------------------------------------------------------------------- robot
+class JointTriple(Strict):
+    """One value per joint kind of a leg, the same for all four legs."""
+
+    hip: Finite
+    thigh: Finite
+    calf: Finite
+
+
+class Robot(Strict):
+    model: Literal["laikago"] = "laikago"
+    dof: Literal[8, 12] = Field(8, description="8 = hips locked at the nominal angle (the paper); 12 = all joints")
+    leg_order: tuple[Literal["FR"], Literal["FL"], Literal["RR"], Literal["RL"]] = LEGS
+    nominal: JointTriple = JointTriple(hip=0.0, thigh=0.5, calf=-1.0)
+    base_height: Positive = Field(0.46, description="trunk height of the nominal pose at reset, m")
+    action_scale: Positive = Field(0.6, description="joint target = nominal + action_scale * action")
+    kp: Positive = 40.0
+    kd: NonNegative = 1.0
+    torque_limit: JointTriple = JointTriple(hip=20.0, thigh=55.0, calf=55.0)
+    friction: Positive = 0.8
+
+    @field_validator("torque_limit")
+    @classmethod
+    def _positive_torque(cls, v: JointTriple) -> JointTriple:
+        for name in ("hip", "thigh", "calf"):
+            if getattr(v, name) <= 0:
+                raise ValueError(f"{name} torque limit must be positive")
+        return v
+
+
+# --------------------------------------------------------------------------- timing
+class Timing(Strict):
+    sim_dt: Positive = Field(0.0025, description="physics step, s")
+    control_dt: Positive = Field(0.01, description="low-level (local feedback) policy step, s")
+    cpg_dt: Positive = Field(0.05, description="high-level (CPG) policy step, s")
+    episode_length: Positive = Field(4.0, description="episode timeout, s")
+    command_resample: Positive = Field(2.0, description="period of the per-env command resampling, s")
+
+    @staticmethod
+    def ratio(num: float, den: float) -> int | None:
+        """``num / den`` if it is an integer >= 1, else None."""
+        r = num / den
+        k = round(r)
+        return k if k >= 1 and abs(r - k) <= RATIO_TOL * max(1.0, r) else None
+
+    @model_validator(mode="after")
+    def _integer_rates(self) -> Timing:
+        pairs = (
+            ("control_dt", "sim_dt"),
+            ("cpg_dt", "control_dt"),
+            ("episode_length", "cpg_dt"),
+            ("command_resample", "cpg_dt"),
+        )
+        for hi, lo in pairs:
+            if self.ratio(getattr(self, hi), getattr(self, lo)) is None:
+                raise ValueError(
+                    f"{hi} ({getattr(self, hi)}) must be an integer multiple of {lo} ({getattr(self, lo)})"
+                )
+        return self
+
+    @property
+    def decimation(self) -> int:
+        """Physics steps per low-level step."""
+        return self.ratio(self.control_dt, self.sim_dt)
+
+    @property
+    def cpg_decimation(self) -> int:
+        """Low-level steps per high-level (CPG) step."""
+        return self.ratio(self.cpg_dt, self.control_dt)
+
+    @property
+    def episode_steps(self) -> int:
+        return self.ratio(self.episode_length, self.control_dt)
+
+    @property
+    def resample_steps(self) -> int:
+        return self.ratio(self.command_resample, self.control_dt)
+
+
+# --------------------------------------------------------------------------- command, cpg, gaits
+class Command(Strict):
+    velocity: Interval = Field((0.1, 1.5), description="forward command velocity v ~ U(lo, hi), m/s")
+
+
+class Cpg(Strict):
+    period: Interval = Field((0.1, 1.0), description="bounds of the CPG period T the high level may choose, s")
+    initial_period: Positive = Field(0.5, description="period at reset, and the high level's initial output, s")
+    amplitude: Literal["relu", "abs", "softplus"] = Field(
+        "relu", description="how the low level's raw amplitude output becomes A >= 0 (the paper's code: relu)"
+    )
+
+    @model_validator(mode="after")
+    def _positive_bounds(self) -> Cpg:
+        lo, hi = self.period
+        if lo <= 0:
+            raise ValueError(f"period bounds must be positive, got lower bound {lo}")
+        if not lo <= self.initial_period <= hi:
+            raise ValueError(f"initial_period {self.initial_period} lies outside period bounds [{lo}, {hi}]")
+        return self
+
+
+class Gait(Strict):
+    phase: tuple[Phase, Phase, Phase, Phase] = Field(
+        description="CPG phase offset C_i per leg [FR, FL, RR, RL], radians or expressions like '0.5pi'"
+    )
+    description: str = ""
+
+
+class Band(Strict):
+    gait: str
+    velocity: Interval = Field(description="command-velocity interval (lo, hi] in which this gait runs, m/s")
+
+
+class Transition(Strict):
+    mode: Literal["jump", "smooth"] = Field(
+        "jump", description="jump: the paper's step change of phase at a band change; smooth: bounded phase rate"
+    )
+    duration: Positive = Field(0.5, description="smooth mode: time to move a phase offset by pi, s")
+
+
+# --------------------------------------------------------------------------- costs
+class Term(Strict):
+    weight: NonNegative
+
+
+class FootClearance(Term):
+    target_height: Positive = Field(0.07, description="desired swing-foot height p̂_f,z, m")
+
+
+class Costs(Strict):
+    """The paper's ten cost terms c1..c10 (appendix), their weights w1..w10 and parameters."""
+
+    angular_velocity: Term = Term(weight=120.0)  # c1
+    linear_velocity: Term = Term(weight=500.0)  # c2
+    torque: Term = Term(weight=0.5)  # c3
+    joint_speed: Term = Term(weight=0.02)  # c4
+    foot_vertical_velocity: Term = Term(weight=1.0)  # c5
+    foot_clearance: FootClearance = FootClearance(weight=1.5e4)  # c6
+    foot_slip: Term = Term(weight=200.0)  # c7
+    orientation: Term = Term(weight=100.0)  # c8
+    smoothness: Term = Term(weight=0.5)  # c9
+    leg_phase: Term = Term(weight=300.0)  # c10
+    contact_height: Positive = Field(0.03, description="a foot counts as in contact only below this height, m")
+    angular_kernel_sharpness: Positive = Field(10.0, description="K_angular(x) = -1/(e^{ax} + 2 + e^{-ax})")
+    linear_kernel_sharpness: tuple[Positive, Positive] = Field(
+        (1.0, 10.0), description="K_linear(x) = -sum_a 1/(e^{ax} + 2 + e^{-ax})"
+    )
+    time_scale: Positive = Field(0.0025, description="every step's cost is multiplied by this (the paper's sim dt)")
+    termination_penalty: NonNegative = Field(10.0, description="reward -penalty on a fall (non-foot ground contact)")
+
+    TERMS: ClassVar[tuple[str, ...]] = (
+        "angular_velocity",
+        "linear_velocity",
+        "torque",
+        "joint_speed",
+        "foot_vertical_velocity",
+        "foot_clearance",
+        "foot_slip",
+        "orientation",
+        "smoothness",
+        "leg_phase",
+    )
+
+    def weights(self) -> tuple[float, ...]:
+        """w1..w10 in the paper's order."""
+        return tuple(getattr(self, name).weight for name in self.TERMS)
+
+
+class Curriculum(Strict):
+    k_c0: UnitOpen = Field(0.3, description="initial cost scale k_c")
+    k_d: UnitOpen = Field(0.999, description="k_c <- k_c ** k_d once per iteration")
+
+
+# --------------------------------------------------------------------------- learning
+class PolicyNet(Strict):
+    hidden: list[Annotated[int, Field(ge=1, le=4096)]] = Field(min_length=1)
+    activation: Literal["leaky_relu", "elu", "relu", "tanh"] = "leaky_relu"
+    init_std: Positive = 1.0
+    min_std: NonNegative = 0.0
+    learn_std: bool = True
+
+    @model_validator(mode="after")
+    def _std_bounds(self) -> PolicyNet:
+        if self.min_std > self.init_std:
+            raise ValueError(f"min_std {self.min_std} exceeds init_std {self.init_std}")
+        return self
+
+
+class Policy(Strict):
+    low: PolicyNet = PolicyNet(hidden=[128, 128], init_std=1.0, min_std=0.2)
+    high: PolicyNet = PolicyNet(hidden=[128], init_std=0.1, learn_std=False)
+    critic_hidden: list[Annotated[int, Field(ge=1, le=4096)]] | None = Field(
+        None, description="critic MLP; None = same as the actor's"
+    )
+
+
+class Ppo(Strict):
+    learning_rate: Positive = 5e-4
+    schedule: Literal["fixed", "adaptive"] = "fixed"
+    desired_kl: Positive = 0.01
+    epochs: Annotated[int, Field(ge=1, le=100)] = 4
+    minibatches: Annotated[int, Field(ge=1, le=4096)] = 4
+    gamma: UnitOpen = 0.996
+    lam: Annotated[float, AfterValidator(_finite), Field(ge=0, le=1)] = 0.95
+    clip: Positive = 0.2
+    value_coef: NonNegative = 0.5
+    entropy_coef: NonNegative = 0.0
+    max_grad_norm: Positive = 0.5
+    clipped_value_loss: bool = True
+    obs_clip: Positive = 5.0
+
+
+class Train(Strict):
+    num_envs: Annotated[int, Field(ge=1, le=1 << 20)] = 4096
+    iterations: Annotated[int, Field(ge=1)] = 1500
+    rollout_steps: Annotated[int, Field(ge=1, le=100000)] = Field(
+        50, description="low-level steps per env per iteration (a multiple of the CPG decimation)"
+    )
+    checkpoint_every: Annotated[int, Field(ge=1)] = 100
+
+
+# --------------------------------------------------------------------------- the spec
+class GaitSpec(Strict):
+    """A whole gait experiment: robot, timing, gaits and their velocity bands, costs, learning."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")]
+    description: str = ""
+    controller: Literal["hierarchical", "end_to_end"] = "hierarchical"
+    robot: Robot = Robot()
+    timing: Timing = Timing()
+    command: Command = Command()
+    cpg: Cpg = Cpg()
+    gaits: dict[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], Gait] = Field(
+        default_factory=dict, description="named phase vectors; an end_to_end controller needs none"
+    )
+    bands: list[Band] = Field(default_factory=list, description="the paper's f(v): which gait runs at which speed")
+    transition: Transition = Transition()
+    costs: Costs = Costs()
+    curriculum: Curriculum = Curriculum()
+    policy: Policy = Policy()
+    ppo: Ppo = Ppo()
+    train: Train = Train()
+    seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_single_band(cls, data: object) -> object:
+        # A single-gait spec needs no bands: one band over the whole command range.
+        if isinstance(data, dict) and "bands" not in data and isinstance(data.get("gaits"), dict):
+            if len(data["gaits"]) == 1:
+                command = data.get("command") or {}
+                velocity = command.get("velocity", Command().velocity) if isinstance(command, dict) else None
+                data = {**data, "bands": [{"gait": next(iter(data["gaits"])), "velocity": velocity}]}
+        return data
+
+    @model_validator(mode="after")
+    def _bands_tile_command_range(self) -> GaitSpec:
+        if self.controller == "hierarchical" and not self.gaits:
+            raise ValueError("a hierarchical controller needs at least one gait in 'gaits'")
+        if self.gaits and not self.bands:
+            raise ValueError("several gaits need 'bands' saying which gait runs at which command velocity")
+        problems = band_problems(self) if self.bands else []
+        if problems:
+            raise ValueError("; ".join(msg for _, msg in problems))
+        if self.train.rollout_steps % self.timing.cpg_decimation:
+            raise ValueError(
+                f"train.rollout_steps ({self.train.rollout_steps}) must be a multiple of the "
+                f"CPG decimation cpg_dt/control_dt ({self.timing.cpg_decimation})"
+            )
+        return self
+
+    # ------------------------------------------------------------------ derived views
+    @property
+    def gait_names(self) -> list[str]:
+        """Gaits in band order: index k is the gait of the one-hot code's k-th entry."""
+        names: list[str] = []
+        for band in self.bands:
+            if band.gait not in names:
+                names.append(band.gait)
+        return names
+
+    @property
+    def band_edges(self) -> list[float]:
+        """Upper edges of the bands, sorted; band k holds lo_k < v <= edge_k."""
+        return [b.velocity[1] for b in self.sorted_bands]
+
+    @property
+    def sorted_bands(self) -> list[Band]:
+        return sorted(self.bands, key=lambda b: b.velocity[0])
+
+    def hash(self) -> str:
+        """SHA-256 of the canonical JSON of the resolved spec (its provenance id)."""
+        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def band_problems(spec: GaitSpec) -> list[tuple[tuple, str]]:
+    """(field path, message) for every band that overlaps, leaves a gap, leaves the range or names no gait."""
+    problems: list[tuple[tuple, str]] = []
+    for i, band in enumerate(spec.bands):
+        if band.gait not in spec.gaits:
+            known = ", ".join(sorted(spec.gaits))
+            problems.append((("bands", i, "gait"), f"band names undefined gait {band.gait!r} (defined: {known})"))
+    lo_cmd, hi_cmd = spec.command.velocity
+    order = sorted(range(len(spec.bands)), key=lambda i: spec.bands[i].velocity[0])
+    tol = 1e-9
+    first, last = spec.bands[order[0]], spec.bands[order[-1]]
+    if abs(first.velocity[0] - lo_cmd) > tol:
+        problems.append(
+            (("bands", order[0], "velocity"), f"lowest band starts at {first.velocity[0]}, command range at {lo_cmd}")
+        )
+    if abs(last.velocity[1] - hi_cmd) > tol:
+        problems.append(
+            (("bands", order[-1], "velocity"), f"highest band ends at {last.velocity[1]}, command range at {hi_cmd}")
+        )
+    for a, b in zip(order, order[1:]):
+        hi_a, lo_b = spec.bands[a].velocity[1], spec.bands[b].velocity[0]
+        if lo_b < hi_a - tol:
+            problems.append((("bands", b, "velocity"), f"band overlaps band {a} on ({lo_b}, {hi_a}]"))
+        elif lo_b > hi_a + tol:
+            problems.append((("bands", b, "velocity"), f"gap between bands {a} and {b}: ({hi_a}, {lo_b}]"))
+    return problems

@@ -1,0 +1,14 @@
+# Our design: experiment 2 with the smooth transition that the paper left as future work.
+name: multigait-smooth
+description: As multigait, but each leg's phase offset moves to the new gait's at a bounded rate.
+gaits:
+  trot:  {phase: [pi, 0, 0, pi]}
+  pace:  {phase: [pi, 0, pi, 0]}
+  bound: {phase: [pi, pi, 0, 0]}
+bands:
+  - {gait: trot,  velocity: [0.1, 0.5]}
+  - {gait: pace,  velocity: [0.5, 1.0]}
+  - {gait: bound, velocity: [1.0, 1.5]}
+transition:
+  mode: smooth
+  duration: 0.5   # seconds to move a phase offset by pi

@@ -1,0 +1,13 @@
+# Paper experiment 2: trot, pace and bound chosen by the command velocity, f(v) of Eq. (8).
+name: multigait
+description: Trot below 0.5 m/s, pace to 1.0 m/s, bound above; the paper's phase jump at a band change.
+gaits:
+  trot:  {phase: [pi, 0, 0, pi]}
+  pace:  {phase: [pi, 0, pi, 0]}
+  bound: {phase: [pi, pi, 0, 0]}
+bands:
+  - {gait: trot,  velocity: [0.1, 0.5]}
+  - {gait: pace,  velocity: [0.5, 1.0]}
+  - {gait: bound, velocity: [1.0, 1.5]}
+transition:
+  mode: jump
