@@ -1,0 +1,165 @@
+"""GaitEnv: the batched Laikago world plus a spec's compiled gait kernels, as one environment.
+
+One low-level step (``step``) is a fixed list of launches — joint targets from the action and the
+CPG, decimated physics with joint PD, robot state, costs c1–c10, episode bookkeeping, resets of the
+finished worlds, command and gait selection, observations — and on CUDA it is captured once into a
+CUDA graph and replayed. ``step_high`` is the high level's step (the synchronizer). Every buffer is
+allocated once and shared with torch without copies (``env.t.<name>``); the hot loop never syncs.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+import warp as wp
+
+from gaitspec import GaitSpec
+from hgait_warp.device import use_shared_stream
+from hgait_warp.gait.compiler import compile_gait
+from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
+from hgait_warp.gait.episode import begin_cpg_window
+from hgait_warp.sim import LaikagoWorld
+
+
+class GaitEnv:
+    def __init__(self, spec: GaitSpec, num_envs: int, device: str = "cpu", seed: int | None = None):
+        self.spec = spec
+        self.device = device
+        self.num_envs = num_envs
+        self.seed = spec.seed if seed is None else seed
+        use_shared_stream(device)
+        self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed)
+        self.kernels = compile_gait(spec)
+        k = self.kernels.constants
+        self.constants = k
+        self.hierarchical = k.hierarchical
+        self.num_actions = k.num_actions
+        self.num_obs = k.num_obs_low
+        self.num_obs_high = 1
+        self.cpg_decimation = k.cpg_decimation
+        self.use_graph = wp.get_device(device).is_cuda
+        self._graphs: dict[str, object] = {}
+
+        n = num_envs
+        z = lambda shape, dtype=wp.float32: wp.zeros(shape, dtype=dtype, device=device)  # noqa: E731
+        self.buf = SimpleNamespace(
+            step=z(n, wp.int32),
+            rng_counter=z(n, wp.int32),
+            command=z(n),
+            freq=z(n),
+            psi=z(n),
+            offset=z((n, NUM_LEGS)),
+            gait=z(n, wp.int32),
+            theta=z((n, NUM_LEGS)),
+            stance=z((n, NUM_LEGS), wp.int32),
+            action=z((n, k.num_actions)),
+            prev_action=z((n, k.num_actions)),
+            action_high=z((n, 1)),
+            obs=z((n, k.num_obs_low)),
+            obs_high=z((n, 1)),
+            terms=z((n, NUM_TERMS)),
+            reward=z(n),
+            done=z(n, wp.int32),
+            timeout=z(n, wp.int32),
+            valid=z(n, wp.int32),
+            high_reward=z(n),
+            high_alive=z(n, wp.int32),
+            high_done=z(n, wp.int32),
+            high_timeout=z(n, wp.int32),
+            diverged_count=z(1, wp.int32),
+            cost_scale=wp.array([spec.curriculum.k_c0], dtype=wp.float32, device=device),
+            all_envs=wp.ones(n, dtype=wp.int32, device=device),
+        )
+        # Zero-copy torch views of every buffer (same memory; write in place, never rebind).
+        self.t = SimpleNamespace(**{name: wp.to_torch(arr) for name, arr in vars(self.buf).items()})
+        self.reset()
+
+    # ------------------------------------------------------------------ launches
+    def _launch(self, kernel, *inputs) -> None:
+        wp.launch(kernel, dim=self.num_envs, inputs=list(inputs), device=self.device)
+
+    def _select_and_observe(self, reset_mask: wp.array) -> None:
+        b, kn, w = self.buf, self.kernels, self.world
+        self._launch(
+            kn.select_gait, self.seed, reset_mask, b.step, b.rng_counter, b.command,
+            b.freq, b.psi, b.offset, b.gait, b.prev_action, b.obs_high,
+        )  # fmt: skip
+        self._observe()
+
+    def _observe(self) -> None:
+        b, w = self.buf, self.world
+        self._launch(
+            self.kernels.observe_low, w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait, b.obs
+        )
+
+    def _low_step(self) -> None:
+        b, kn, w = self.buf, self.kernels, self.world
+        self._launch(kn.joint_targets, b.action, b.step, b.freq, b.psi, b.offset, b.theta, b.stance, w.targets)
+        w.simulate()
+        w.update_state()
+        self._launch(
+            kn.costs, b.cost_scale, b.command, w.lin_vel_w, w.ang_vel_w, w.up_b, w.qd, w.tau,
+            w.foot_pos, w.foot_vel, w.foot_contact, b.stance, b.action, b.prev_action, w.fell,
+            b.terms, b.reward,
+        )  # fmt: skip
+        self._launch(
+            kn.advance_episode, b.action, w.fell, w.diverged, b.step, b.prev_action, b.terms, b.reward,
+            b.done, b.timeout, b.valid, b.high_reward, b.high_alive, b.high_done, b.high_timeout,
+            b.diverged_count,
+        )  # fmt: skip
+        w.reset_worlds(b.done)
+        self._select_and_observe(b.done)
+
+    def _high_step(self) -> None:
+        b = self.buf
+        if self.hierarchical:
+            self._launch(self.kernels.synchronize, b.action_high, b.step, b.freq, b.psi)
+        self._launch(begin_cpg_window, b.high_reward, b.high_alive, b.high_done, b.high_timeout)
+        self._observe()
+
+    def _run(self, name: str, launches) -> None:
+        """Replay ``launches`` as a CUDA graph (captured on first use); call them directly on the CPU."""
+        if not self.use_graph:
+            launches()
+            return
+        graph = self._graphs.get(name)
+        if graph is None:
+            with wp.ScopedCapture(device=self.device) as capture:
+                launches()
+            graph = self._graphs[name] = capture.graph
+        wp.capture_launch(graph)
+
+    # ------------------------------------------------------------------ public API
+    def reset(self) -> None:
+        """Reset every world to the nominal pose, draw new commands, start a CPG window."""
+        self.world.reset_worlds(self.buf.all_envs)
+        self._select_and_observe(self.buf.all_envs)
+        b = self.buf
+        self._launch(begin_cpg_window, b.high_reward, b.high_alive, b.high_done, b.high_timeout)
+
+    def step_high(self, action_high: torch.Tensor | None = None) -> None:
+        """The high level acts: its period goes through the synchronizer (hierarchical only)."""
+        if action_high is not None:
+            self.t.action_high.copy_(action_high)
+        self._run("high", self._high_step)
+
+    def step(self, action: torch.Tensor | None = None) -> None:
+        """One low-level step with ``action`` (or whatever is already in ``env.t.action``)."""
+        if action is not None:
+            self.t.action.copy_(action)
+        self._run("low", self._low_step)
+
+    def set_cost_scale(self, k_c: float) -> None:
+        self.t.cost_scale.fill_(k_c)
+
+    def take_diverged_count(self) -> int:
+        """Worlds that diverged since the last call (a host sync: call once per iteration)."""
+        count = int(self.t.diverged_count.item())
+        self.t.diverged_count.zero_()
+        return count
+
+    @property
+    def robot_mass(self) -> float:
+        return float(np.sum(self.world.mjm.body_mass))

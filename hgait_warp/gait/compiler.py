@@ -1,0 +1,60 @@
+"""The spec → Warp kernel compiler.
+
+``compile_gait(spec)`` gathers the spec's constants (``constants.py``) and builds the kernels of
+``cpg.py``, ``costs.py``, ``episode.py`` and ``observations.py`` as closures over them, so the phase
+table, band edges, weights and parameters are compile-time constants. Kernels are cached by the
+constants' identity: the same spec twice compiles once, and specs that differ in any baked number
+get their own kernels (Warp hashes the captured constants into each module's name).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from gaitspec import GaitSpec
+from hgait_warp.gait.constants import GaitConstants, gait_constants
+from hgait_warp.gait.costs import make_costs
+from hgait_warp.gait.cpg import make_joint_targets, make_select_gait, make_synchronize
+from hgait_warp.gait.episode import make_advance_episode
+from hgait_warp.gait.observations import make_observe_low
+
+
+@dataclass(frozen=True)
+class GaitKernels:
+    constants: GaitConstants
+    select_gait: Any
+    synchronize: Any
+    joint_targets: Any
+    costs: Any
+    advance_episode: Any
+    observe_low: Any
+
+    @property
+    def key(self) -> str:
+        return self.constants.key()
+
+
+_CACHE: dict[str, GaitKernels] = {}
+
+
+def compile_gait(spec: GaitSpec) -> GaitKernels:
+    """The kernels specialised to ``spec`` (built once per distinct set of constants)."""
+    k = gait_constants(spec)
+    key = k.key()
+    if key not in _CACHE:
+        _CACHE[key] = GaitKernels(
+            constants=k,
+            select_gait=make_select_gait(k),
+            synchronize=make_synchronize(k),
+            joint_targets=make_joint_targets(k),
+            costs=make_costs(k),
+            advance_episode=make_advance_episode(k),
+            observe_low=make_observe_low(k),
+        )
+    return _CACHE[key]
+
+
+def compiled_count() -> int:
+    """How many distinct kernel sets this process has built."""
+    return len(_CACHE)

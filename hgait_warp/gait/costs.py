@@ -1,0 +1,135 @@
+"""The paper's ten cost terms c1–c10 (appendix, Eq. 11–20) and the low-level reward.
+
+    r_low = −time_scale · Σ w_m c_m − termination_penalty · [fell]
+
+c1, c2 and c10 are ≤ 0 (rewards written as costs), the others ≥ 0; docs/equations.md states each.
+The kernel is specialised to one spec: weights, kernel sharpness and heights are constants.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS, GaitConstants
+
+TERM_NAMES = (
+    "c1_angular_velocity",
+    "c2_linear_velocity",
+    "c3_torque",
+    "c4_joint_speed",
+    "c5_foot_vertical_velocity",
+    "c6_foot_clearance",
+    "c7_foot_slip",
+    "c8_orientation",
+    "c9_smoothness",
+    "c10_leg_phase",
+)
+
+
+@wp.func
+def logistic_kernel(x: float) -> float:
+    """κ(x) = 1/(eˣ + 2 + e⁻ˣ), written with e^{−|x|} so it never overflows."""
+    e = wp.exp(-wp.abs(x))
+    return e / ((1.0 + e) * (1.0 + e))
+
+
+def make_costs(k: GaitConstants):
+    nj, na = k.nj, k.num_actions
+    w = wp.constant(wp.types.vector(NUM_TERMS, wp.float32)(*k.weights))
+    a_ang = k.angular_sharpness
+    a_lin1, a_lin2 = k.linear_sharpness
+    h_clear, h_contact = k.clearance_height, k.contact_height
+    time_scale, penalty = k.time_scale, k.termination_penalty
+    hierarchical = k.hierarchical
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def costs(
+        k_c: wp.array(dtype=wp.float32),
+        command: wp.array(dtype=wp.float32),
+        lin_vel_w: wp.array2d(dtype=wp.float32),
+        ang_vel_w: wp.array2d(dtype=wp.float32),
+        up_b: wp.array2d(dtype=wp.float32),
+        qd: wp.array2d(dtype=wp.float32),
+        tau: wp.array2d(dtype=wp.float32),
+        foot_pos: wp.array3d(dtype=wp.float32),
+        foot_vel: wp.array3d(dtype=wp.float32),
+        foot_contact: wp.array2d(dtype=wp.int32),
+        stance: wp.array2d(dtype=wp.int32),
+        action: wp.array2d(dtype=wp.float32),
+        prev_action: wp.array2d(dtype=wp.float32),
+        fell: wp.array(dtype=wp.int32),
+        terms: wp.array2d(dtype=wp.float32),
+        reward: wp.array(dtype=wp.float32),
+    ):
+        i = wp.tid()
+        kc = k_c[0]
+        # c1: K_angular(k_c ||ω − ω̂||²), ω̂ = 0
+        w2 = ang_vel_w[i, 0] * ang_vel_w[i, 0] + ang_vel_w[i, 1] * ang_vel_w[i, 1] + ang_vel_w[i, 2] * ang_vel_w[i, 2]
+        c1 = -logistic_kernel(a_ang * kc * w2)
+        # c2: K_linear(|v − v̂|₁), v̂ = (v_cmd, 0, 0)
+        e1 = wp.abs(lin_vel_w[i, 0] - command[i]) + wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
+        c2 = -logistic_kernel(a_lin1 * e1) - logistic_kernel(a_lin2 * e1)
+        # c3, c4: ||τ||, Σ q̇²
+        tau2 = float(0.0)
+        qd2 = float(0.0)
+        for j in range(nj):
+            tau2 += tau[i, j] * tau[i, j]
+            qd2 += qd[i, j] * qd[i, j]
+        c3 = kc * wp.sqrt(tau2)
+        c4 = kc * qd2
+        # c5, c6, c7, c10 over the feet
+        c5 = float(0.0)
+        c6 = float(0.0)
+        c7 = float(0.0)
+        matches = float(0.0)
+        for leg in range(NUM_LEGS):
+            vz = foot_vel[i, leg, 2]
+            vt = wp.sqrt(foot_vel[i, leg, 0] * foot_vel[i, leg, 0] + foot_vel[i, leg, 1] * foot_vel[i, leg, 1])
+            z = foot_pos[i, leg, 2]
+            g = foot_contact[i, leg] != 0 and z < h_contact
+            c5 += vz * vz
+            if g:
+                c7 += vt
+            else:
+                gap = wp.max(0.0, h_clear - z)
+                c6 += gap * gap * vt
+            s = stance[i, leg] != 0
+            if g == s:
+                matches += 1.0
+        c5 = kc * c5
+        c6 = kc * c6
+        c7 = kc * c7
+        # c8: ||e_z − φ_g||
+        dx = up_b[i, 0]
+        dy = up_b[i, 1]
+        dz = 1.0 - up_b[i, 2]
+        c8 = kc * wp.sqrt(dx * dx + dy * dy + dz * dz)
+        # c9: ||a_{t−1} − a_t||
+        da2 = float(0.0)
+        for j in range(na):
+            da = action[i, j] - prev_action[i, j]
+            da2 += da * da
+        c9 = kc * wp.sqrt(da2)
+        c10 = float(0.0)
+        if hierarchical:
+            c10 = -0.25 * matches
+
+        terms[i, 0] = c1
+        terms[i, 1] = c2
+        terms[i, 2] = c3
+        terms[i, 3] = c4
+        terms[i, 4] = c5
+        terms[i, 5] = c6
+        terms[i, 6] = c7
+        terms[i, 7] = c8
+        terms[i, 8] = c9
+        terms[i, 9] = c10
+        total = float(0.0)
+        for m in range(NUM_TERMS):
+            total += w[m] * terms[i, m]
+        r = -time_scale * total
+        if fell[i] != 0:
+            r -= penalty
+        reward[i] = r
+
+    return costs

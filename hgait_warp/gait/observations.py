@@ -1,0 +1,59 @@
+"""Policy observations, written straight into the float32 buffers the policies read (zero-copy).
+
+Robot part (26 with 8 DOF): base height, up axis in the body frame, joint angles, body-frame linear
+and angular velocity, joint velocities — read from the simulator's qpos/qvel so it is exact right
+after a reset too. Hierarchical low level adds the CPG period and each leg's phase in [0, 1) (and the
+one-hot gait code with several gaits); the end-to-end policy adds the command velocity.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from hgait_warp.gait.constants import NUM_LEGS, GaitConstants
+from hgait_warp.gait.cpg import TWO_PI, leg_phase_angle
+
+
+def make_observe_low(k: GaitConstants):
+    nj, dt = k.nj, k.control_dt
+    hierarchical = k.hierarchical
+    num_gaits = k.num_gaits
+    one_hot = hierarchical and num_gaits > 1
+    cpg_at = k.num_obs_robot
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def observe_low(
+        qpos: wp.array2d(dtype=wp.float32),
+        qvel: wp.array2d(dtype=wp.float32),
+        command: wp.array(dtype=wp.float32),
+        n: wp.array(dtype=wp.int32),
+        freq: wp.array(dtype=wp.float32),
+        psi: wp.array(dtype=wp.float32),
+        offset: wp.array2d(dtype=wp.float32),
+        gait: wp.array(dtype=wp.int32),
+        obs: wp.array2d(dtype=wp.float32),
+    ):
+        i = wp.tid()
+        rot = wp.quat_to_matrix(wp.quat(qpos[i, 4], qpos[i, 5], qpos[i, 6], qpos[i, 3]))  # MuJoCo: w first
+        rot_t = wp.transpose(rot)
+        up = rot_t * wp.vec3(0.0, 0.0, 1.0)
+        v_b = rot_t * wp.vec3(qvel[i, 0], qvel[i, 1], qvel[i, 2])  # free-joint linear velocity is world frame
+        obs[i, 0] = qpos[i, 2]
+        for c in range(3):
+            obs[i, 1 + c] = up[c]
+            obs[i, 4 + nj + c] = v_b[c]
+            obs[i, 7 + nj + c] = qvel[i, 3 + c]  # free-joint angular velocity is body frame
+        for j in range(nj):
+            obs[i, 4 + j] = qpos[i, 7 + j]
+            obs[i, 10 + nj + j] = qvel[i, 6 + j]
+        if hierarchical:
+            obs[i, cpg_at] = TWO_PI / freq[i]
+            for leg in range(NUM_LEGS):
+                obs[i, cpg_at + 1 + leg] = leg_phase_angle(freq[i], psi[i], offset[i, leg], n[i], dt) / TWO_PI
+            if one_hot:
+                for g in range(num_gaits):
+                    obs[i, cpg_at + 1 + NUM_LEGS + g] = wp.where(gait[i] == g, 1.0, 0.0)
+        else:
+            obs[i, cpg_at] = command[i]
+
+    return observe_low
