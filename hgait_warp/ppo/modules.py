@@ -1,0 +1,165 @@
+"""Gaussian MLP actor and MLP critic (rsl_rl's ActorCritic, with a std that cannot go negative or NaN).
+
+Shapes: observations [B, num_obs], actions/means/stds [B, num_actions], log-probs/values/entropies [B].
+Pure torch and device-agnostic; ``act``/``evaluate`` never synchronise with the host.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "leaky_relu": nn.LeakyReLU,
+    "elu": nn.ELU,
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+}
+
+HIDDEN_GAIN = math.sqrt(2.0)
+ACTOR_OUTPUT_GAIN = 0.01
+CRITIC_OUTPUT_GAIN = 1.0
+# Absolute floor of the std: with min_std = 0 and a very negative raw parameter, softplus underflows to 0 and
+# log(std) would be -inf. The floor keeps every log-prob finite.
+STD_FLOOR = 1e-6
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def mlp(num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float) -> nn.Sequential:
+    """Linear-activation stack with orthogonal init: gain sqrt(2) on hidden layers, ``output_gain`` on the last."""
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {activation!r}; choose one of {sorted(ACTIVATIONS)}")
+    layers: list[nn.Module] = []
+    sizes = [num_in, *hidden]
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [_orthogonal(nn.Linear(a, b), HIDDEN_GAIN), ACTIVATIONS[activation]()]
+    layers.append(_orthogonal(nn.Linear(sizes[-1], num_out), output_gain))
+    return nn.Sequential(*layers)
+
+
+def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, gain=gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+def inverse_softplus(y: float) -> float:
+    """x with softplus(x) = y, for y > 0 (stable for large y)."""
+    return y + math.log(-math.expm1(-y))
+
+
+def gaussian_log_prob(actions: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """log N(actions; mean, diag(std^2)), summed over the action dimension."""
+    return (-0.5 * ((actions - mean) / std) ** 2 - std.log() - LOG_SQRT_2PI).sum(-1)
+
+
+def gaussian_entropy(std: Tensor) -> Tensor:
+    """Entropy of N(., diag(std^2)), summed over the action dimension: sum(0.5 + log(sqrt(2 pi)) + log std)."""
+    return (0.5 + LOG_SQRT_2PI + std.log()).sum(-1)
+
+
+class ActorCritic(nn.Module):
+    """pi(a|s) = N(actor(s), diag(std^2)) with a state-independent std; V(s) = critic(s).
+
+    std = max(min_std + softplus(raw), STD_FLOOR), raw initialised so that std starts at ``init_std``;
+    with ``learn_std=False`` std is a fixed buffer equal to ``init_std``.
+    ``output_bias``: initial bias of the actor's output layer, one value per action (e.g. to start the
+    CPG period at its initial value); with the 0.01 output gain the initial mean is ~ this bias.
+    """
+
+    def __init__(
+        self,
+        num_obs: int,
+        num_actions: int,
+        actor_hidden: Sequence[int],
+        critic_hidden: Sequence[int],
+        activation: str = "elu",
+        init_std: float = 1.0,
+        min_std: float = 0.0,
+        learn_std: bool = True,
+        output_bias: Sequence[float] | Tensor | None = None,
+    ):
+        super().__init__()
+        if not (init_std > 0 and math.isfinite(init_std)):
+            raise ValueError(f"init_std must be a positive finite number, got {init_std}")
+        if not (0 <= min_std <= init_std):
+            raise ValueError(f"min_std must lie in [0, init_std={init_std}], got {min_std}")
+        self.num_obs, self.num_actions = num_obs, num_actions
+        self.min_std, self.learn_std = float(min_std), bool(learn_std)
+        self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN)
+        self.critic = mlp(num_obs, critic_hidden, 1, activation, CRITIC_OUTPUT_GAIN)
+        if output_bias is not None:
+            bias = torch.as_tensor(output_bias, dtype=torch.float32).reshape(-1)
+            if bias.numel() != num_actions:
+                raise ValueError(f"output_bias has {bias.numel()} values, the actor has {num_actions} actions")
+            with torch.no_grad():
+                self.actor[-1].bias.copy_(bias)
+        if learn_std:
+            # init_std == min_std would need raw = -inf; start a hair above min_std instead.
+            raw = inverse_softplus(max(init_std - min_std, 1e-6))
+            self.std_param = nn.Parameter(torch.full((num_actions,), raw))
+        else:
+            self.register_buffer("std_fixed", torch.full((num_actions,), float(init_std)))
+
+    @classmethod
+    def from_spec(
+        cls,
+        net,  # gaitspec.models.PolicyNet
+        critic_hidden: Sequence[int] | None,
+        num_obs: int,
+        num_actions: int,
+        output_bias: Sequence[float] | Tensor | None = None,
+    ) -> ActorCritic:
+        """Build from a spec's PolicyNet; ``critic_hidden=None`` means the actor's hidden sizes."""
+        return cls(
+            num_obs,
+            num_actions,
+            actor_hidden=list(net.hidden),
+            critic_hidden=list(critic_hidden) if critic_hidden is not None else list(net.hidden),
+            activation=net.activation,
+            init_std=net.init_std,
+            min_std=net.min_std,
+            learn_std=net.learn_std,
+            output_bias=output_bias,
+        )
+
+    @property
+    def std(self) -> Tensor:
+        """[num_actions], always >= max(min_std, STD_FLOOR) and finite for a finite raw parameter."""
+        if self.learn_std:
+            return (self.min_std + F.softplus(self.std_param)).clamp_min(STD_FLOOR)
+        return self.std_fixed
+
+    def act(self, obs: Tensor, generator: torch.Generator | None = None):
+        """Sample a ~ pi(.|obs). Returns (actions, log_prob, value, mean, std), std expanded to the mean's shape."""
+        mean = self.actor(obs)
+        std = self.std.expand_as(mean)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        actions = mean + std * noise
+        return actions, gaussian_log_prob(actions, mean, std), self.critic(obs).squeeze(-1), mean, std
+
+    def act_inference(self, obs: Tensor) -> Tensor:
+        """The deterministic action: the mean."""
+        return self.actor(obs)
+
+    def evaluate(self, obs: Tensor, actions: Tensor):
+        """Returns (log_prob, entropy, value, mean, std) of the given actions under the current policy."""
+        mean = self.actor(obs)
+        std = self.std.expand_as(mean)
+        return (
+            gaussian_log_prob(actions, mean, std),
+            gaussian_entropy(std),
+            self.critic(obs).squeeze(-1),
+            mean,
+            std,
+        )
+
+    def value(self, obs: Tensor) -> Tensor:
+        return self.critic(obs).squeeze(-1)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return self.act_inference(obs)

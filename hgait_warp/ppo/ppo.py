@@ -1,0 +1,322 @@
+"""PPO (rsl_rl's algorithm, CleanRL's clarity) with a valid-sample mask and a NaN guard.
+
+Rollout (hot loop, no host syncs):   actions = ppo.act(obs); env.step(actions); ppo.process_env_step(...)
+Then:                                ppo.compute_returns(last_obs); stats = ppo.update()
+
+update() synchronises with the host once per minibatch (for the skip-this-step decision of the NaN guard
+and the adaptive learning rate) and once at the end (the parameter check). The statistics it returns are
+0-dim device tensors, except ``lr``, ``skipped_steps`` and ``nan_restored`` which are already on the host.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Iterable, Sequence
+
+import torch
+import torch.distributed as dist
+from torch import Tensor
+
+from .modules import ActorCritic
+from .normalizer import EmpiricalNormalization
+from .storage import RolloutStorage, gae
+
+__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads"]
+
+LR_MIN, LR_MAX = 1e-5, 1e-2
+
+GradReducer = Callable[[Iterable[Tensor]], None]
+
+
+# --------------------------------------------------------------------------- the equations
+def masked_mean(x: Tensor, weights: Tensor | None = None) -> Tensor:
+    """sum(w x) / sum(w) (plain mean without weights); masked entries may hold anything, even NaN."""
+    if weights is None:
+        return x.mean()
+    return torch.where(weights > 0, x * weights, 0.0).sum() / weights.sum().clamp_min(1e-8)
+
+
+def ppo_loss(
+    log_prob: Tensor,
+    old_log_prob: Tensor,
+    advantages: Tensor,
+    values: Tensor,
+    old_values: Tensor,
+    returns: Tensor,
+    entropy: Tensor,
+    *,
+    clip: float,
+    value_coef: float,
+    entropy_coef: float,
+    clipped_value_loss: bool = True,
+    normalize_advantages: bool = True,
+    weights: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """The clipped PPO objective on one minibatch (all inputs [B]); means are weighted by ``weights``.
+
+    loss = surrogate + value_coef * value - entropy_coef * entropy   (rsl_rl: no 1/2 on the value loss)
+    """
+    w = weights
+    if normalize_advantages:  # per minibatch, over the valid samples (unbiased std, like torch.std)
+        n = torch.ones_like(advantages).sum() if w is None else w.sum()
+        mean = masked_mean(advantages, w)
+        var = masked_mean((advantages - mean) ** 2, w) * n / (n - 1).clamp_min(1.0)
+        advantages = (advantages - mean) / (var.sqrt() + 1e-8)
+
+    ratio = torch.exp(log_prob - old_log_prob)
+    surrogate = -torch.min(ratio * advantages, torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * advantages)
+
+    if clipped_value_loss:
+        values_clipped = old_values + torch.clamp(values - old_values, -clip, clip)
+        value = torch.max((values - returns) ** 2, (values_clipped - returns) ** 2)
+    else:
+        value = (values - returns) ** 2
+
+    surrogate, value, entropy = masked_mean(surrogate, w), masked_mean(value, w), masked_mean(entropy, w)
+    clip_fraction = masked_mean(((ratio - 1.0).abs() > clip).float(), w)
+    loss = surrogate + value_coef * value - entropy_coef * entropy
+    return {"loss": loss, "surrogate": surrogate, "value": value, "entropy": entropy, "clip_fraction": clip_fraction}
+
+
+def gaussian_kl(mu_old: Tensor, sigma_old: Tensor, mu: Tensor, sigma: Tensor) -> Tensor:
+    """KL(N_old || N_new) per sample, summed over the action dimension."""
+    return (
+        torch.log(sigma / sigma_old) + (sigma_old**2 + (mu_old - mu) ** 2) / (2.0 * sigma**2) - 0.5
+    ).sum(-1)
+
+
+def adaptive_lr(lr: float, kl: float, desired_kl: float, lr_min: float = LR_MIN, lr_max: float = LR_MAX) -> float:
+    """rsl_rl's schedule: KL > 2 desired -> lr / 1.5; 0 < KL < desired / 2 -> lr * 1.5; within [lr_min, lr_max]."""
+    if not math.isfinite(kl):
+        return lr
+    if kl > 2.0 * desired_kl:
+        return max(lr_min, lr / 1.5)
+    if 0.0 < kl < desired_kl / 2.0:
+        return min(lr_max, lr * 1.5)
+    return lr
+
+
+def _distributed() -> bool:
+    return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+def all_reduce_grads(params: Iterable[Tensor]) -> None:
+    """A ready ``grad_reducer`` for torch.distributed: average the gradients over all ranks (one all-reduce)."""
+    if not _distributed():
+        return
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    flat = torch.cat([g.reshape(-1) for g in grads])
+    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    flat /= dist.get_world_size()
+    offset = 0
+    for g in grads:
+        g.copy_(flat[offset : offset + g.numel()].view_as(g))
+        offset += g.numel()
+
+
+# --------------------------------------------------------------------------- the learner
+class PPO:
+    """One PPO learner: an ActorCritic, its optional observation normaliser, rollout storage and optimiser.
+
+    ``cfg`` is a gaitspec ``Ppo`` model. ``obs_normalizer=None`` means no normalisation (use
+    ``PPO.from_spec`` for the spec's running normaliser clipped at ``cfg.obs_clip``). ``grad_reducer`` is
+    called with the parameters after backward and before clipping (multi-GPU: ``all_reduce_grads``).
+    ``seed`` seeds the learner's own generator (action noise and minibatch order), which is saved in
+    ``state_dict`` so that a resumed run continues exactly.
+    """
+
+    def __init__(
+        self,
+        actor_critic: ActorCritic,
+        cfg,  # gaitspec.models.Ppo
+        num_envs: int,
+        num_steps: int,
+        obs_dim: int,
+        action_dim: int,
+        device: torch.device | str,
+        obs_normalizer: EmpiricalNormalization | None = None,
+        grad_reducer: GradReducer | None = None,
+        seed: int = 0,
+    ):
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.actor_critic = actor_critic.to(self.device)
+        self.obs_normalizer = obs_normalizer.to(self.device) if obs_normalizer is not None else None
+        self.grad_reducer = grad_reducer
+        self.lr = float(cfg.learning_rate)
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.lr)
+        self.storage = RolloutStorage(num_envs, num_steps, obs_dim, action_dim, self.device)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+        self.nan_restores = 0  # updates undone by the NaN guard, over the learner's life
+        self.skipped_steps = 0  # optimiser steps skipped for a non-finite loss or gradient, over its life
+        self._pending: tuple[Tensor, ...] | None = None
+
+    @classmethod
+    def from_spec(
+        cls,
+        net,  # gaitspec.models.PolicyNet
+        critic_hidden: Sequence[int] | None,
+        cfg,  # gaitspec.models.Ppo
+        num_envs: int,
+        num_steps: int,
+        obs_dim: int,
+        action_dim: int,
+        device: torch.device | str,
+        output_bias: Sequence[float] | Tensor | None = None,
+        normalize_obs: bool = True,
+        grad_reducer: GradReducer | None = None,
+        seed: int = 0,
+    ) -> PPO:
+        ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
+        normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
+        return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed)
+
+    # ------------------------------------------------------------------ rollout
+    def normalize(self, obs: Tensor) -> Tensor:
+        return self.obs_normalizer(obs) if self.obs_normalizer is not None else obs
+
+    @torch.no_grad()
+    def act(self, obs: Tensor) -> Tensor:
+        """Update the normaliser with obs, sample actions, and hold the transition until process_env_step."""
+        if self._pending is not None:
+            raise RuntimeError("act() called twice without process_env_step()")
+        if self.obs_normalizer is not None:
+            self.obs_normalizer.update(obs)
+            obs = self.obs_normalizer(obs)
+        else:
+            obs = obs.clone()  # the env may overwrite its observation buffer in place
+        actions, log_prob, value, mean, std = self.actor_critic.act(obs, generator=self.generator)
+        self._pending = (obs, actions, log_prob, value, mean, std)
+        return actions.clone()  # the caller may clamp/modify it in place; the stored copy stays exact
+
+    @torch.no_grad()
+    def act_inference(self, obs: Tensor) -> Tensor:
+        """Deterministic action (the mean); the normaliser is not updated."""
+        return self.actor_critic.act_inference(self.normalize(obs))
+
+    def process_env_step(
+        self, rewards: Tensor, dones: Tensor, timeouts: Tensor | None = None, valid: Tensor | None = None
+    ) -> None:
+        """Store the pending transition with the env's reward, done, timeout and valid flags (all [N])."""
+        if self._pending is None:
+            raise RuntimeError("process_env_step() called without act()")
+        obs, actions, log_prob, value, mean, std = self._pending
+        self.storage.add(obs, actions, log_prob, value, mean, std, rewards, dones, timeouts, valid)
+        self._pending = None
+
+    @torch.no_grad()
+    def compute_returns(self, last_obs: Tensor) -> None:
+        last_values = self.actor_critic.value(self.normalize(last_obs))
+        self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
+
+    # ------------------------------------------------------------------ update
+    def _set_lr(self, lr: float) -> None:
+        self.lr = lr
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
+    def _all_finite(self) -> Tensor:
+        tensors = list(self.actor_critic.state_dict().values())
+        for state in self.optimizer.state.values():
+            tensors += [v for v in state.values() if torch.is_tensor(v) and v.is_floating_point()]
+        return torch.stack([torch.isfinite(t).all() for t in tensors]).all()
+
+    def update(self) -> dict[str, Tensor | float | int | bool]:
+        """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage."""
+        if not self.storage.full:
+            raise RuntimeError(f"update() needs a full rollout: {self.storage.step}/{self.storage.num_steps} steps")
+        cfg, ac = self.cfg, self.actor_critic
+        params = [p for p in ac.parameters() if p.requires_grad]
+        # The last good state, restored if the update leaves anything non-finite.
+        saved_model = {k: v.detach().clone() for k, v in ac.state_dict().items()}
+        saved_optimizer = copy.deepcopy(self.optimizer.state_dict())
+        saved_lr = self.lr
+
+        keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "kl", "grad_norm")
+        sums = {k: torch.zeros((), device=self.device) for k in keys}
+        steps = skipped = 0
+        for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
+            log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
+            with torch.no_grad():
+                kl = masked_mean(gaussian_kl(batch.mus, batch.sigmas, mu, sigma), batch.valid)
+                if _distributed():
+                    dist.all_reduce(kl, op=dist.ReduceOp.SUM)
+                    kl /= dist.get_world_size()
+            losses = ppo_loss(
+                log_prob, batch.log_probs, batch.advantages, value, batch.values, batch.returns, entropy,
+                clip=cfg.clip, value_coef=cfg.value_coef, entropy_coef=cfg.entropy_coef,
+                clipped_value_loss=cfg.clipped_value_loss, weights=batch.valid,
+            )  # fmt: skip
+            self.optimizer.zero_grad(set_to_none=False)
+            losses["loss"].backward()
+            with torch.no_grad():
+                # A non-finite loss poisons a gradient (x * 0 is NaN for x = +-inf/NaN), so the skip decision
+                # below, taken on the (reduced) gradient norm, is the same on every rank.
+                params[0].grad.add_(losses["loss"].detach() * 0.0)
+            if self.grad_reducer is not None:
+                self.grad_reducer(params)
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+
+            kl_host, finite = torch.stack([kl, torch.isfinite(grad_norm).to(kl.dtype)]).tolist()  # the one sync
+            if cfg.schedule == "adaptive":
+                self._set_lr(adaptive_lr(self.lr, kl_host, cfg.desired_kl))
+            if finite:
+                self.optimizer.step()
+                steps += 1
+                for k in keys[:5]:
+                    sums[k] += losses[k].detach()
+                sums["kl"] += kl
+                sums["grad_norm"] += grad_norm.detach()
+            else:
+                skipped += 1
+        self.optimizer.zero_grad(set_to_none=True)
+
+        nan_restored = not bool(self._all_finite())  # sync: decide whether to undo the update
+        if nan_restored:
+            ac.load_state_dict(saved_model)
+            self.optimizer.load_state_dict(saved_optimizer)
+            self._set_lr(saved_lr)
+            self.nan_restores += 1
+        self.skipped_steps += skipped
+
+        stats: dict[str, Tensor | float | int | bool] = {k: sums[k] / max(steps, 1) for k in keys}
+        stats.update(
+            std=ac.std.detach().mean(),
+            valid_fraction=self.storage.valid.mean(),
+            nonfinite_samples=self.storage.nonfinite.clone(),
+            lr=self.lr,
+            skipped_steps=skipped,
+            nan_restored=nan_restored,
+        )
+        self.storage.clear()
+        return stats
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "model": self.actor_critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "normalizer": self.obs_normalizer.state_dict() if self.obs_normalizer is not None else None,
+            "lr": self.lr,
+            "generator": self.generator.get_state(),
+            "nan_restores": self.nan_restores,
+            "skipped_steps": self.skipped_steps,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor_critic.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.obs_normalizer is not None:
+            if state.get("normalizer") is None:
+                raise ValueError("checkpoint has no observation normaliser but this learner uses one")
+            self.obs_normalizer.load_state_dict(state["normalizer"])
+        self._set_lr(float(state["lr"]))
+        if "generator" in state:
+            self.generator.set_state(state["generator"])
+        self.nan_restores = int(state.get("nan_restores", 0))
+        self.skipped_steps = int(state.get("skipped_steps", 0))
+        self._pending = None

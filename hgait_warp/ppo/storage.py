@@ -1,0 +1,174 @@
+"""Preallocated rollout storage [num_steps, num_envs, ...] with GAE and a seeded minibatch generator.
+
+A ``valid`` mask (1 = used in the PPO batch) comes with every step: the env marks samples of worlds that
+diverged numerically as invalid. ``add`` also marks invalid any sample holding a non-finite number (and
+counts it in ``nonfinite``), and stores zeros in its place, so that no NaN reaches the PPO batch.
+An invalid step ends its env's trajectory for GAE: its advantage is 0 and the step before it bootstraps
+from V(s_t) (see ``compute_returns``). ``add`` and ``compute_returns`` never synchronise with the host.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+def gae(
+    rewards: Tensor,
+    values: Tensor,
+    dones: Tensor,
+    timeouts: Tensor,
+    last_values: Tensor,
+    gamma: float,
+    lam: float,
+) -> tuple[Tensor, Tensor]:
+    """Generalised advantage estimation with bootstrapped timeouts. Inputs [T, N] (last_values [N]).
+
+    A timeout is an episode end that is not a failure: its reward gets + gamma * V(s_t) (rsl_rl's
+    approximation of the value of the lost final state), and like any done it cuts the recursion.
+        r'_t     = r_t + gamma * V_t * timeout_t
+        delta_t  = r'_t + gamma * (1 - end_t) * V_{t+1} - V_t        (V_T = last_values)
+        A_t      = delta_t + gamma * lam * (1 - end_t) * A_{t+1}
+        R_t      = A_t + V_t,     end_t = max(done_t, timeout_t)
+    Returns (advantages, returns).
+    """
+    rewards = rewards + gamma * values * timeouts
+    not_end = 1.0 - torch.maximum(dones, timeouts)
+    advantages = torch.empty_like(values)
+    next_advantage = torch.zeros_like(last_values)
+    next_value = last_values
+    for t in reversed(range(values.shape[0])):
+        delta = rewards[t] + gamma * not_end[t] * next_value - values[t]
+        next_advantage = delta + gamma * lam * not_end[t] * next_advantage
+        advantages[t] = next_advantage
+        next_value = values[t]
+    return advantages, advantages + values
+
+
+class Batch(NamedTuple):
+    obs: Tensor  # [B, obs_dim] (normalised, as the policy saw it)
+    actions: Tensor  # [B, action_dim]
+    values: Tensor  # [B] V_old(s)
+    advantages: Tensor  # [B]
+    returns: Tensor  # [B]
+    log_probs: Tensor  # [B] log pi_old(a|s)
+    mus: Tensor  # [B, action_dim] mean of pi_old
+    sigmas: Tensor  # [B, action_dim] std of pi_old
+    valid: Tensor  # [B] float mask, 1 = counts in the loss
+
+
+class RolloutStorage:
+    def __init__(self, num_envs: int, num_steps: int, obs_dim: int, action_dim: int, device: torch.device | str):
+        self.num_envs, self.num_steps = num_envs, num_steps
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.device = torch.device(device)
+        T, N = num_steps, num_envs
+
+        def z(*shape: int) -> Tensor:
+            return torch.zeros(T, N, *shape, device=self.device)
+
+        self.obs = z(obs_dim)
+        self.actions = z(action_dim)
+        self.mus = z(action_dim)
+        self.sigmas = z(action_dim)
+        self.rewards, self.dones, self.timeouts, self.valid = z(), z(), z(), z()
+        self.values, self.log_probs = z(), z()
+        self.advantages, self.returns = z(), z()
+        self.nonfinite = torch.zeros((), dtype=torch.long, device=self.device)  # samples auto-invalidated
+        self.step = 0
+
+    def clear(self) -> None:
+        self.step = 0
+        self.nonfinite.zero_()
+
+    @property
+    def full(self) -> bool:
+        return self.step == self.num_steps
+
+    def add(
+        self,
+        obs: Tensor,
+        actions: Tensor,
+        log_probs: Tensor,
+        values: Tensor,
+        mus: Tensor,
+        sigmas: Tensor,
+        rewards: Tensor,
+        dones: Tensor,
+        timeouts: Tensor | None = None,
+        valid: Tensor | None = None,
+    ) -> None:
+        """Copy one env step in place. Per-env vectors may be [N] or [N, 1], of any dtype (bool, int, float)."""
+        if self.step >= self.num_steps:
+            raise RuntimeError(f"rollout storage is full ({self.num_steps} steps); call clear() first")
+        N, t = self.num_envs, self.step
+        rewards, values, log_probs = rewards.reshape(N), values.reshape(N), log_probs.reshape(N)
+        finite = (
+            torch.isfinite(obs).all(-1)
+            & torch.isfinite(actions).all(-1)
+            & torch.isfinite(mus).all(-1)
+            & torch.isfinite(sigmas).all(-1)
+            & torch.isfinite(log_probs)
+            & torch.isfinite(values)
+            & torch.isfinite(rewards)
+        )
+        marked = torch.ones_like(finite) if valid is None else valid.reshape(N) > 0
+        ok = marked & finite
+        self.nonfinite += (marked & ~finite).sum()
+        col = ok.unsqueeze(-1)
+        self.obs[t].copy_(torch.where(col, obs, 0.0))
+        self.actions[t].copy_(torch.where(col, actions, 0.0))
+        self.mus[t].copy_(torch.where(col, mus, 0.0))
+        self.sigmas[t].copy_(torch.where(col, sigmas, 1.0))
+        self.log_probs[t].copy_(torch.where(ok, log_probs, 0.0))
+        # V(s_t) is kept whenever finite: the step before an invalid one bootstraps from it.
+        self.values[t].copy_(torch.where(torch.isfinite(values), values, 0.0))
+        self.rewards[t].copy_(torch.where(ok, rewards, 0.0))
+        self.dones[t].copy_(dones.reshape(N))
+        if timeouts is None:
+            self.timeouts[t].zero_()
+        else:
+            self.timeouts[t].copy_(timeouts.reshape(N))
+        self.valid[t].copy_(ok)
+        self.step += 1
+
+    @torch.no_grad()
+    def compute_returns(self, last_values: Tensor, gamma: float, lam: float) -> None:
+        """GAE over the stored rollout. An invalid step t is treated as a trajectory end with reward V_t:
+        its delta and advantage are 0, and step t-1 bootstraps from V_t (truncation at the fault)."""
+        valid = self.valid > 0
+        last_values = last_values.reshape(self.num_envs)
+        last_values = torch.where(torch.isfinite(last_values), last_values, 0.0)
+        rewards = torch.where(valid, self.rewards, self.values)
+        dones = torch.where(valid, self.dones, 1.0)
+        timeouts = torch.where(valid, self.timeouts, 0.0)
+        advantages, returns = gae(rewards, self.values, dones, timeouts, last_values, gamma, lam)
+        self.advantages.copy_(advantages)
+        self.returns.copy_(returns)
+
+    def mini_batch_generator(
+        self, num_minibatches: int, num_epochs: int, generator: torch.Generator
+    ) -> Iterator[Batch]:
+        """Per epoch, one random permutation (drawn from ``generator``) of all num_steps * num_envs samples,
+        split into ``num_minibatches`` minibatches whose sizes differ by at most one: every sample once."""
+        total = self.num_steps * self.num_envs
+        if not 1 <= num_minibatches <= total:
+            raise ValueError(f"cannot split {total} samples into {num_minibatches} minibatches")
+        flat = Batch(
+            obs=self.obs.reshape(total, self.obs_dim),
+            actions=self.actions.reshape(total, self.action_dim),
+            values=self.values.reshape(total),
+            advantages=self.advantages.reshape(total),
+            returns=self.returns.reshape(total),
+            log_probs=self.log_probs.reshape(total),
+            mus=self.mus.reshape(total, self.action_dim),
+            sigmas=self.sigmas.reshape(total, self.action_dim),
+            valid=self.valid.reshape(total),
+        )
+        for _ in range(num_epochs):
+            perm = torch.randperm(total, generator=generator, device=generator.device).to(self.device)
+            for idx in torch.tensor_split(perm, num_minibatches):
+                yield Batch(*(x[idx] for x in flat))
