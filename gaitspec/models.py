@@ -352,8 +352,16 @@ class GaitSpec(Strict):
 
     def hash(self) -> str:
         """SHA-256 of the canonical JSON of the resolved spec (its provenance id)."""
-        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()
+        return _sha256(self.model_dump(mode="json"))
+
+    def compat_hash(self) -> str:
+        """The experiment without its training budget: a checkpoint resumes under any spec with this
+        hash (more iterations, another env count)."""
+        return _sha256(self.model_dump(mode="json", exclude={"train"}))
+
+
+def _sha256(data: dict) -> str:
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 def band_problems(spec: GaitSpec) -> list[tuple[tuple, str]]:

@@ -115,7 +115,7 @@ def make_synchronize(k: GaitConstants):
     ):
         i = wp.tid()
         period = wp.clamp(action_high[i, 0], t_lo, t_hi)
-        b_new = TWO_PI / period
+        b_new = wp.float32(TWO_PI) / period
         t = wp.float64(n[i]) * wp.float64(dt)
         shifted = wp.float64(psi[i]) + (wp.float64(freq[i]) - wp.float64(b_new)) * t
         two_pi = wp.float64(TWO_PI)

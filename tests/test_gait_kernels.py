@@ -1,0 +1,323 @@
+"""The compiled gait kernels agree with the independent float64 NumPy reference (tests/reference_gait.py)
+on random batched states, for every shipped spec and for random valid specs; the synchronizer and the
+smooth transition keep the CPG signal continuous; compilation is cached per distinct spec."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import warp as wp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gaitspec import GaitSpec
+from gaitspec.io import load_spec
+from hgait_warp.gait import compiler
+from hgait_warp.gait.episode import begin_cpg_window
+
+try:
+    from tests import reference_gait as ref
+except ImportError:  # pytest run from inside tests/
+    import reference_gait as ref
+
+SPECS = sorted(Path(__file__).resolve().parents[1].joinpath("specs").glob("*.yaml"))
+DEVICE = "cpu"
+N = 64
+RTOL, ATOL = 1e-5, 1e-5  # atol: float32 state fed to both sides; values near 0 have no relative scale
+
+
+def arr(x, dtype=wp.float32):
+    return wp.array(np.ascontiguousarray(x), dtype=dtype, device=DEVICE)
+
+
+def launch(kernel, *inputs):
+    wp.launch(kernel, dim=N, inputs=list(inputs), device=DEVICE)
+
+
+def f32(x):
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
+
+
+def random_cpg(rng, spec: GaitSpec):
+    lo, hi = spec.cpg.period
+    B = f32(2 * math.pi / rng.uniform(lo, hi, N))
+    psi = f32(rng.uniform(0, 2 * math.pi, N))
+    d = f32(rng.uniform(-math.pi, 3 * math.pi, (N, 4)))
+    n = rng.integers(0, spec.timing.episode_steps, N)
+    return B, psi, d, n
+
+
+def check_costs(spec: GaitSpec, rng) -> None:
+    kn = compiler.compile_gait(spec)
+    nj, na = spec.robot.dof, kn.constants.num_actions
+    state = {k: f32(v) for k, v in ref.random_state(rng, N, nj).items()}
+    state["foot_contact"] = state["foot_contact"].astype(np.int32)
+    action, prev = f32(rng.normal(0, 1, (N, na))), f32(rng.normal(0, 1, (N, na)))
+    stance = rng.integers(0, 2, (N, 4))
+    fell = rng.integers(0, 2, N)
+    v = f32(rng.uniform(*spec.command.velocity, N))
+    k_c = float(np.float32(rng.uniform(0.3, 1.0)))
+    terms, reward = wp.zeros((N, 10), dtype=wp.float32, device=DEVICE), wp.zeros(N, dtype=wp.float32, device=DEVICE)
+    launch(
+        kn.costs, arr([k_c]), arr(v), arr(state["lin_vel_w"]), arr(state["ang_vel_w"]), arr(state["up_b"]),
+        arr(state["qd"]), arr(state["tau"]), arr(state["foot_pos"]), arr(state["foot_vel"]),
+        arr(state["foot_contact"], wp.int32), arr(stance, wp.int32), arr(action), arr(prev),
+        arr(fell, wp.int32), terms, reward,
+    )  # fmt: skip
+    g = ref.contact_measured(state["foot_contact"], state["foot_pos"][..., 2], spec)
+    G = stance if spec.controller == "hierarchical" else None
+    expected = ref.cost_terms(state, action, prev, G, g, v, k_c, spec)
+    np.testing.assert_allclose(terms.numpy(), expected, rtol=RTOL, atol=ATOL)
+    scale = np.abs(ref.weighted_terms(expected, spec)).sum(1) + spec.costs.termination_penalty
+    # relative to the sum of the magnitudes it adds up (the float32 sum cancels terms of both signs)
+    error = np.abs(reward.numpy() - ref.reward_low(expected, fell, spec)) / scale
+    assert error.max() < RTOL, f"reward relative error {error.max():.2e}"
+
+
+def check_cpg(spec: GaitSpec, rng) -> None:
+    kn = compiler.compile_gait(spec)
+    k = kn.constants
+    B, psi, d, n = random_cpg(rng, spec)
+    # synchronizer
+    lo, hi = spec.cpg.period
+    raw = f32(rng.uniform(lo - 0.2, hi + 0.2, (N, 1)))
+    freq_w, psi_w = arr(B), arr(psi)
+    launch(kn.synchronize, arr(raw), arr(n, wp.int32), freq_w, psi_w)
+    B_ref, _ = ref.synchronize(B, psi, raw[:, 0], n, spec)
+    np.testing.assert_allclose(freq_w.numpy(), B_ref, rtol=1e-6)
+    # ψ with the float32 B_new the env stores (checked just above): (B − B_new)·t would amplify
+    # a one-ulp difference of B_new by t otherwise
+    t = n * spec.timing.control_dt
+    psi_ref = ref.wrap_2pi(psi + (B - freq_w.numpy().astype(np.float64)) * t)
+    assert ref.angle_error(psi_w.numpy(), psi_ref).max() < 1e-5
+    # CPG signal, leg phase, stance mask and joint targets
+    action = f32(rng.normal(0, 1, (N, k.num_actions)))
+    theta_w = wp.zeros((N, 4), dtype=wp.float32, device=DEVICE)
+    stance_w = wp.zeros((N, 4), dtype=wp.int32, device=DEVICE)
+    targets_w = wp.zeros((N, k.nj), dtype=wp.float32, device=DEVICE)
+    launch(kn.joint_targets, arr(action), arr(n, wp.int32), arr(B), arr(psi), arr(d), theta_w, stance_w, targets_w)
+    theta_ref = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
+    np.testing.assert_allclose(targets_w.numpy(), ref.joint_targets(action, theta_ref, spec), rtol=RTOL, atol=ATOL)
+    if k.hierarchical:
+        assert ref.angle_error(theta_w.numpy(), theta_ref).max() < 1e-5
+        away = np.abs(np.cos(theta_ref)) > 1e-4  # the mask flips at cos θ = 0
+        assert np.array_equal(stance_w.numpy()[away], ref.stance_mask(theta_ref)[away])
+
+
+def check_selection_and_observation(spec: GaitSpec, rng) -> None:
+    kn = compiler.compile_gait(spec)
+    k = kn.constants
+    B, psi, d, n = random_cpg(rng, spec)
+    n = n - n % spec.timing.resample_steps + 1  # not a resampling step: the command stays as given
+    v = f32(rng.uniform(*spec.command.velocity, N))
+    code_old = rng.integers(0, k.num_gaits, N)
+    offset_w, code_w, v_w = arr(d), arr(code_old, wp.int32), arr(v)
+    obs_high = wp.zeros((N, 1), dtype=wp.float32, device=DEVICE)
+    launch(
+        kn.select_gait, 0, arr(np.zeros(N), wp.int32), arr(n, wp.int32), arr(np.zeros(N), wp.int32), v_w,
+        arr(B), arr(psi), offset_w, code_w, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE), obs_high,
+    )  # fmt: skip
+    if k.hierarchical:
+        d_ref, code_ref = ref.transition(d, code_old, v, spec)
+        assert np.array_equal(code_w.numpy(), code_ref)
+        assert ref.angle_error(offset_w.numpy(), d_ref).max() < 1e-5
+    np.testing.assert_array_equal(obs_high.numpy()[:, 0], v_w.numpy())
+    # observations from qpos / qvel
+    quat = rng.normal(0, 1, (N, 4)) * [1, 0.2, 0.2, 0.5] + [3, 0, 0, 0]
+    quat = f32(quat / np.linalg.norm(quat, axis=1, keepdims=True))
+    qpos = f32(np.concatenate([rng.normal(0, 1, (N, 2)), rng.uniform(0.2, 0.6, (N, 1)), quat,
+                               rng.normal(0, 1, (N, k.nj))], axis=1))  # fmt: skip
+    qvel = f32(rng.normal(0, 1, (N, 6 + k.nj)))
+    obs_w = wp.zeros((N, k.num_obs_low), dtype=wp.float32, device=DEVICE)
+    code = rng.integers(0, k.num_gaits, N)
+    launch(kn.observe_low, arr(qpos), arr(qvel), arr(v), arr(n, wp.int32), arr(B), arr(psi), arr(d),
+           arr(code, wp.int32), obs_w)  # fmt: skip
+    w, x, y, z = quat.T
+    rot = np.stack([  # body → world, float64, from the unit quaternion (w, x, y, z)
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)  # fmt: skip
+    state = {
+        "base_height": qpos[:, 2],
+        "up_b": rot[:, 2, :],
+        "q": qpos[:, 7:],
+        "lin_vel_b": np.einsum("nji,nj->ni", rot, qvel[:, :3]),
+        "ang_vel_b": qvel[:, 3:6],
+        "qd": qvel[:, 6:],
+    }
+    if k.hierarchical:
+        theta = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
+        expected = ref.observation_low(state, 2 * math.pi / B, ref.cpg_phase_obs(theta), code, spec)
+        got = obs_w.numpy().astype(np.float64)
+        phase = slice(k.num_obs_robot + 1, k.num_obs_robot + 5)
+        circular = np.abs((got[:, phase] - expected[:, phase] + 0.5) % 1.0 - 0.5)
+        assert circular.max() < 1e-5
+        got[:, phase] = expected[:, phase]
+    else:
+        expected = ref.observation_end_to_end(state, v)
+        got = obs_w.numpy()
+    np.testing.assert_allclose(got, expected, rtol=RTOL, atol=1e-5)
+
+
+def check_episode(spec: GaitSpec, rng) -> None:
+    """The high level's reward is the sum of its sub-steps' rewards up to and including the first done."""
+    kn = compiler.compile_gait(spec)
+    k = kn.constants
+    S = k.cpg_decimation
+    rewards = f32(rng.normal(0, 1, (S, N)))
+    fell = rng.random((S, N)) < 0.1
+    z = lambda dtype=wp.float32: wp.zeros(N, dtype=dtype, device=DEVICE)  # noqa: E731
+    high_reward, alive, high_done, high_timeout = z(), z(wp.int32), z(wp.int32), z(wp.int32)
+    launch(begin_cpg_window, high_reward, alive, high_done, high_timeout)
+    n = arr(np.zeros(N), wp.int32)
+    dones = []
+    for s in range(S):
+        done, timeout, valid = z(wp.int32), z(wp.int32), z(wp.int32)
+        launch(
+            kn.advance_episode, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+            arr(fell[s], wp.int32), arr(np.zeros(N), wp.int32), n, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+            wp.zeros((N, 10), dtype=wp.float32, device=DEVICE), arr(rewards[s]), done, timeout, valid,
+            high_reward, alive, high_done, high_timeout, wp.zeros(1, dtype=wp.int32, device=DEVICE),
+        )  # fmt: skip
+        dones.append(done.numpy())
+    np.testing.assert_allclose(high_reward.numpy(), ref.reward_high(rewards, np.array(dones)), rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(high_done.numpy(), np.array(dones).any(0))
+
+
+CHECKS = (check_costs, check_cpg, check_selection_and_observation, check_episode)
+
+
+@pytest.mark.parametrize("path", SPECS, ids=[p.stem for p in SPECS])
+@pytest.mark.parametrize("check", CHECKS, ids=[c.__name__ for c in CHECKS])
+def test_kernels_match_reference_on_shipped_specs(path, check):
+    check(load_spec(path), np.random.default_rng(abs(hash(path.stem)) % 2**32))
+
+
+@st.composite
+def valid_specs(draw) -> GaitSpec:
+    phases = st.floats(-2 * math.pi, 2 * math.pi, allow_nan=False)
+    num_gaits = draw(st.integers(1, 4))
+    gaits = {f"g{i}": {"phase": draw(st.lists(phases, min_size=4, max_size=4))} for i in range(num_gaits)}
+    lo = draw(st.floats(0.05, 0.5))
+    hi = lo + draw(st.floats(0.2, 2.0))
+    cuts = sorted(draw(st.lists(st.floats(0.05, 0.95), min_size=num_gaits - 1, max_size=num_gaits - 1, unique=True)))
+    edges = [lo] + [lo + c * (hi - lo) for c in cuts] + [hi]
+    bands = [{"gait": f"g{i}", "velocity": [edges[i], edges[i + 1]]} for i in range(num_gaits)]
+    sim_dt = draw(st.sampled_from([0.002, 0.0025, 0.005]))
+    control_dt = sim_dt * draw(st.integers(1, 6))
+    cpg_dt = control_dt * draw(st.integers(1, 8))
+    weights = {name: {"weight": draw(st.floats(0, 1000))} for name in
+               ("angular_velocity", "linear_velocity", "torque", "joint_speed", "foot_slip", "smoothness")}  # fmt: skip
+    t_lo = draw(st.floats(0.1, 0.5))
+    return GaitSpec.model_validate({
+        "name": "random",
+        "controller": draw(st.sampled_from(["hierarchical", "end_to_end"])),
+        "robot": {"dof": draw(st.sampled_from([8, 12])), "action_scale": draw(st.floats(0.1, 1.0))},
+        "timing": {"sim_dt": sim_dt, "control_dt": control_dt, "cpg_dt": cpg_dt,
+                   "episode_length": cpg_dt * draw(st.integers(20, 200)), "command_resample": cpg_dt * 10},
+        "command": {"velocity": [lo, hi]},
+        "cpg": {"period": [t_lo, t_lo + 0.5], "initial_period": t_lo + 0.25,
+                "amplitude": draw(st.sampled_from(["relu", "abs", "softplus"]))},
+        "gaits": gaits,
+        "bands": bands,
+        "transition": {"mode": draw(st.sampled_from(["jump", "smooth"])), "duration": draw(st.floats(0.05, 2.0))},
+        "costs": {**weights, "foot_clearance": {"weight": draw(st.floats(0, 2e4)), "target_height": draw(st.floats(0.02, 0.15))},
+                  "contact_height": draw(st.floats(0.02, 0.06))},
+        "train": {"rollout_steps": round(cpg_dt / control_dt) * 4},
+    })  # fmt: skip
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@given(spec=valid_specs(), seed=st.integers(0, 2**16))
+def test_kernels_match_reference_on_random_specs(spec, seed):
+    rng = np.random.default_rng(seed)
+    for check in CHECKS:
+        check(spec, rng)
+
+
+def test_synchronizer_keeps_cpg_continuous_across_random_period_changes():
+    spec = load_spec(SPECS[0].parent / "trot.yaml")
+    kn = compiler.compile_gait(spec)
+    rng = np.random.default_rng(3)
+    B, psi, d, _ = random_cpg(rng, spec)
+    freq, psi_w, offset = arr(B), arr(psi), arr(d)
+    dt = spec.timing.control_dt
+    theta_w = wp.zeros((N, 4), dtype=wp.float32, device=DEVICE)
+    stance = wp.zeros((N, 4), dtype=wp.int32, device=DEVICE)
+    targets = wp.zeros((N, 8), dtype=wp.float32, device=DEVICE)
+    action = arr(np.ones((N, 5)))
+    for step in range(0, 400, spec.timing.cpg_decimation):
+        n = arr(np.full(N, step), wp.int32)
+        launch(kn.joint_targets, action, n, freq, psi_w, offset, theta_w, stance, targets)
+        before = np.sin(theta_w.numpy().astype(np.float64))
+        launch(kn.synchronize, arr(rng.uniform(0.0, 1.2, (N, 1))), n, freq, psi_w)
+        launch(kn.joint_targets, action, n, freq, psi_w, offset, theta_w, stance, targets)
+        after = np.sin(theta_w.numpy().astype(np.float64))
+        assert np.abs(after - before).max() < 1e-4, f"CPG jumps at step {step}"
+    del dt
+
+
+def _sweep_max_target_change(mode: str) -> tuple[float, float]:
+    """Max per-step change of a thigh target through a trot → pace → bound command sweep."""
+    spec = load_spec(SPECS[0].parent / "multigait.yaml")
+    spec = spec.model_copy(update={"transition": spec.transition.model_copy(update={"mode": mode})})
+    kn = compiler.compile_gait(spec)
+    k = kn.constants
+    steps = 300
+    v_sweep = np.linspace(0.3, 1.5, steps)  # crosses both band edges
+    # ψ = π/2: with the gaits' offsets of 0 or π each leg's CPG signal sits at ±1
+    freq, psi = arr(np.full(N, 2 * math.pi / 0.5)), arr(np.full(N, math.pi / 2))
+    offset, code = arr(np.tile(k.phase_table[0], (N, 1))), arr(np.zeros(N), wp.int32)
+    theta = wp.zeros((N, 4), dtype=wp.float32, device=DEVICE)
+    stance = wp.zeros((N, 4), dtype=wp.int32, device=DEVICE)
+    targets = wp.zeros((N, 8), dtype=wp.float32, device=DEVICE)
+    action = arr(np.tile([1.0, 0, 0, 0, 0], (N, 1)))
+    prev, worst, worst_cpg = None, 0.0, 0.0
+    prev_cpg = None
+    for step in range(steps):
+        n = arr(np.full(N, step * 7 + 1), wp.int32)  # never a resampling step
+        launch(kn.select_gait, 0, arr(np.zeros(N), wp.int32), n, arr(np.zeros(N), wp.int32),
+               arr(np.full(N, v_sweep[step])), freq, psi, offset, code,
+               wp.zeros((N, 5), dtype=wp.float32, device=DEVICE), wp.zeros((N, 1), dtype=wp.float32, device=DEVICE))  # fmt: skip
+        launch(kn.joint_targets, action, arr(np.zeros(N), wp.int32), freq, psi, offset, theta, stance, targets)
+        thighs = targets.numpy()[0, 0::2].astype(np.float64)
+        cpg = np.sin(theta.numpy()[0].astype(np.float64))
+        if prev is not None:
+            worst = max(worst, np.abs(thighs - prev).max())
+            worst_cpg = max(worst_cpg, np.abs(cpg - prev_cpg).max())
+        prev, prev_cpg = thighs, cpg
+    return worst, worst_cpg
+
+
+def test_transition_modes_on_a_trot_pace_bound_sweep():
+    """At fixed time the only change comes from the gait's phase offsets: `jump` steps the CPG signal
+    (the paper's weakness), `smooth` bounds each step by the phase rate."""
+    jump_target, jump_cpg = _sweep_max_target_change("jump")
+    smooth_target, smooth_cpg = _sweep_max_target_change("smooth")
+    spec = load_spec(SPECS[0].parent / "multigait.yaml")
+    max_phase_step = math.pi / spec.transition.duration * spec.timing.control_dt
+    print(f"max per-step thigh-target change: jump {jump_target:.4f} rad, smooth {smooth_target:.4f} rad")
+    assert jump_cpg > 1.0  # a phase jump of π flips sin: a step of up to 2
+    assert smooth_cpg <= max_phase_step + 1e-5  # |Δ sin| ≤ |Δθ|
+    assert smooth_target <= spec.robot.action_scale * max_phase_step + 1e-5
+    assert jump_target > 10 * smooth_target
+
+
+def test_same_spec_compiles_once_and_a_weight_change_compiles_anew():
+    spec = load_spec(SPECS[0].parent / "trot.yaml")
+    first = compiler.compile_gait(spec)
+    count = compiler.compiled_count()
+    again = compiler.compile_gait(load_spec(SPECS[0].parent / "trot.yaml"))
+    assert again is first and compiler.compiled_count() == count
+    heavier = spec.model_copy(deep=True)
+    heavier.costs.torque.weight = 0.75
+    other = compiler.compile_gait(heavier)
+    assert other is not first and compiler.compiled_count() == count + 1
+    assert other.costs.module.name != first.costs.module.name
+    other.costs.module.load(wp.get_device(DEVICE))
+    first.costs.module.load(wp.get_device(DEVICE))
+    assert other.costs.module.get_module_hash() != first.costs.module.get_module_hash()
