@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import validate
+from cli import train, validate
 
 app = typer.Typer(
     name="hgait",
@@ -16,6 +16,7 @@ app = typer.Typer(
 )
 app.command("validate")(validate.validate)
 app.command("schema")(validate.schema)
+app.command("train")(train.train)
 
 
 def main() -> None:

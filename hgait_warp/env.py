@@ -160,6 +160,27 @@ class GaitEnv:
         self.t.diverged_count.zero_()
         return count
 
+    # ------------------------------------------------------------------ checkpoints
+    # The simulator fields that carry state from one step to the next; the rest is recomputed.
+    _WORLD_STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl", "time")
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue the rollout exactly (host copies: checkpoint time only)."""
+        state = {f"gait.{name}": arr.numpy().copy() for name, arr in vars(self.buf).items()}
+        for name in self._WORLD_STATE:
+            state[f"world.{name}"] = getattr(self.world.d, name).numpy().copy()
+        return state
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        for key, value in state.items():
+            scope, name = key.split(".", 1)
+            arr = getattr(self.buf, name) if scope == "gait" else getattr(self.world.d, name)
+            expected = arr.numpy().shape  # numpy's shape also counts vector components
+            if expected != value.shape:
+                raise ValueError(f"env state {key}: shape {value.shape} does not match {expected}")
+            arr.assign(wp.array(value, dtype=arr.dtype, device=self.device))
+        self._observe()
+
     @property
     def robot_mass(self) -> float:
         return float(np.sum(self.world.mjm.body_mass))

@@ -1,0 +1,67 @@
+"""``hgait train SPEC``: train a spec's controller (both policies, or the end-to-end baseline)."""
+
+from __future__ import annotations
+
+import datetime
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+
+# On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
+CPU_NUM_ENVS = 16
+CPU_ITERATIONS = 3
+
+
+def train(
+    spec_path: Annotated[Path, typer.Argument(metavar="SPEC", help="gait spec (YAML)")],
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    num_envs: Annotated[Optional[int], typer.Option(min=1, help="parallel worlds (default: the spec's)")] = None,
+    iterations: Annotated[Optional[int], typer.Option(min=1, help="PPO iterations (default: the spec's)")] = None,
+    seed: Annotated[Optional[int], typer.Option(min=0, help="seed (default: the spec's)")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="run folder (default: runs/<spec>-<time>)")] = None,
+    resume: Annotated[Optional[Path], typer.Option(help="continue the run in this folder")] = None,
+    force: Annotated[bool, typer.Option(help="overwrite an existing run folder")] = False,
+    checkpoint_every: Annotated[Optional[int], typer.Option(min=1, help="iterations between checkpoints")] = None,
+    no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
+) -> None:
+    """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
+    spec = load_spec_or_exit(spec_path)
+    dev = resolve_device_or_exit(device)
+    budget = {}
+    if dev == "cpu" and num_envs is None and iterations is None and resume is None:
+        err.print(
+            f"[yellow]notice:[/] no GPU in use: training on the CPU with {CPU_NUM_ENVS} envs for "
+            f"{CPU_ITERATIONS} iterations to show that it works. Pass --num-envs/--iterations for more; "
+            "a real run wants a GPU (--device cuda)."
+        )
+        budget = {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS}
+    for name, value in (("num_envs", num_envs), ("iterations", iterations), ("checkpoint_every", checkpoint_every)):
+        if value is not None:
+            budget[name] = value
+    try:
+        spec = spec.model_validate({**spec.model_dump(), "train": {**spec.train.model_dump(), **budget},
+                                    **({"seed": seed} if seed is not None else {})})  # fmt: skip
+    except ValueError as exc:
+        fail(f"options do not fit the spec: {exc}")
+    run_dir = resume or out or Path("runs") / f"{spec.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+
+    from hgait_warp.checkpoint import CheckpointError
+    from hgait_warp.train import Interrupted, RunDirExists, train as run_training
+
+    try:
+        result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
+                              tensorboard=not no_tensorboard)  # fmt: skip
+    except (RunDirExists, CheckpointError) as exc:
+        fail(str(exc))
+    except Interrupted as exc:
+        err.print(f"[yellow]{exc}[/]; continue with: hgait train {spec_path} --resume {run_dir}")
+        raise typer.Exit(128 + exc.signum) from None
+    except RuntimeError as exc:  # e.g. a contact buffer overflow, with the size to set
+        fail(f"training failed: {exc}", FAILURE)
+    err.print(
+        f"done: {result.iterations} iterations, {result.env_steps:,} env steps in {result.wall_time:.0f} s; "
+        f"run folder {result.run_dir}" + (f", controller {result.controller}" if result.controller else "")
+    )

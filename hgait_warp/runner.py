@@ -1,0 +1,214 @@
+"""Hierarchical on-policy runner (paper §III-B): two PPO learners at their own rates.
+
+Every iteration collects ``rollout_steps`` low-level steps from all envs. The CPG policy acts every
+``cpg_decimation`` low-level steps and is rewarded with the sum of the low-level rewards of its
+sub-steps; the local feedback policy acts every low-level step. Both update once per iteration, and
+the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (the paper's baseline)
+trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
+dones move between the Warp buffers and the torch storage without host copies or syncs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+from gaitspec import GaitSpec
+from gaitspec.io import dump_spec
+from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.env import GaitEnv
+from hgait_warp.gait.costs import TERM_NAMES
+from hgait_warp.ppo import PPO
+
+CHECKPOINT_FORMAT = "hgait-checkpoint-1"
+
+
+@dataclass
+class IterationStats:
+    iteration: int
+    env_steps: int
+    steps_per_s: float
+    reward: float  # mean low-level reward per step
+    episode_reward: float  # mean return of episodes that ended this iteration
+    episode_length: float
+    tracking_error: float  # mean |v_x − v_cmd| over the rollout, m/s
+    cost_scale: float
+    terms: dict[str, float]
+    gait_share: dict[str, float]  # fraction of env-steps spent in each gait
+    low: dict[str, float]
+    high: dict[str, float] = field(default_factory=dict)
+    diverged: int = 0
+    falls: float = 0.0
+
+    def scalars(self) -> dict[str, float]:
+        out = {
+            "perf/steps_per_s": self.steps_per_s,
+            "train/reward": self.reward,
+            "train/episode_reward": self.episode_reward,
+            "train/episode_length": self.episode_length,
+            "train/tracking_error": self.tracking_error,
+            "train/cost_scale": self.cost_scale,
+            "train/falls_per_step": self.falls,
+            "train/diverged_worlds": float(self.diverged),
+        }
+        out.update({f"cost/{k}": v for k, v in self.terms.items()})
+        out.update({f"gait/{k}": v for k, v in self.gait_share.items()})
+        out.update({f"low/{k}": v for k, v in self.low.items()})
+        out.update({f"high/{k}": v for k, v in self.high.items()})
+        return out
+
+
+class Runner:
+    def __init__(self, spec: GaitSpec, env: GaitEnv):
+        self.spec = spec
+        self.env = env
+        self.device = env.device
+        k = env.constants
+        steps, n = spec.train.rollout_steps, env.num_envs
+        critic = spec.policy.critic_hidden
+        self.low = PPO.from_spec(spec.policy.low, critic, spec.ppo, n, steps, env.num_obs, env.num_actions,
+                                 env.device, seed=spec.seed)  # fmt: skip
+        self.high = None
+        if env.hierarchical:
+            # The CPG policy outputs the period itself; its output bias starts it at the initial period.
+            self.high = PPO.from_spec(spec.policy.high, critic, spec.ppo, n, steps // k.cpg_decimation, 1, 1,
+                                      env.device, output_bias=[spec.cpg.initial_period], seed=spec.seed + 1)  # fmt: skip
+        self.iteration = 0
+        self.env_steps = 0
+        self.cost_scale = spec.curriculum.k_c0
+        self.gait_names = spec.gait_names or ["end_to_end"]
+        self._ep_return = torch.zeros(n, device=env.device)
+        self._ep_length = torch.zeros(n, device=env.device)
+        env.set_cost_scale(self.cost_scale)
+
+    # ------------------------------------------------------------------ one iteration
+    def _rollout(self) -> dict[str, torch.Tensor]:
+        env, t, low, high = self.env, self.env.t, self.low, self.high
+        dev = self.device
+        acc = {
+            "reward": torch.zeros((), device=dev),
+            "terms": torch.zeros(len(TERM_NAMES), device=dev),
+            "track": torch.zeros((), device=dev),
+            "gait": torch.zeros(len(self.gait_names), device=dev),
+            "ended": torch.zeros((), device=dev),
+            "ended_return": torch.zeros((), device=dev),
+            "ended_length": torch.zeros((), device=dev),
+            "falls": torch.zeros((), device=dev),
+        }
+        lin_vel = self.env.world.t.lin_vel_w
+        ones = torch.ones(env.num_envs, device=dev)
+        windows = self.spec.train.rollout_steps // env.cpg_decimation
+        with torch.inference_mode():
+            for _ in range(windows):
+                if high is not None:
+                    env.step_high(high.act(t.obs_high))
+                else:
+                    env.step_high()
+                for _ in range(env.cpg_decimation):
+                    env.step(low.act(t.obs))
+                    done = t.done.bool()
+                    low.process_env_step(t.reward, done, t.timeout.bool(), t.valid.bool())
+                    # logging, on device
+                    acc["reward"] += t.reward.mean()
+                    acc["terms"] += t.terms.mean(0)
+                    acc["track"] += (lin_vel[:, 0] - t.command).abs().mean()
+                    acc["gait"].scatter_add_(0, t.gait.long(), ones)  # bincount would sync
+                    self._ep_return += t.reward
+                    self._ep_length += 1
+                    acc["ended"] += done.sum()
+                    acc["ended_return"] += (self._ep_return * done).sum()
+                    acc["ended_length"] += (self._ep_length * done).sum()
+                    acc["falls"] += (done & ~t.timeout.bool()).float().mean()
+                    self._ep_return.masked_fill_(done, 0.0)
+                    self._ep_length.masked_fill_(done, 0.0)
+                if high is not None:
+                    high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), t.valid.bool())
+            low.compute_returns(t.obs)
+            if high is not None:
+                high.compute_returns(t.obs_high)
+        return acc
+
+    def step(self) -> IterationStats:
+        start = time.perf_counter()
+        acc = self._rollout()
+        low_stats = self.low.update()
+        high_stats = self.high.update() if self.high is not None else {}
+        k_d = self.spec.curriculum.k_d
+        self.cost_scale = self.cost_scale**k_d
+        self.env.set_cost_scale(self.cost_scale)
+        diverged = self.env.take_diverged_count()  # the one host sync of the iteration
+        if self.iteration % 10 == 0:
+            self.env.world.check_overflow()
+        steps = self.spec.train.rollout_steps
+        n = self.env.num_envs
+        self.iteration += 1
+        self.env_steps += steps * n
+        ended = max(float(acc["ended"]), 1.0)
+        gait = acc["gait"] / acc["gait"].sum().clamp(min=1)
+        return IterationStats(
+            iteration=self.iteration,
+            env_steps=self.env_steps,
+            steps_per_s=steps * n / (time.perf_counter() - start),
+            reward=float(acc["reward"]) / steps,
+            episode_reward=float(acc["ended_return"]) / ended,
+            episode_length=float(acc["ended_length"]) / ended * self.spec.timing.control_dt,
+            tracking_error=float(acc["track"]) / steps,
+            cost_scale=self.cost_scale,
+            terms={name: float(v) / steps for name, v in zip(TERM_NAMES, acc["terms"])},
+            gait_share={name: float(g) for name, g in zip(self.gait_names, gait)},
+            low={k: float(v) for k, v in low_stats.items()},
+            high={k: float(v) for k, v in high_stats.items()},
+            diverged=diverged,
+            falls=float(acc["falls"]) / steps,
+        )
+
+    def learn(self, iterations: int, on_iteration: Callable[[IterationStats], None] | None = None) -> None:
+        """Train until ``self.iteration == iterations``."""
+        while self.iteration < iterations:
+            stats = self.step()
+            if on_iteration is not None:
+                on_iteration(stats)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "spec_yaml": dump_spec(self.spec),
+            "spec_hash": self.spec.hash(),
+            "compat_hash": self.spec.compat_hash(),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "cost_scale": self.cost_scale,
+            "num_envs": self.env.num_envs,
+            "low": self.low.state_dict(),
+            "high": self.high.state_dict() if self.high is not None else None,
+            "env": self.env.state_dict(),
+            "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+        }
+
+    def save(self, path: Path) -> None:
+        save_checkpoint(path, self.state_dict())
+
+    def load(self, path: Path) -> None:
+        payload = load_checkpoint(path, map_location=self.device)
+        if payload["compat_hash"] != self.spec.compat_hash():
+            raise CheckpointError(
+                f"{path}: checkpoint was trained with another spec (hash {payload['spec_hash'][:12]}, "
+                f"this spec {self.spec.hash()[:12]}); resume with the run's own spec.yaml"
+            )
+        self.low.load_state_dict(payload["low"])
+        if self.high is not None:
+            self.high.load_state_dict(payload["high"])
+        self.iteration = payload["iteration"]
+        self.env_steps = payload["env_steps"]
+        self.cost_scale = payload["cost_scale"]
+        self.env.set_cost_scale(self.cost_scale)
+        same_envs = payload["num_envs"] == self.env.num_envs
+        if same_envs:
+            self.env.load_state_dict(payload["env"])
+            self._ep_return.copy_(payload["episode"]["return"])
+            self._ep_length.copy_(payload["episode"]["length"])
