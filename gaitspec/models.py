@@ -19,6 +19,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PlainSerializer,
+    WithJsonSchema,
     field_validator,
     model_validator,
 )
@@ -43,6 +44,10 @@ Phase = Annotated[
     float,
     BeforeValidator(parse_phase),
     PlainSerializer(format_phase, when_used="json-unless-none"),
+    # Editors checking against the JSON Schema must accept 'pi', '0.5pi', ... as well as numbers.
+    WithJsonSchema(
+        {"anyOf": [{"type": "number"}, {"type": "string", "maxLength": 64, "pattern": r"^[-+*/().\s\deEpiπ]+$"}]}
+    ),
 ]
 
 
@@ -102,6 +107,8 @@ class Timing(Strict):
     def ratio(num: float, den: float) -> int | None:
         """``num / den`` if it is an integer >= 1, else None."""
         r = num / den
+        if not math.isfinite(r):  # e.g. 1e300 / 1e-300: round() would raise OverflowError
+            return None
         k = round(r)
         return k if k >= 1 and abs(r - k) <= RATIO_TOL * max(1.0, r) else None
 

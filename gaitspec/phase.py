@@ -123,10 +123,13 @@ def format_phase(value: float) -> float | str:
     """The shortest exact YAML form: ``'1.5pi'`` for quarter multiples of pi, else the float."""
     if value == 0.0:
         return 0.0
-    quarters = round(value / math.pi * 4)
+    scaled = value / math.pi * 4
+    if not math.isfinite(scaled):  # |value| near the float maximum: no quarter form, and round() would fail
+        return value
+    quarters = round(scaled)
     multiple = quarters / 4
     if quarters != 0 and multiple * math.pi == value:
         if multiple == 1:
             return "pi"
-        return f"{multiple:g}pi"
+        return f"{multiple:.17g}pi"  # all digits: ':g' would round 10000.25 to 10000.2
     return value
