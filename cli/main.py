@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import train, validate
+from cli import bench, train, validate
 
 app = typer.Typer(
     name="hgait",
@@ -17,6 +17,7 @@ app = typer.Typer(
 app.command("validate")(validate.validate)
 app.command("schema")(validate.schema)
 app.command("train")(train.train)
+app.command("bench")(bench.bench)
 
 
 def main() -> None:

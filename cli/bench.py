@@ -1,0 +1,71 @@
+"""``hgait bench [SPEC]``: physics ceiling, env step, gait kernels vs eager torch, training, memory."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml"
+
+
+def _env_counts(text: str) -> list[int]:
+    try:
+        counts = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        fail(f"--num-envs {text!r}: expected comma-separated integers such as 4096,16384")
+    if not counts or min(counts) < 1:
+        fail(f"--num-envs {text!r}: every env count must be a positive integer")
+    return counts
+
+
+def bench(
+    spec_path: Annotated[Optional[Path], typer.Argument(metavar="[SPEC]", help="gait spec (default: multigait)")] = None,
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    num_envs: Annotated[Optional[str], typer.Option(help="env counts, comma-separated (GPU: 4096,16384,65536; CPU: 8)")] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="timed calls per figure")] = 50,
+    train_iterations: Annotated[int, typer.Option(min=1, help="timed PPO iterations")] = 3,
+    as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
+    out: Annotated[Optional[Path], typer.Option(help="also write the JSON result here")] = None,
+    plot: Annotated[Optional[Path], typer.Option(help="write a throughput-vs-envs PNG here")] = None,
+) -> None:
+    """Measure speed, cost and scale: one process, one run, ratios within the run."""
+    spec = load_spec_or_exit(spec_path or DEFAULT_SPEC)
+    dev = resolve_device_or_exit(device)
+    counts = _env_counts(num_envs or ("4096,16384,65536" if dev.startswith("cuda") else "8"))
+    from hgait_warp import bench as lib
+
+    console = Console(stderr=as_json)
+    table = Table(title=f"hgait bench · {spec.name} · {dev}")
+    for col in ("envs", "physics/s", "env steps/s", "env/ceiling", "kernels ms", "eager ms", "speedup",
+                "kernel share", "train steps/s", "train/ceiling", "bytes/env", "max envs"):  # fmt: skip
+        table.add_column(col, justify="right")
+
+    def show(r: lib.BenchRow) -> None:
+        table.add_row(f"{r.num_envs:,}", f"{r.physics_steps_per_s:,.0f}", f"{r.env_steps_per_s:,.0f}",
+                      f"{r.env_vs_physics:.2f}", f"{r.gait_kernels_ms:.3f}", f"{r.eager_torch_ms:.3f}",
+                      f"{r.kernels_speedup:.1f}×", f"{r.kernels_share_of_step:.1%}", f"{r.train_env_steps_per_s:,.0f}",
+                      f"{r.train_vs_physics:.2f}", f"{r.bytes_per_env:,.0f}", f"{r.max_envs_estimate:,}")  # fmt: skip
+        err.print(f"measured {r.num_envs:,} envs")
+
+    try:
+        result = lib.run_bench(spec, counts, dev, repeats=repeats, train_iterations=train_iterations, on_row=show)
+    except (RuntimeError, ValueError, MemoryError) as exc:
+        fail(f"benchmark failed: {exc}", FAILURE)
+    text = json.dumps(result, indent=2)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+    if plot is not None:
+        lib.plot(result, plot)
+    if as_json:
+        print(text)
+    else:
+        console.print(table)
+        console.print(f"device: {result['device']} · commit {result['commit']} · spec {result['spec_hash'][:12]}")

@@ -1,0 +1,241 @@
+"""``hgait bench``: physics ceiling, env step, gait kernels vs eager torch, training, memory.
+
+Every figure of one env count is measured in the same process on the same model, so the ratios
+are the numbers that matter; absolute numbers always carry the device name.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import torch
+import warp as wp
+
+from gaitspec import GaitSpec
+
+
+@dataclass
+class BenchRow:
+    num_envs: int
+    physics_steps_per_s: float  # graph-captured mujoco_warp.step alone, world-steps/s
+    env_steps_per_s: float  # full low-level step (decimated physics + state + gait kernels + obs)
+    env_vs_physics: float  # env steps/s × decimation / physics steps/s
+    gait_kernels_ms: float  # the compiled gait kernels of one low-level step
+    eager_torch_ms: float  # the same math as eager torch ops
+    kernels_speedup: float  # eager / kernels
+    kernels_share_of_step: float  # kernels / env step time
+    train_env_steps_per_s: float  # full PPO iterations (rollout + update)
+    train_vs_physics: float  # train env steps/s × decimation / physics steps/s
+    bytes_per_env: float  # device memory of env + learners, per env
+    max_envs_estimate: int  # device memory free at start / bytes per env
+
+
+def _sync(device: str) -> None:
+    wp.synchronize_device(device)
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def timed(fn: Callable[[], None], device: str, repeats: int, warmup: int = 2) -> float:
+    """Seconds per call of ``fn`` (after ``warmup`` calls)."""
+    for _ in range(warmup):
+        fn()
+    _sync(device)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    _sync(device)
+    return (time.perf_counter() - start) / repeats
+
+
+def capture(fn: Callable[[], None], device: str) -> Callable[[], None]:
+    """``fn`` replayed as a CUDA graph on a GPU; ``fn`` itself on the CPU."""
+    if not wp.get_device(device).is_cuda:
+        return fn
+    fn()  # load modules before capture
+    with wp.ScopedCapture(device=device) as cap:
+        fn()
+    graph = cap.graph
+    return lambda: wp.capture_launch(graph)
+
+
+def eager_gait_step(env) -> Callable[[], None]:
+    """The gait math of one low-level step — targets, costs c1–c10, reward, observation — as plain
+    eager torch ops on the env's own tensors: the baseline the compiled kernels are measured against
+    (hierarchical 8-DOF specs)."""
+    k, t, w = env.constants, env.t, env.world.t
+    if not k.hierarchical or k.nj != 8:
+        raise ValueError("the eager-torch comparison covers hierarchical 8-DOF specs")
+    q0 = torch.tensor(k.q0, device=t.action.device)
+    table = torch.tensor(k.phase_table, device=t.action.device)
+    weights = torch.tensor(k.weights, device=t.action.device)
+    per_leg = k.nj // 4
+
+    def step() -> None:
+        a = t.action
+        tt = t.step.float() * k.control_dt
+        theta = torch.remainder((t.freq * tt + t.psi).unsqueeze(1) + t.offset, 2 * math.pi)
+        stance = torch.cos(theta) > 0
+        targets = q0.repeat(a.shape[0], 1).view(-1, 4, per_leg)
+        targets[:, :, per_leg - 2] += k.action_scale * torch.relu(a[:, :1]) * torch.sin(theta)
+        targets[:, :, per_leg - 1] += k.action_scale * a[:, 1:5]
+        kc = t.cost_scale
+        kern = lambda x: torch.exp(-x.abs()) / (1 + torch.exp(-x.abs())) ** 2  # noqa: E731
+        c1 = -kern(k.angular_sharpness * kc * (w.ang_vel_w**2).sum(1))
+        err = (w.lin_vel_w - torch.stack([t.command, torch.zeros_like(t.command), torch.zeros_like(t.command)], 1)).abs().sum(1)
+        c2 = -kern(k.linear_sharpness[0] * err) - kern(k.linear_sharpness[1] * err)
+        c3 = kc * w.tau.norm(dim=1)
+        c4 = kc * (w.qd**2).sum(1)
+        vz = w.foot_vel[..., 2]
+        vt = w.foot_vel[..., :2].norm(dim=2)
+        g = (w.foot_contact != 0) & (w.foot_pos[..., 2] < k.contact_height)
+        c5 = kc * (vz**2).sum(1)
+        c6 = kc * (torch.clamp(k.clearance_height - w.foot_pos[..., 2], min=0) ** 2 * vt * ~g).sum(1)
+        c7 = kc * (vt * g).sum(1)
+        c8 = kc * (w.up_b - torch.tensor([0.0, 0.0, 1.0], device=a.device)).norm(dim=1)
+        c9 = kc * (a - t.prev_action).norm(dim=1)
+        c10 = -0.25 * (g == stance).float().sum(1)
+        terms = torch.stack([c1, c2, c3, c4, c5, c6, c7, c8, c9, c10], 1)
+        reward = -k.time_scale * (terms * weights).sum(1) - k.termination_penalty * w.fell.float()
+        parts = [w.base_height.unsqueeze(1), w.up_b, w.q, w.lin_vel_b, w.ang_vel_b, w.qd,
+                 (2 * math.pi / t.freq).unsqueeze(1), theta / (2 * math.pi)]  # fmt: skip
+        if k.num_gaits > 1:
+            parts.append(torch.nn.functional.one_hot(t.gait.long(), k.num_gaits).float())
+        t.reward.copy_(reward)
+        t.terms.copy_(terms)
+        t.obs.copy_(torch.cat(parts, 1))
+        w.targets.copy_(targets.view(-1, k.nj))
+
+    return step
+
+
+def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
+    import mujoco_warp as mjw
+
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.runner import Runner
+
+    _sync(device)
+    cuda = device.startswith("cuda")
+    free_before = torch.cuda.mem_get_info(torch.device(device))[0] if cuda else 0
+    wp_before = wp.get_mempool_used_mem_current(device) if cuda else 0
+    torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
+    env = GaitEnv(spec, num_envs, device=device)
+    runner = Runner(spec, env)
+    world = env.world
+    dec = spec.timing.decimation
+
+    physics = capture(lambda: mjw.step(world.m, world.d), device)
+    t_physics = timed(physics, device, repeats * dec)
+    env.reset()
+    t_env = timed(env.step, device, repeats)
+
+    kn, b = env.kernels, env.buf
+
+    def gait_kernels() -> None:
+        env._launch(kn.joint_targets, b.action, b.step, b.freq, b.psi, b.offset, b.theta, b.stance, world.targets)
+        env._launch(kn.costs, b.cost_scale, b.command, world.lin_vel_w, world.ang_vel_w, world.up_b, world.qd,
+                    world.tau, world.foot_pos, world.foot_vel, world.foot_contact, b.stance, b.action,
+                    b.prev_action, world.fell, b.terms, b.reward)  # fmt: skip
+        env._observe()
+
+    t_kernels = timed(capture(gait_kernels, device), device, repeats)
+    t_eager = timed(eager_gait_step(env), device, repeats)
+
+    runner.step()  # compile and warm up the update path
+    _sync(device)
+    start = time.perf_counter()
+    for _ in range(train_iterations):
+        runner.step()
+    _sync(device)
+    t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
+
+    if cuda:
+        used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
+            torch.cuda.memory_allocated(torch.device(device)) - torch_before
+        )
+    else:
+        used = 0
+    bytes_per_env = used / num_envs
+    physics_rate = num_envs / t_physics
+    env_rate = num_envs / t_env
+    train_rate = num_envs / t_train
+    row = BenchRow(
+        num_envs=num_envs,
+        physics_steps_per_s=physics_rate,
+        env_steps_per_s=env_rate,
+        env_vs_physics=env_rate * dec / physics_rate,
+        gait_kernels_ms=t_kernels * 1e3,
+        eager_torch_ms=t_eager * 1e3,
+        kernels_speedup=t_eager / t_kernels,
+        kernels_share_of_step=t_kernels / t_env,
+        train_env_steps_per_s=train_rate,
+        train_vs_physics=train_rate * dec / physics_rate,
+        bytes_per_env=bytes_per_env,
+        max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,
+    )
+    del runner, env
+    return row
+
+
+def versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("warp-lang", "mujoco", "mujoco-warp", "torch"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def run_bench(spec: GaitSpec, env_counts: list[int], device: str, repeats: int = 50, train_iterations: int = 3,
+              on_row: Callable[[BenchRow], None] | None = None) -> dict:  # fmt: skip
+    from hgait_warp.train import device_name, git_commit
+
+    rows = []
+    for n in env_counts:
+        row = bench_one(spec, n, device, repeats, train_iterations)
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
+    return {
+        "device": device_name(device),
+        "device_id": device,
+        "versions": versions(),
+        "commit": git_commit(),
+        "spec": spec.name,
+        "spec_hash": spec.hash(),
+        "decimation": spec.timing.decimation,
+        "rollout_steps": spec.train.rollout_steps,
+        "rows": [asdict(r) for r in rows],
+    }
+
+
+def plot(result: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    n = [r["num_envs"] for r in rows]
+    dec = result["decimation"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(n, [r["physics_steps_per_s"] / dec for r in rows], "k--o", label="physics ceiling (control steps/s)")
+    ax.plot(n, [r["env_steps_per_s"] for r in rows], "-o", label="env step")
+    ax.plot(n, [r["train_env_steps_per_s"] for r in rows], "-o", label="training (rollout + PPO)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("parallel envs")
+    ax.set_ylabel("env steps / s")
+    ax.set_title(f"hgait bench · {result['spec']} · {result['device']}")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
