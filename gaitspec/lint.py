@@ -1,0 +1,109 @@
+"""``hgait validate``'s checks: every load error of a spec, plus warnings for specs that are legal but
+probably not what their author meant. Each warning is one small function of (spec, source map)."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from gaitspec.io import Problem, SourceMap, SpecError, load_with_source
+from gaitspec.models import GaitSpec
+from gaitspec.phase import format_phase
+
+MIN_STEPS_PER_CYCLE = 4  # low-level steps per CPG cycle: fewer cannot show swing and stance apart
+PHASE_TOL = 1e-9
+SPEC_SUFFIXES = (".yaml", ".yml")
+
+
+def _unused_gaits(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    used = set(spec.gait_names)
+    return [
+        smap.problem(("gaits", name), f"gait {name!r} is defined but no band uses it", "warning", at_key=True)
+        for name in spec.gaits
+        if name not in used
+    ]
+
+
+def _common_shift(a: tuple[float, ...], b: tuple[float, ...]) -> float | None:
+    """The shift s with b = a + s (mod 2π) on every leg, or None."""
+    shift = math.remainder(b[0] - a[0], 2 * math.pi)
+    if all(abs(math.remainder(y - x - shift, 2 * math.pi)) < PHASE_TOL for x, y in zip(a, b)):
+        return shift
+    return None
+
+
+def _radians(x: float) -> str:
+    text = format_phase(x)
+    return text if isinstance(text, str) else f"{x:.4g} rad"
+
+
+def _duplicate_gaits(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    # Only the offsets between legs make a gait: the synchronizer's common phase ψ absorbs a shift of
+    # all four, so two gaits that differ by one are the same gait started at another instant.
+    problems = []
+    names = list(spec.gaits)
+    for j, name in enumerate(names):
+        for first in names[:j]:
+            shift = _common_shift(spec.gaits[first].phase, spec.gaits[name].phase)
+            if shift is None:
+                continue
+            if abs(shift) < PHASE_TOL:
+                message = f"gait {name!r} has the same phase vector as gait {first!r} (modulo 2π)"
+            else:
+                message = (
+                    f"gait {name!r} is gait {first!r} with every leg shifted by {_radians(shift)}: "
+                    "the same leg pattern, since the CPG's common phase absorbs a shift"
+                )
+            problems.append(smap.problem(("gaits", name, "phase"), message, "warning"))
+            break  # one warning per gait is enough
+    return problems
+
+
+def _cpg_too_fast(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    if spec.controller != "hierarchical":
+        return []
+    period_lo, dt = spec.cpg.period[0], spec.timing.control_dt
+    steps = period_lo / dt
+    if steps >= MIN_STEPS_PER_CYCLE:
+        return []
+    message = (
+        f"the shortest CPG period {period_lo} s spans only {steps:g} low-level steps of control_dt {dt} s "
+        f"(fewer than {MIN_STEPS_PER_CYCLE}): the CPG frequency {1 / period_lo:g} Hz is too close to the "
+        f"control rate {1 / dt:g} Hz to sample swing and stance"
+    )
+    return [smap.problem(("cpg", "period"), message, "warning")]
+
+
+CHECKS: tuple[Callable[[GaitSpec, SourceMap], list[Problem]], ...] = (
+    _unused_gaits,
+    _duplicate_gaits,
+    _cpg_too_fast,
+)
+
+
+def lint_file(path: str | os.PathLike) -> list[Problem]:
+    """Every problem of one spec file: its load errors, or else the warnings of CHECKS."""
+    try:
+        spec, smap = load_with_source(path)
+    except SpecError as e:
+        return e.problems
+    problems = [p for check in CHECKS for p in check(spec, smap)]
+    return sorted(problems, key=lambda p: (p.line, p.column, p.field))
+
+
+def spec_files(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """The files named, and every *.yaml / *.yml file inside the folders named (recursively, sorted)."""
+    files: list[Path] = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            files += sorted(p for p in path.rglob("*") if p.suffix in SPEC_SUFFIXES and p.is_file())
+        else:
+            files.append(path)
+    return files
+
+
+def lint_paths(paths: Iterable[str | os.PathLike]) -> list[Problem]:
+    """The problems of every spec file named or found in the folders named, file by file."""
+    return [p for f in spec_files(paths) for p in lint_file(f)]
