@@ -88,8 +88,9 @@ class EmpiricalNormalization(nn.Module):
         return self.var.sqrt()
 
     def _refresh(self) -> None:
-        self._mean.copy_(self.mean)
-        self._std.copy_(self.std)
+        n, mean, m2 = self.stats()
+        self._mean.copy_(mean)
+        self._std.copy_(torch.where(n > 0, m2 / n.clamp_min(1.0), torch.ones_like(m2)).sqrt())
 
     # ---------------------------------------------------------------- use
     def forward(self, x: Tensor) -> Tensor:

@@ -256,7 +256,7 @@ class PPO:
             with torch.no_grad():
                 # A non-finite loss poisons a gradient (x * 0 is NaN for x = +-inf/NaN), so the skip decision
                 # below, taken on the (reduced) gradient norm, is the same on every rank.
-                params[0].grad.add_(losses["loss"].detach() * 0.0)
+                next(p for p in params if p.grad is not None).grad.add_(losses["loss"].detach() * 0.0)
             if self.grad_reducer is not None:
                 self.grad_reducer(params)
             grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
