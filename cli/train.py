@@ -31,13 +31,13 @@ def train(
     spec = load_spec_or_exit(spec_path)
     dev = resolve_device_or_exit(device)
     budget = {}
-    if dev == "cpu" and num_envs is None and iterations is None and resume is None:
+    if dev == "cpu" and resume is None and (num_envs is None or iterations is None):
+        budget = {"num_envs": num_envs or CPU_NUM_ENVS, "iterations": iterations or CPU_ITERATIONS}
         err.print(
-            f"[yellow]notice:[/] no GPU in use: training on the CPU with {CPU_NUM_ENVS} envs for "
-            f"{CPU_ITERATIONS} iterations to show that it works. Pass --num-envs/--iterations for more; "
-            "a real run wants a GPU (--device cuda)."
+            f"[yellow]notice:[/] no GPU in use: training on the CPU with {budget['num_envs']} envs for "
+            f"{budget['iterations']} iterations to show that it works. Pass --num-envs and --iterations "
+            "to choose; a real run wants a GPU (--device cuda)."
         )
-        budget = {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS}
     for name, value in (("num_envs", num_envs), ("iterations", iterations), ("checkpoint_every", checkpoint_every)):
         if value is not None:
             budget[name] = value

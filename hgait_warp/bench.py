@@ -67,7 +67,7 @@ def eager_gait_step(env) -> Callable[[], None]:
     """The gait math of one low-level step — targets, costs c1–c10, reward, observation — as plain
     eager torch ops on the env's own tensors: the baseline the compiled kernels are measured against
     (hierarchical 8-DOF specs)."""
-    k, t, w = env.constants, env.t, env.world.t
+    k, t, w = env.constants, env.torch, env.world.torch
     if not k.hierarchical or k.nj != 8:
         raise ValueError("the eager-torch comparison covers hierarchical 8-DOF specs")
     q0 = torch.tensor(k.q0, device=t.action.device)

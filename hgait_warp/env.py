@@ -4,7 +4,7 @@ One low-level step (``step``) is a fixed list of launches — joint targets from
 CPG, decimated physics with joint PD, robot state, costs c1–c10, episode bookkeeping, resets of the
 finished worlds, command and gait selection, observations — and on CUDA it is captured once into a
 CUDA graph and replayed. ``step_high`` is the high level's step (the synchronizer). Every buffer is
-allocated once and shared with torch without copies (``env.t.<name>``); the hot loop never syncs.
+allocated once and shared with torch without copies (``env.torch.<name>``); the hot loop never syncs.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ class GaitEnv:
             all_envs=wp.ones(n, dtype=wp.int32, device=device),
         )
         # Zero-copy torch views of every buffer (same memory; write in place, never rebind).
-        self.t = SimpleNamespace(**{name: wp.to_torch(arr) for name, arr in vars(self.buf).items()})
+        self.torch = SimpleNamespace(**{name: wp.to_torch(arr) for name, arr in vars(self.buf).items()})
         self.reset()
 
     # ------------------------------------------------------------------ launches
@@ -142,22 +142,22 @@ class GaitEnv:
     def step_high(self, action_high: torch.Tensor | None = None) -> None:
         """The high level acts: its period goes through the synchronizer (hierarchical only)."""
         if action_high is not None:
-            self.t.action_high.copy_(action_high)
+            self.torch.action_high.copy_(action_high)
         self._run("high", self._high_step)
 
     def step(self, action: torch.Tensor | None = None) -> None:
-        """One low-level step with ``action`` (or whatever is already in ``env.t.action``)."""
+        """One low-level step with ``action`` (or whatever is already in ``env.torch.action``)."""
         if action is not None:
-            self.t.action.copy_(action)
+            self.torch.action.copy_(action)
         self._run("low", self._low_step)
 
     def set_cost_scale(self, k_c: float) -> None:
-        self.t.cost_scale.fill_(k_c)
+        self.torch.cost_scale.fill_(k_c)
 
     def take_diverged_count(self) -> int:
         """Worlds that diverged since the last call (a host sync: call once per iteration)."""
-        count = int(self.t.diverged_count.item())
-        self.t.diverged_count.zero_()
+        count = int(self.torch.diverged_count.item())
+        self.torch.diverged_count.zero_()
         return count
 
     # ------------------------------------------------------------------ checkpoints

@@ -22,7 +22,6 @@ from gaitspec.io import dump_spec
 from hgait_warp.checkpoint import atomic_write_bytes
 from hgait_warp.gait.constants import GaitConstants
 
-TWO_PI = 2.0 * math.pi
 
 
 class Normalizer(nn.Module):
@@ -78,7 +77,7 @@ class Controller(nn.Module):
         n = command.shape[0]
         return {
             "n": torch.zeros(n, dtype=torch.long, device=command.device),
-            "freq": torch.full((n,), TWO_PI / self.period_init, dtype=torch.float64, device=command.device),
+            "freq": torch.full((n,), (2.0 * math.pi) / self.period_init, dtype=torch.float64, device=command.device),
             "psi": torch.zeros(n, dtype=torch.float64, device=command.device),
             "offset": self.phase_table[code].clone(),
             "gait": code,
@@ -109,20 +108,20 @@ class Controller(nn.Module):
         # synchronizer, when the high level acts
         due = n % self.cpg_decimation == 0
         period = self.act_high(command.unsqueeze(1)).squeeze(1)
-        freq_new = (TWO_PI / period).double()
-        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, TWO_PI), psi)
+        freq_new = ((2.0 * math.pi) / period).double()
+        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, (2.0 * math.pi)), psi)
         freq = torch.where(due, freq_new, freq)
         # gait selection and transition
         code = self.gait_code(command)
         target = self.phase_table[code]
         if self.smooth:
             delta = target - offset
-            delta = delta - TWO_PI * torch.ceil((delta - math.pi) / TWO_PI)
+            delta = delta - (2.0 * math.pi) * torch.ceil((delta - math.pi) / (2.0 * math.pi))
             offset = offset + torch.clamp(delta, -self.max_step, self.max_step)
         else:
             offset = torch.where((code != gait).unsqueeze(1), target, offset)
-        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, TWO_PI)
-        parts = [robot_obs, (TWO_PI / freq).float().unsqueeze(1), (theta / TWO_PI).float()]
+        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, (2.0 * math.pi))
+        parts = [robot_obs, ((2.0 * math.pi) / freq).float().unsqueeze(1), (theta / (2.0 * math.pi)).float()]
         if self.one_hot:
             parts.append(nn.functional.one_hot(code, self.num_gaits).float())
         action = self.act_low(torch.cat(parts, 1))

@@ -87,7 +87,7 @@ class Runner:
 
     # ------------------------------------------------------------------ one iteration
     def _rollout(self) -> dict[str, torch.Tensor]:
-        env, t, low, high = self.env, self.env.t, self.low, self.high
+        env, t, low, high = self.env, self.env.torch, self.low, self.high
         dev = self.device
         acc = {
             "reward": torch.zeros((), device=dev),
@@ -99,7 +99,7 @@ class Runner:
             "ended_length": torch.zeros((), device=dev),
             "falls": torch.zeros((), device=dev),
         }
-        lin_vel = self.env.world.t.lin_vel_w
+        lin_vel = self.env.world.torch.lin_vel_w
         ones = torch.ones(env.num_envs, device=dev)
         windows = self.spec.train.rollout_steps // env.cpg_decimation
         with torch.inference_mode():

@@ -563,12 +563,6 @@ class LaikagoWorld:
         """Raise SimulationOverflowError if MuJoCo Warp dropped contacts or constraint rows since the
         last call (seen by update_state). Host sync: call once per training iteration."""
         with wp.ScopedDevice(self.device):
-            wp.launch(
-                record_overflow,
-                dim=self.num_envs,
-                inputs=[self.d.nefc, self.d.nacon, self.d.ncollision, self.d.overflow],
-                outputs=[self._overflow_stats],
-            )
             s = self.overflow_stats()
             self._overflow_stats.zero_()
             self.d.overflow.zero_()
