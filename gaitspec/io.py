@@ -10,7 +10,6 @@ each of its errors is mapped back to the closest node of the document.
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import re
 import types
@@ -32,6 +31,7 @@ MAX_DEPTH = 32  # a spec nests 4 levels deep; this also keeps our own recursion 
 Severity = Literal["error", "warning"]
 Loc = tuple[str | int, ...]
 
+_TOO_LARGE = f"{MAX_BYTES // 1024} KiB; a spec is a few KB of YAML"
 _TAG = "tag:yaml.org,2002:"
 _DEFAULT_COLLECTION_TAGS = {_TAG + "map", _TAG + "seq"}
 _TUPLE_HINTS = {
@@ -92,7 +92,6 @@ class SourceMap:
 
     def __init__(self, source: str, root: Node):
         self.source = source
-        self.root = root
         self.nodes: dict[Loc, tuple[Node | None, Node]] = {(): (None, root)}
 
     def closest(self, loc: Loc) -> tuple[Loc, Node | None, Node, bool]:
@@ -185,7 +184,8 @@ class _Builder:
                 continue
             if key in first_seen:
                 line = first_seen[key].start_mark.line + 1
-                self.report(path + (str(key),), key_node.start_mark, f"duplicate key {key!r} (first set on line {line})")
+                message = f"duplicate key {key!r} (first set on line {line})"
+                self.report(path + (str(key),), key_node.start_mark, message)
             first_seen[key] = key_node
             explicit[key] = self.build(value_node, path + (str(key),), key_node)
         # YAML merge keys ('<<: *defaults'): keys written in the mapping itself win over merged ones.
@@ -338,8 +338,8 @@ def _translate(err: dict, loc: Loc, about_key: bool) -> tuple[Loc, str]:
         return loc, f"unknown key {loc[-1]!r}; {tail}"
     if kind == "value_error":
         message = err["msg"].removeprefix("Value error, ")
-        if isinstance(value, float) and not math.isfinite(value):
-            message += f", got {value}"
+        if message == "must be a finite number":  # models._finite does not say what it got
+            message += f", got {_describe(value)}"
         return _named_field(loc, message), message
     if kind == "literal_error":
         return loc, f"must be {ctx['expected']}, got {_describe(value)}"
@@ -438,7 +438,7 @@ def _validate(data: dict, smap: SourceMap, bad: set[Loc]) -> tuple[GaitSpec | No
 # --------------------------------------------------------------------------- text -> spec
 def _decode(data: bytes, source: str) -> str:
     if len(data) > MAX_BYTES:
-        raise SpecError([Problem(source, 1, 1, "", f"file is larger than {MAX_BYTES // 1024} KiB; a spec is a few KB of YAML")])
+        raise SpecError([Problem(source, 1, 1, "", f"file is larger than {_TOO_LARGE}")])
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
@@ -473,7 +473,7 @@ def _load(text: str | bytes, source: str) -> tuple[GaitSpec, SourceMap]:
     if isinstance(text, bytes):
         text = _decode(text, source)
     elif len(text) > MAX_BYTES:
-        raise SpecError([Problem(source, 1, 1, "", f"text is larger than {MAX_BYTES // 1024} KiB; a spec is a few KB of YAML")])
+        raise SpecError([Problem(source, 1, 1, "", f"text is larger than {_TOO_LARGE}")])
     loader, root = _compose(text, source)
     try:
         if root is None:

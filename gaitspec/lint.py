@@ -53,7 +53,7 @@ def _duplicate_gaits(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
                 message = f"gait {name!r} has the same phase vector as gait {first!r} (modulo 2π)"
             else:
                 message = (
-                    f"gait {name!r} is gait {first!r} with every leg shifted by {_radians(shift)}: "
+                    f"gait {name!r} is gait {first!r} with every leg shifted by {_radians(shift % (2 * math.pi))}: "
                     "the same leg pattern, since the CPG's common phase absorbs a shift"
                 )
             problems.append(smap.problem(("gaits", name, "phase"), message, "warning"))
