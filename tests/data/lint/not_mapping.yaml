@@ -1,0 +1,2 @@
+- name: not-mapping
+- gaits: {}
