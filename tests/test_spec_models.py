@@ -1,0 +1,236 @@
+"""The shipped specs, the paper's values, YAML round trips, phase expressions and import hygiene."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import gaitspec
+from cli.main import app
+from gaitspec import Gait, GaitSpec, PhaseSyntaxError, format_phase, parse_phase
+from gaitspec.io import SpecError, dump_spec, load_spec, save_spec, spec_from_yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SPECS = sorted((ROOT / "specs").glob("*.yaml"))
+PI = math.pi
+PAPER_WEIGHTS = (120.0, 500.0, 0.5, 0.02, 1.0, 1.5e4, 200.0, 100.0, 0.5, 300.0)  # w1..w10
+
+
+def test_the_paper_specs_are_shipped():
+    names = {p.stem for p in SPECS}
+    assert {"trot", "pace", "bound", "multigait", "baseline", "walk"} <= names
+
+
+@pytest.mark.parametrize("path", SPECS, ids=lambda p: p.name)
+def test_shipped_spec_loads_and_round_trips(path):
+    spec = load_spec(path)
+    text = dump_spec(spec)
+    again = spec_from_yaml(text)
+    assert again == spec
+    assert dump_spec(again) == text  # YAML -> model -> YAML is a fixed point
+    assert again.hash() == spec.hash()
+
+
+@pytest.mark.parametrize("path", SPECS, ids=lambda p: p.name)
+def test_shipped_spec_has_the_papers_values(path):
+    spec = load_spec(path)
+    weights = PAPER_WEIGHTS[:9] + ((0.0,) if spec.controller == "end_to_end" else PAPER_WEIGHTS[9:])
+    assert spec.costs.weights() == weights
+    assert spec.costs.foot_clearance.target_height == 0.07
+    assert (spec.curriculum.k_c0, spec.curriculum.k_d) == (0.3, 0.999)
+    assert spec.timing.sim_dt == 0.0025
+    assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
+    assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
+    assert spec.cpg.period == (0.1, 1.0)
+    assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
+    assert spec.policy.high.activation == spec.policy.low.activation == "leaky_relu"
+    if path.stem != "walk":  # our own gait, over the speeds a walk covers
+        assert spec.command.velocity == (0.1, 1.5)
+
+
+@pytest.mark.parametrize(
+    ("name", "phase"),
+    [
+        ("trot", (PI, 0, 0, PI)),
+        ("pace", (PI, 0, PI, 0)),
+        ("bound", (PI, PI, 0, 0)),
+        ("walk", (0, PI, 1.5 * PI, 0.5 * PI)),
+    ],
+)
+def test_single_gait_specs(name, phase):
+    spec = load_spec(ROOT / "specs" / f"{name}.yaml")
+    assert spec.controller == "hierarchical"
+    assert spec.gaits[name].phase == phase
+    assert [(b.gait, b.velocity) for b in spec.bands] == [(name, spec.command.velocity)]
+    assert gaitspec.CATALOGUE[name].phase == phase
+
+
+@pytest.mark.parametrize("stem", ["multigait", "multigait-smooth"])
+def test_multigait_bands(stem):
+    spec = load_spec(ROOT / "specs" / f"{stem}.yaml")
+    assert spec.gait_names == ["trot", "pace", "bound"]
+    assert spec.band_edges == [0.5, 1.0, 1.5]
+    assert [b.velocity[0] for b in spec.sorted_bands] == [0.1, 0.5, 1.0]
+    assert spec.gaits["trot"].phase == (PI, 0, 0, PI)
+    assert spec.gaits["pace"].phase == (PI, 0, PI, 0)
+    assert spec.gaits["bound"].phase == (PI, PI, 0, 0)
+    assert spec.transition.mode == ("jump" if stem == "multigait" else "smooth")
+
+
+def test_baseline_is_end_to_end_without_leg_phase_cost():
+    spec = load_spec(ROOT / "specs" / "baseline.yaml")
+    assert spec.controller == "end_to_end"
+    assert spec.costs.leg_phase.weight == 0
+    assert spec.gaits == {} and spec.bands == []
+
+
+def test_hgait_validate_specs_folder_is_clean():
+    result = CliRunner().invoke(app, ["validate", str(ROOT / "specs")])
+    assert result.exit_code == 0, result.output
+    assert "error" not in result.output.split("checked:")[0]
+    assert result.output.strip().endswith(f"{len(SPECS)} files checked: 0 errors, 0 warnings")
+
+
+def test_hgait_schema_prints_the_json_schema():
+    result = CliRunner().invoke(app, ["schema"])
+    assert result.exit_code == 0
+    schema = json.loads(result.output)
+    assert schema["title"] == "GaitSpec"
+    assert set(GaitSpec.model_fields) == set(schema["properties"])
+    phase = schema["$defs"]["Gait"]["properties"]["phase"]["prefixItems"][0]
+    number, expression = phase["anyOf"]  # editors must accept phase expressions as well as numbers
+    assert number == {"type": "number"} and expression["type"] == "string"
+    assert re.fullmatch(expression["pattern"], "1.5pi") and re.fullmatch(expression["pattern"], "3*pi/2")
+
+
+# --------------------------------------------------------------------------- library use
+def test_readme_example():
+    # The README's example, verbatim.
+    import gaitspec
+    from gaitspec.io import dump_spec, spec_from_yaml
+
+    spec = gaitspec.GaitSpec(
+        name="walk-trot",
+        gaits={"walk": gaitspec.gait("walk"), "trot": gaitspec.gait("trot")},
+        bands=[{"gait": "walk", "velocity": [0.1, 0.6]}, {"gait": "trot", "velocity": [0.6, 1.5]}],
+        transition={"mode": "smooth", "duration": 0.4},
+    )
+    text = dump_spec(spec)
+    assert spec_from_yaml(text) == spec
+
+
+def test_readme_python_blocks_run():
+    # Keeps the README's example true as the library grows (the test above is a copy of it).
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    examples = [b for b in blocks if "gaitspec.io" in b]
+    assert examples
+    for block in examples:
+        exec(compile(block, "README.md", "exec"), {})
+
+
+def test_custom_gait_in_python(tmp_path):
+    gallop = Gait(phase=(0, "0.2pi", "pi", "1.2*pi"), description="rotary gallop")
+    spec = GaitSpec(
+        name="trot-gallop",
+        command={"velocity": (0.2, 2.0)},
+        gaits={"trot": gaitspec.gait("trot"), "gallop": gallop},
+        bands=[{"gait": "trot", "velocity": (0.2, 1.2)}, {"gait": "gallop", "velocity": (1.2, 2.0)}],
+        costs={"leg_phase": {"weight": 150}},
+    )
+    assert spec.gait_names == ["trot", "gallop"]
+    assert spec.gaits["gallop"].phase[1] == pytest.approx(0.2 * PI)
+    path = tmp_path / "trot-gallop.yaml"
+    save_spec(spec, path)
+    assert load_spec(path) == spec
+    result = CliRunner().invoke(app, ["validate", "--strict", str(path)])
+    assert result.exit_code == 0, result.output
+
+
+def test_python_spec_is_validated_too():
+    with pytest.raises(ValueError, match="undefined gait"):
+        GaitSpec(name="x", gaits={"trot": gaitspec.gait("trot")}, bands=[{"gait": "walk", "velocity": (0.1, 1.5)}])
+
+
+def test_dump_writes_every_default_and_phases_as_expressions():
+    spec = spec_from_yaml("name: w\ngaits:\n  walk: {phase: [0, pi, 1.5pi, 0.5pi]}\n")
+    text = dump_spec(spec)
+    assert "phase: [0.0, pi, 1.5pi, 0.5pi]" in text
+    for section in GaitSpec.model_fields:
+        assert re.search(rf"^{section}:", text, flags=re.M), section
+
+
+def test_spec_error_renders_file_line_column_field():
+    with pytest.raises(SpecError) as info:
+        spec_from_yaml("name: x\ngaits:\n  trot:\n    phase: [pi, 0, 0]\n", source="specs/x.yaml")
+    expected = "specs/x.yaml:4:12: gaits.trot.phase: expected 4 values (one per leg FR, FL, RR, RL), got 3"
+    assert str(info.value) == expected
+    assert [p.severity for p in info.value.problems] == ["error"]
+
+
+# --------------------------------------------------------------------------- phase expressions
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        ("pi", PI),
+        ("π", PI),
+        ("0.5pi", 0.5 * PI),
+        ("3*pi/2", 1.5 * PI),
+        ("-pi/4", -PI / 4),
+        ("(1+1)*pi", 2 * PI),
+        ("1.5 pi", 1.5 * PI),
+        ("2", 2.0),
+        (".25", 0.25),
+        ("1e-3", 1e-3),
+        (1, 1.0),
+        (0.5, 0.5),
+    ],
+)
+def test_phase_expressions(text, value):
+    assert parse_phase(text) == pytest.approx(value, abs=0, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["", "   ", "pie", "2pi pi", "pi*", "(pi", "pi)", "1/0", "__import__('os')", "pi; 1", "e", "1 2", "x" * 100]
+    + [True, None, [1]],
+)
+def test_phase_garbage_is_rejected(text):
+    with pytest.raises(PhaseSyntaxError):
+        parse_phase(text)
+
+
+def test_phase_is_never_evaluated(monkeypatch):
+    import builtins
+
+    def no_eval(*args, **kwargs):
+        raise AssertionError("eval must not be called")
+
+    monkeypatch.setattr(builtins, "eval", no_eval)
+    monkeypatch.setattr(builtins, "exec", no_eval)
+    assert parse_phase("3*pi/2") == pytest.approx(1.5 * PI)
+    with pytest.raises(PhaseSyntaxError):
+        parse_phase("__import__('os').system('true')")
+
+
+@pytest.mark.parametrize("value", [PI, -PI, 0.25 * PI, 10000.25 * PI, 1e20 * PI, 0.1, -3.0, 1.7e308, 5e-324])
+def test_format_phase_round_trips(value):
+    assert parse_phase(format_phase(value)) == value
+
+
+# --------------------------------------------------------------------------- import hygiene
+@pytest.mark.parametrize("module", ["gaitspec", "gaitspec.io", "gaitspec.lint", "cli.main"])
+def test_import_pulls_no_warp_mujoco_or_torch(module):
+    code = (
+        f"import {module}, sys; "
+        "heavy = [m for m in ('torch', 'warp', 'mujoco', 'mujoco_warp') if m in sys.modules]; "
+        "print(heavy); sys.exit(1 if heavy else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
