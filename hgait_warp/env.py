@@ -47,6 +47,7 @@ class GaitEnv:
         self.buf = SimpleNamespace(
             step=z(n, wp.int32),
             rng_counter=z(n, wp.int32),
+            command_fixed=wp.full(n, -1.0, dtype=wp.float32, device=device),  # >= 0: fixed command (eval)
             command=z(n),
             freq=z(n),
             psi=z(n),
@@ -83,7 +84,7 @@ class GaitEnv:
     def _select_and_observe(self, reset_mask: wp.array) -> None:
         b, kn, w = self.buf, self.kernels, self.world
         self._launch(
-            kn.select_gait, self.seed, reset_mask, b.step, b.rng_counter, b.command,
+            kn.select_gait, self.seed, reset_mask, b.step, b.rng_counter, b.command_fixed, b.command,
             b.freq, b.psi, b.offset, b.gait, b.prev_action, b.obs_high,
         )  # fmt: skip
         self._observe()
@@ -150,6 +151,14 @@ class GaitEnv:
         if action is not None:
             self.torch.action.copy_(action)
         self._run("low", self._low_step)
+
+    def fix_command(self, command: torch.Tensor | float | None) -> None:
+        """Hold every env's command at ``command`` (per env or one value) from the next step on, or
+        go back to random resampling with None. Evaluation uses this; training never does."""
+        if command is None:
+            self.torch.command_fixed.fill_(-1.0)
+        else:
+            self.torch.command_fixed.copy_(torch.as_tensor(command, dtype=torch.float32).expand(self.num_envs))
 
     def set_cost_scale(self, k_c: float) -> None:
         self.torch.cost_scale.fill_(k_c)

@@ -117,7 +117,8 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     offset_w, code_w, v_w = arr(d), arr(code_old, wp.int32), arr(v)
     obs_high = wp.zeros((N, 1), dtype=wp.float32, device=DEVICE)
     launch(
-        kn.select_gait, 0, arr(np.zeros(N), wp.int32), arr(n, wp.int32), arr(np.zeros(N), wp.int32), v_w,
+        kn.select_gait, 0, arr(np.zeros(N), wp.int32), arr(n, wp.int32), arr(np.zeros(N), wp.int32),
+        arr(np.full(N, -1.0)), v_w,
         arr(B), arr(psi), offset_w, code_w, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE), obs_high,
     )  # fmt: skip
     if k.hierarchical:
@@ -281,7 +282,7 @@ def _sweep_max_target_change(mode: str) -> tuple[float, float]:
     for step in range(steps):
         n = arr(np.full(N, step * 7 + 1), wp.int32)  # never a resampling step
         launch(kn.select_gait, 0, arr(np.zeros(N), wp.int32), n, arr(np.zeros(N), wp.int32),
-               arr(np.full(N, v_sweep[step])), freq, psi, offset, code,
+               arr(np.full(N, v_sweep[step])), arr(np.zeros(N)), freq, psi, offset, code,
                wp.zeros((N, 5), dtype=wp.float32, device=DEVICE), wp.zeros((N, 1), dtype=wp.float32, device=DEVICE))  # fmt: skip
         launch(kn.joint_targets, action, arr(np.zeros(N), wp.int32), freq, psi, offset, theta, stance, targets)
         thighs = targets.numpy()[0, 0::2].astype(np.float64)

@@ -42,8 +42,9 @@ def amplitude(x: float, mode: int) -> float:
 
 
 def make_select_gait(k: GaitConstants):
-    """Reset finished envs' CPG, resample commands on schedule, pick the band's gait, move the phase
-    offsets toward it (jump or smooth), and write the high-level observation (the command)."""
+    """Reset finished envs' CPG, resample commands on schedule (or take a fixed command where
+    ``command_fixed`` >= 0: evaluation), pick the band's gait, move the phase offsets toward it (jump
+    or smooth), and write the high-level observation (the command)."""
     num_bands = k.num_bands
     band_hi = wp.constant(wp.types.vector(num_bands, wp.float32)(*k.band_hi))
     band_code = wp.constant(wp.types.vector(num_bands, wp.int32)(*k.band_code))
@@ -63,6 +64,7 @@ def make_select_gait(k: GaitConstants):
         reset: wp.array(dtype=wp.int32),
         n: wp.array(dtype=wp.int32),
         rng_counter: wp.array(dtype=wp.int32),
+        command_fixed: wp.array(dtype=wp.float32),
         command: wp.array(dtype=wp.float32),
         freq: wp.array(dtype=wp.float32),
         psi: wp.array(dtype=wp.float32),
@@ -79,7 +81,9 @@ def make_select_gait(k: GaitConstants):
             psi[i] = 0.0
             for j in range(na):
                 prev_action[i, j] = 0.0
-        if n[i] % resample_steps == 0:
+        if command_fixed[i] >= 0.0:
+            command[i] = command_fixed[i]
+        elif n[i] % resample_steps == 0:
             rng = wp.rand_init(seed, i * 7919 + rng_counter[i] * 104729)
             rng_counter[i] = rng_counter[i] + 1
             command[i] = cmd_lo + cmd_span * wp.randf(rng)
