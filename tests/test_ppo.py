@@ -481,6 +481,14 @@ def test_misuse_is_reported():
     ppo.act(torch.zeros(32, OBS))
     with pytest.raises(RuntimeError):
         ppo.act(torch.zeros(32, OBS))
+    ppo.process_env_step(torch.zeros(32), torch.zeros(32))
+    for _ in range(7):
+        ppo.act(torch.zeros(32, OBS))
+        ppo.process_env_step(torch.zeros(32), torch.zeros(32))
+    with pytest.raises(RuntimeError):
+        ppo.update()  # full, but no compute_returns yet
+    ppo.compute_returns(torch.zeros(32, OBS))
+    assert not ppo.update()["nan_restored"]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -229,6 +229,8 @@ class PPO:
         """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage."""
         if not self.storage.full:
             raise RuntimeError(f"update() needs a full rollout: {self.storage.step}/{self.storage.num_steps} steps")
+        if not self.storage.returns_ready:
+            raise RuntimeError("update() needs compute_returns(last_obs) first")
         cfg, ac = self.cfg, self.actor_critic
         params = [p for p in ac.parameters() if p.requires_grad]
         # The last good state, restored if the update leaves anything non-finite.

@@ -79,9 +79,11 @@ class RolloutStorage:
         self.advantages, self.returns = z(), z()
         self.nonfinite = torch.zeros((), dtype=torch.long, device=self.device)  # samples auto-invalidated
         self.step = 0
+        self.returns_ready = False  # compute_returns() ran on the current rollout
 
     def clear(self) -> None:
         self.step = 0
+        self.returns_ready = False
         self.nonfinite.zero_()
 
     @property
@@ -134,6 +136,7 @@ class RolloutStorage:
             self.timeouts[t].copy_(timeouts.reshape(N))
         self.valid[t].copy_(ok)
         self.step += 1
+        self.returns_ready = False
 
     @torch.no_grad()
     def compute_returns(self, last_values: Tensor, gamma: float, lam: float) -> None:
@@ -148,6 +151,7 @@ class RolloutStorage:
         advantages, returns = gae(rewards, self.values, dones, timeouts, last_values, gamma, lam)
         self.advantages.copy_(advantages)
         self.returns.copy_(returns)
+        self.returns_ready = True
 
     def mini_batch_generator(
         self, num_minibatches: int, num_epochs: int, generator: torch.Generator
