@@ -26,6 +26,7 @@ def train(
     force: Annotated[bool, typer.Option(help="overwrite an existing run folder")] = False,
     checkpoint_every: Annotated[Optional[int], typer.Option(min=1, help="iterations between checkpoints")] = None,
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
+    max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
     spec = load_spec_or_exit(spec_path)
@@ -53,7 +54,7 @@ def train(
 
     try:
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
-                              tensorboard=not no_tensorboard)  # fmt: skip
+                              tensorboard=not no_tensorboard, max_time=max_time)  # fmt: skip
     except (RunDirExists, CheckpointError) as exc:
         fail(str(exc))
     except Interrupted as exc:

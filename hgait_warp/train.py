@@ -89,7 +89,10 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
 
 
 def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = False, force: bool = False,
-          console: Console | None = None, tensorboard: bool = True, export: bool = True) -> TrainResult:  # fmt: skip
+          console: Console | None = None, tensorboard: bool = True, export: bool = True,
+          max_time: float | None = None) -> TrainResult:  # fmt: skip
+    """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
+    training, whichever comes first); a checkpoint and the exported controller end every run."""
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller
@@ -123,6 +126,9 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
                 runner.save(run_dir / "checkpoints" / f"model_{runner.iteration:06d}.pt")
             if stop:
                 raise Interrupted(stop[0], checkpoint())
+            if max_time is not None and time.perf_counter() - start >= max_time:
+                console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
+                break
         checkpoint()
     finally:
         logger.close()

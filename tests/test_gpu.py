@@ -1,0 +1,55 @@
+"""GPU-only checks (skipped without CUDA): the captured CUDA graph computes what the plain launches
+compute, and a training rollout never syncs with the host."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+SPECS = Path(__file__).resolve().parents[1] / "specs"
+
+
+@cuda
+def test_graph_replay_equals_plain_launches():
+    from gaitspec.io import load_spec
+    from hgait_warp.env import GaitEnv
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    graphed = GaitEnv(spec, 256, device="cuda:0", seed=3)
+    plain = GaitEnv(spec, 256, device="cuda:0", seed=3)
+    plain.use_graph = False
+    gen = torch.Generator(device="cuda:0").manual_seed(0)
+    for step in range(40):
+        action = torch.randn(256, graphed.num_actions, device="cuda:0", generator=gen) * 0.3
+        period = torch.full((256, 1), 0.4, device="cuda:0")
+        if step % graphed.cpg_decimation == 0:
+            graphed.step_high(period)
+            plain.step_high(period)
+        graphed.step(action)
+        plain.step(action)
+    torch.cuda.synchronize()
+    assert graphed._graphs, "no CUDA graph was captured"
+    for name in ("obs", "reward", "terms", "done", "command"):
+        a, b = getattr(graphed.torch, name), getattr(plain.torch, name)
+        assert torch.allclose(a.float(), b.float(), atol=1e-5, rtol=1e-5), name
+
+
+@cuda
+def test_rollout_never_syncs_with_the_host():
+    from gaitspec.io import load_spec
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.runner import Runner
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 512, "rollout_steps": 20})})
+    runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"))
+    runner.step()  # capture graphs, compile, warm the allocator
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        runner._rollout()
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
