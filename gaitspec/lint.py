@@ -28,6 +28,8 @@ def _unused_gaits(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
 
 def _common_shift(a: tuple[float, ...], b: tuple[float, ...]) -> float | None:
     """The shift s with b = a + s (mod 2π) on every leg, or None."""
+    # Reduce first: the difference of two huge phases could overflow to inf.
+    a, b = ([math.remainder(x, 2 * math.pi) for x in v] for v in (a, b))
     shift = math.remainder(b[0] - a[0], 2 * math.pi)
     if all(abs(math.remainder(y - x - shift, 2 * math.pi)) < PHASE_TOL for x, y in zip(a, b)):
         return shift
