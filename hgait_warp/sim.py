@@ -53,14 +53,12 @@ _OVERFLOW = mjw.OverflowType
 _BAD_OVERFLOW = wp.constant(
     int(_OVERFLOW.NEFC | _OVERFLOW.NJMAX_NNZ | _OVERFLOW.BROADPHASE | _OVERFLOW.NARROWPHASE | _OVERFLOW.CCD)
 )
-_ITERATIONS_OVERFLOW = wp.constant(int(_OVERFLOW.ITERATIONS))
 
 # slots of the overflow statistics buffer
 _STAT_NEFC = wp.constant(0)
 _STAT_NACON = wp.constant(1)
 _STAT_NCOLLISION = wp.constant(2)
 _STAT_BITS = wp.constant(3)
-_STAT_ITER_WORLDS = wp.constant(4)
 
 
 class SimulationOverflowError(RuntimeError):
@@ -233,12 +231,11 @@ def record_overflow(
 ):
     """Keep the largest sizes seen and the overflow bits, which a reset would otherwise lose."""
     w = wp.tid()
-    wp.atomic_max(stats, _STAT_NEFC, nefc[w])
+    if nefc[w] > stats[_STAT_NEFC]:  # plain read first: few atomics on the one shared slot
+        wp.atomic_max(stats, _STAT_NEFC, nefc[w])
     bits = overflow[w]
     if (bits & _BAD_OVERFLOW) != 0:
         wp.atomic_or(stats, _STAT_BITS, bits & _BAD_OVERFLOW)
-    if (bits & _ITERATIONS_OVERFLOW) != 0:
-        wp.atomic_add(stats, _STAT_ITER_WORLDS, 1)
     if w == 0:
         wp.atomic_max(stats, _STAT_NACON, nacon[0])
         wp.atomic_max(stats, _STAT_NCOLLISION, ncollision[0])
@@ -464,7 +461,7 @@ class LaikagoWorld:
             self.energy = f32(n)
             self.qpos = self.d.qpos
             self.qvel = self.d.qvel
-            self._overflow_stats = i32(5)
+            self._overflow_stats = i32(4)
             self._nominal_vec = f32(2, 3)  # rows: base_pos, up_b of the nominal state
             self._nominal_feet = f32(1, NUM_FEET, 3)
 
@@ -546,14 +543,16 @@ class LaikagoWorld:
 
     # ------------------------------------------------------------------ host side (not in the hot loop)
     def overflow_stats(self) -> dict[str, int]:
-        """Largest sizes seen by update_state since the last check (a host sync)."""
+        """Largest sizes seen by update_state since the last check, and the worlds whose Newton solve
+        used all ``opt.iterations`` (MuJoCo Warp's sticky per-world bit; a host sync)."""
         s = self._overflow_stats.numpy()
+        iteration_limit = (self.d.overflow.numpy() & int(_OVERFLOW.ITERATIONS)) != 0
         return {
             "max_nefc": int(s[_STAT_NEFC]),
             "max_nacon": int(s[_STAT_NACON]),
             "max_ncollision": int(s[_STAT_NCOLLISION]),
             "overflow_bits": int(s[_STAT_BITS]),
-            "solver_iteration_limit_hits": int(s[_STAT_ITER_WORLDS]),
+            "worlds_at_solver_iteration_limit": int(iteration_limit.sum()),
             "njmax": self.njmax,
             "nconmax": self.nconmax,
             "naconmax": self.naconmax,
@@ -618,13 +617,18 @@ class LaikagoWorld:
 
 
 # --------------------------------------------------------------------------- throughput
-def _timed(fn, iters: int, device: str) -> float:
-    """Seconds for ``iters`` calls of ``fn``: replayed as one CUDA graph per call on CUDA (captured
-    once, after a warm-up call), plain calls on the CPU."""
+BENCH_CHUNK_SECONDS = 0.1  # simulated time between the (untimed) resets of a benchmark
+
+
+def _timed(fn, calls: int, calls_per_chunk: int, reset, device: str) -> float:
+    """Seconds spent in ``calls`` calls of ``fn``, in chunks of ``calls_per_chunk`` that each start
+    from ``reset()`` (untimed), so every chunk measures the same standing, feet-only contact load.
+    On CUDA ``fn`` is captured once as a CUDA graph (after a warm-up call that loads every module)
+    and replayed; on the CPU it is called directly."""
     dev = wp.get_device(device)
     with wp.ScopedDevice(dev):
         if dev.is_cuda:
-            fn()  # load every module before capture
+            fn()
             with wp.ScopedCapture(device=dev) as capture:
                 fn()
             graph = capture.graph
@@ -632,36 +636,44 @@ def _timed(fn, iters: int, device: str) -> float:
         else:
             run = fn
         run()
-        wp.synchronize_device(dev)
-        t0 = time.perf_counter()
-        for _ in range(iters):
-            run()
-        wp.synchronize_device(dev)
-        return time.perf_counter() - t0
+        elapsed, done = 0.0, 0
+        while done < calls:
+            k = min(calls_per_chunk, calls - done)
+            reset()
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            for _ in range(k):
+                run()
+            wp.synchronize_device(dev)
+            elapsed += time.perf_counter() - t0
+            done += k
+        return elapsed
 
 
 def physics_ceiling(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
-    """Physics steps per second (summed over worlds) of bare graph-captured ``mjw.step`` on the
-    Laikago world, its PD torques of the nominal pose held fixed."""
+    """Physics steps per second (summed over worlds) of bare ``mjw.step`` (graph-captured on CUDA)
+    on the Laikago world: no PD kernel (ctrl stays 0), no state kernels. Every 0.1 s of simulated
+    time the worlds go back to the nominal pose (untimed), so the load is that of a standing robot."""
     world = LaikagoWorld(spec, num_envs, device=device, **world_options)
-    world.simulate()  # PD torques of the (near-)nominal pose into ctrl
-    world.reset_worlds(wp.ones(num_envs, dtype=int, device=world.device))
-    elapsed = _timed(lambda: mjw.step(world.m, world.d), steps, world.device)
-    world.check_overflow()
+    all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
+    chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
+    elapsed = _timed(lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device)
     return num_envs * steps / elapsed
 
 
 def world_step_rate(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
-    """Physics steps per second (summed over worlds) of the full control step: ``simulate()`` (PD +
-    decimation x step) and ``update_state()``, holding the nominal targets. ``steps`` physics steps
-    are rounded to whole control steps."""
+    """Physics steps per second (summed over worlds) of the full control step, ``simulate()`` (PD +
+    decimation x step) then ``update_state()``, holding the nominal targets; reset as in
+    ``physics_ceiling``. ``steps`` physics steps are rounded to whole control steps."""
     world = LaikagoWorld(spec, num_envs, device=device, **world_options)
+    all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
 
     def control_step():
         world.simulate()
         world.update_state()
 
-    iters = max(1, steps // world.decimation)
-    elapsed = _timed(control_step, iters, world.device)
+    calls = max(1, steps // world.decimation)
+    chunk = max(1, round(BENCH_CHUNK_SECONDS / (world.sim_dt * world.decimation)))
+    elapsed = _timed(control_step, calls, chunk, lambda: world.reset_worlds(all_worlds), world.device)
     world.check_overflow()
-    return num_envs * iters * world.decimation / elapsed
+    return num_envs * calls * world.decimation / elapsed
