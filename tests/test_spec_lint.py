@@ -187,8 +187,9 @@ def test_aliases_and_merge_keys_are_fine():
     ],
 )
 def test_yaml_oddities(tmp_path, text, expected):
-    assert _where(_problems_of(tmp_path, text))[0][:3] == expected[:3]
-    assert expected[3] in _where(_problems_of(tmp_path, text))[0][3]
+    [(line, column, field, message)] = _where(_problems_of(tmp_path, text))
+    assert (line, column, field) == expected[:3]
+    assert expected[3] in message
 
 
 def test_missing_file_and_directory(tmp_path):
