@@ -1,0 +1,196 @@
+"""``hgait report`` from a small synthetic set of eval results (CPU, matplotlib Agg)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from cli.report import report
+from hgait_warp import metrics as m
+from hgait_warp.report import ReportError, controller_labels, load_paper, make_report, validate_eval
+
+PI = math.pi
+PHASES = {"trot": [PI, 0, 0, PI], "pace": [PI, 0, PI, 0], "bound": [PI, PI, 0, 0]}
+DT = 0.01
+PAPER_JSON = Path(__file__).resolve().parents[1] / "results" / "paper.json"
+
+
+def cpg_contact(phase, steps, period=0.5, duty=0.6):
+    t = np.arange(steps) * DT
+    x = t[:, None] / period + (np.asarray(phase)[None, :] + PI / 2) / (2 * PI)
+    return (x - np.floor(x + 1e-9)) < duty - 1e-9
+
+
+def synthetic_eval(controller, gaits, transition="jump", kind="hierarchical", error=0.05, seed=0):
+    """An eval result built with the metrics from a made-up fixed-command trajectory, as
+    ``hgait eval`` would (3 envs per paper command)."""
+    rng = np.random.default_rng(seed)
+    steps, per = 300, 3
+    cmds = np.repeat(m.PAPER_COMMANDS, per)
+    n = cmds.size
+    names = list(gaits)
+    code = np.array([0 if len(names) == 1 else (0 if c <= 0.5 else 1 if c <= 1.0 else 2) for c in cmds])
+    contact = np.stack([cpg_contact(gaits[names[k]] if gaits else PHASES["trot"], steps) for k in code], axis=1)
+    alive = np.ones((steps, n), bool)
+    alive[200:, -1] = False  # one env at 1.5 m/s falls
+    traj = {
+        "command": np.tile(cmds, (steps, 1)),
+        "velocity": cmds + error * (1 + cmds) * rng.standard_normal((steps, n)),
+        "power": np.tile(80 + 150 * cmds, (steps, 1)) + rng.normal(0, 5, (steps, n)),
+        "period": np.full((steps, n), np.nan) if kind == "end_to_end" else np.tile(0.6 - 0.25 * cmds, (steps, 1)),
+        "gait": np.tile(code, (steps, 1)),
+        "contact": contact,
+        "alive": alive,
+        "dt": DT,
+        "mass": 21.0,
+        "gravity": 9.81,
+    }
+    ramp = np.linspace(0.3, 1.5, 400)
+    sweep_traj = {
+        "command": ramp[:, None],
+        "velocity": (ramp + 0.08 * np.sin(np.arange(400) / 7))[:, None],
+        "period": np.full((400, 1), np.nan) if kind == "end_to_end" else (0.6 - 0.25 * ramp)[:, None],
+        "gait": np.array([0 if len(names) == 1 else (0 if c <= 0.5 else 1 if c <= 1.0 else 2) for c in ramp])[:, None],
+        "alive": np.ones((400, 1), bool),
+        "dt": DT,
+    }
+    ev = {
+        "controller": controller,
+        "spec": controller if transition == "jump" else f"{controller}-smooth",
+        "controller_kind": kind,
+        "transition": transition,
+        "gaits": gaits,
+        "per_command": m.summarize_by_command(traj, warmup_steps=50, phase_vectors=gaits or None),
+        "speed_power": m.speed_power_pairs(traj, warmup_steps=50),
+        "sweep": m.sweep_trace(sweep_traj, gait_names=names or None),
+        "contacts": {f"{c} m/s": m.contact_trace(traj, env=i * per, start=50, steps=150) for i, c in enumerate(m.PAPER_COMMANDS[:2])},
+        "provenance": {"spec_hash": "abc123", "device": "test"},
+    }
+    return json.loads(json.dumps(m.summary_to_jsonable(ev), allow_nan=False))
+
+
+@pytest.fixture(scope="module")
+def evals():
+    return [
+        synthetic_eval("trot", {"trot": PHASES["trot"]}, seed=1),
+        synthetic_eval("pace", {"pace": PHASES["pace"]}, seed=2),
+        synthetic_eval("bound", {"bound": PHASES["bound"]}, seed=3),
+        synthetic_eval("multigait", PHASES, seed=4),
+        synthetic_eval("multigait", PHASES, transition="smooth", seed=5, error=0.03),
+        synthetic_eval("baseline", {}, kind="end_to_end", seed=6, error=0.02),
+    ]
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_paper(PAPER_JSON)
+
+
+def test_paper_json_holds_the_reference_numbers(paper):
+    assert paper["commands"] == [0.3, 0.6, 0.9, 1.2, 1.5]
+    assert paper["tracking_error"]["trot"] == [0.061, 0.051, 0.131, 0.069, 0.445]
+    assert paper["tracking_error"]["baseline"][-1] == 0.022
+    assert set(paper["tracking_error"]) == {"trot", "pace", "bound", "multigait", "baseline"}
+
+
+def test_report_writes_every_figure_and_the_summary(evals, paper, tmp_path):
+    written = make_report(evals, tmp_path / "out", paper)
+    names = {p.name for p in written}
+    expected = {"tracking_error.png", "energy.png", "cpg_period.png", "sweep.png", "summary.md"}
+    expected |= {f"contacts_{n}.png" for n in ("trot", "pace", "bound", "multigait_jump", "multigait_smooth", "baseline")}
+    assert names == expected
+    for p in written:
+        assert p.is_file() and p.stat().st_size > 1000, p
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    md = (tmp_path / "out" / "summary.md").read_text()
+    for number in ("0.061", "0.445", "0.811", "0.121", "0.211", "0.022"):  # the paper's
+        assert number in md
+    for heading in ("## trot", "## pace", "## bound", "## multigait (jump)", "## multigait (smooth)", "## baseline"):
+        assert heading in md
+    assert "smooth vs jump" in md
+    assert "| controller | jump (m/s) | smooth (m/s) | smooth − jump (m/s) |" in md
+    pair = next(line for line in md.splitlines() if line.startswith("| multigait | ") and line.count("|") == 5)
+    jump, smooth = (next(e for e in evals if e.get("transition") == t and e["controller"] == "multigait") for t in ("jump", "smooth"))
+    assert f"{jump['sweep']['tracking_error']:.3f}" in pair and f"{smooth['sweep']['tracking_error']:.3f}" in pair
+    assert "✓" in md and "✗" not in md  # synthetic gaits match their specs
+    assert "abc123" in md
+
+
+def test_summary_reports_our_numbers(evals, paper, tmp_path):
+    make_report(evals[:1], tmp_path, paper)
+    md = (tmp_path / "summary.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| 1.5 |") and "±" in line)
+    ours = evals[0]["per_command"][-1]
+    assert f"{ours['tracking_error']:.3f} ± {ours['tracking_error_std']:.3f}" in row
+    assert "0.445" in row  # the paper's trot at 1.5 m/s beside it
+    assert f"{ours['fall_rate']:.2f}" in row and ours["fall_rate"] == pytest.approx(1 / 3)
+
+
+def test_report_without_optional_parts_or_paper(evals, tmp_path):
+    bare = {"controller": "trot", "per_command": [{"command": 0.3, "tracking_error": 0.1}, {"command": 0.6, "tracking_error": None}]}
+    written = make_report([bare], tmp_path, None)
+    assert {p.name for p in written} == {"tracking_error.png", "summary.md"}
+
+
+def test_labels_are_unique():
+    evs = [{"controller": "a", "transition": "jump"}, {"controller": "a", "transition": "smooth"}, {"controller": "b"}, {"controller": "b"}]
+    assert controller_labels(evs) == ["a (jump)", "a (smooth)", "b #1", "b #2"]
+
+
+def test_invalid_eval_is_a_report_error():
+    with pytest.raises(ReportError, match="per_command"):
+        validate_eval({"controller": "trot"})
+    with pytest.raises(ReportError, match="tracking_error"):
+        validate_eval({"controller": "trot", "per_command": [{"command": 0.3}]})
+    with pytest.raises(ReportError, match="T×4"):
+        validate_eval({"controller": "t", "per_command": [{"command": 0.3, "tracking_error": 0}], "contacts": {"x": {"dt": 0.01, "contact": [[1, 0]]}}})
+
+
+# ---------------------------------------------------------------------------------- CLI
+
+app = typer.Typer()
+app.command()(report)
+runner = CliRunner()
+
+
+def test_cli_missing_file_exits_2(tmp_path):
+    result = runner.invoke(app, [str(tmp_path / "nope.json"), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2
+    assert "no such file" in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_cli_invalid_inputs_exit_2(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert runner.invoke(app, [str(bad)]).exit_code == 2
+    bad.write_text(json.dumps({"controller": "x"}))
+    assert runner.invoke(app, [str(bad)]).exit_code == 2
+    (tmp_path / "empty").mkdir()
+    assert runner.invoke(app, [str(tmp_path / "empty")]).exit_code == 2
+    assert runner.invoke(app, []).exit_code == 2
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"controller": "trot", "per_command": [{"command": 0.3, "tracking_error": 0.1}]}))
+    assert runner.invoke(app, [str(good), "--paper", str(tmp_path / "missing.json")]).exit_code == 2
+
+
+def test_cli_writes_the_report_from_folders(evals, tmp_path):
+    for ev in evals[:3]:
+        run = tmp_path / "runs" / ev["controller"]
+        run.mkdir(parents=True)
+        (run / "eval.json").write_text(json.dumps(ev))
+    out = tmp_path / "report"
+    args = [str(tmp_path / "runs" / "trot"), str(tmp_path / "runs" / "pace"), str(tmp_path / "runs" / "bound"), "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    printed = result.output.strip().splitlines()
+    assert str(out / "summary.md") in printed and str(out / "tracking_error.png") in printed
+    assert "0.811" in (out / "summary.md").read_text()  # default paper.json found
