@@ -1,6 +1,7 @@
 """gaitspec: declarative gait experiments for hgait (pydantic; no Warp, MuJoCo or torch)."""
 
 from gaitspec.catalogue import CATALOGUE, gait
+from gaitspec.io import Problem, SpecError, dump_spec, load_spec, save_spec, spec_from_yaml
 from gaitspec.models import (
     LEGS,
     Band,
@@ -32,13 +33,19 @@ __all__ = [
     "GaitSpec",
     "PhaseSyntaxError",
     "Policy",
+    "Problem",
+    "SpecError",
     "PolicyNet",
     "Ppo",
     "Robot",
     "Timing",
     "Train",
     "Transition",
+    "dump_spec",
     "format_phase",
     "gait",
+    "load_spec",
     "parse_phase",
+    "save_spec",
+    "spec_from_yaml",
 ]
