@@ -284,8 +284,11 @@ def trunk_body_id(mjm: mujoco.MjModel) -> int:
     return int(_ids(mjm, mujoco.mjtObj.mjOBJ_BODY, ["trunk"])[0])
 
 
-def nominal_foot_height(robot: Robot) -> float:
-    """Foot-centre height of the nominal pose (hip joints at the trunk origin's height)."""
+def nominal_foot_height(robot: Robot) -> np.ndarray:
+    """(4,) foot-centre heights of the nominal pose, legs [FR, FL, RR, RL] (the hip joints lie at the
+    trunk origin's height; a hip angle tilts the lateral thigh offset and the leg plane)."""
     n = robot.nominal
     drop = THIGH_LENGTH * math.cos(n.thigh) + CALF_LENGTH * math.cos(n.thigh + n.calf)
-    return robot.base_height - drop * math.cos(n.hip)
+    return np.array(
+        [robot.base_height + _side(leg) * THIGH_OFFSET_Y * math.sin(n.hip) - drop * math.cos(n.hip) for leg in LEGS]
+    )

@@ -157,6 +157,9 @@ def test_locked_hips_weld_at_the_nominal_angle():
     assert mjm.body_dofnum[hip] == 0
     expected = [math.cos(0.05), math.sin(0.05), 0, 0]  # rotation of 0.1 rad about x
     assert d.xquat[hip].tolist() == pytest.approx(expected)
+    feet_z = d.geom_xpos[R.foot_geom_ids(mjm), 2]
+    np.testing.assert_allclose(feet_z, R.nominal_foot_height(robot), atol=1e-9)
+    assert feet_z[0] < feet_z[1]  # a positive hip angle swings every leg towards +y: right feet go down
 
 
 def test_stands_under_stiff_pd(model):

@@ -212,7 +212,7 @@ def test_fresh_world_is_the_nominal_state(nominal, spec8):
     assert nominal["targets"] == pytest.approx(np.tile(R.nominal_joint_pos(spec8.robot), (N, 1)))
     assert nominal["up_b"] == pytest.approx(np.tile([0, 0, 1], (N, 1)))
     assert nominal["base_height"] == pytest.approx(spec8.robot.base_height)
-    assert nominal["foot_pos"][:, :, 2] == pytest.approx(R.nominal_foot_height(spec8.robot), abs=1e-6)
+    np.testing.assert_allclose(nominal["foot_pos"][:, :, 2], np.tile(R.nominal_foot_height(spec8.robot), (N, 1)), atol=1e-6)
     for name in ("foot_vel", "lin_vel_w", "ang_vel_b", "qd", "tau", "energy", "foot_contact", "fell", "diverged"):
         assert not nominal[name].any(), name
 
