@@ -88,6 +88,7 @@ def joint_pd_torque(
     ctrl: wp.array2d(dtype=float),
     tau: wp.array2d(dtype=float),
     energy: wp.array(dtype=float),
+    contacts_stale: wp.array(dtype=int),
 ):
     """tau = clip(kp (target - q) - kd qd, +-limit) into ctrl (gear-1 motors, same order), and
     energy += sum |tau qd| dt; the first physics step of a control step restarts the energy sum."""
@@ -104,6 +105,7 @@ def joint_pd_torque(
         e += wp.abs(t * _finite_or_zero(qd))
     if first_substep != 0:
         energy[w] = e * sim_dt
+        contacts_stale[w] = 0  # this step's collision pass lists the world's contacts again
     else:
         energy[w] = energy[w] + e * sim_dt
 
@@ -200,6 +202,7 @@ def contact_flags(
     contact_worldid: wp.array(dtype=int),
     contact_type: wp.array(dtype=int),
     geom_role: wp.array(dtype=int),
+    contacts_stale: wp.array(dtype=int),
     foot_contact: wp.array2d(dtype=int),
     fell: wp.array(dtype=int),
 ):
@@ -211,6 +214,8 @@ def contact_flags(
     if (contact_type[c] & 1) == 0:  # ContactType.CONSTRAINT
         return
     w = contact_worldid[c]
+    if contacts_stale[w] != 0:  # reset since the last step: these contacts are of the old state
+        return
     g = contact_geom[c]
     for side in range(2):
         if g[side] >= 0:
@@ -255,6 +260,7 @@ def reset_physics_state(
     act_dot: wp.array2d(dtype=float),
     xfrc_applied: wp.array2d(dtype=wp.spatial_vector),
     sim_time: wp.array(dtype=float),
+    contacts_stale: wp.array(dtype=int),
 ):
     """MuJoCo state of a masked world back to qpos0 at rest: every per-world array that the next
     ``mjw.step`` reads before writing it (so a NaN cannot survive the reset)."""
@@ -276,6 +282,7 @@ def reset_physics_state(
     for b in range(xfrc_applied.shape[1]):
         xfrc_applied[w, b] = wp.spatial_vector(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     sim_time[w] = 0.0
+    contacts_stale[w] = 1
 
 
 @wp.kernel
@@ -462,6 +469,7 @@ class LaikagoWorld:
             self.qpos = self.d.qpos
             self.qvel = self.d.qvel
             self._overflow_stats = i32(4)
+            self._contacts_stale = i32(n)  # 1 from a reset until the world's next physics step
             self._nominal_vec = f32(2, 3)  # rows: base_pos, up_b of the nominal state
             self._nominal_feet = f32(1, NUM_FEET, 3)
 
@@ -493,7 +501,7 @@ class LaikagoWorld:
                         d.qpos, d.qvel, self.targets, self._qpos_adr, self._dof_adr, self._torque_limit,
                         self._kp, self._kd, self.sim_dt, int(i == 0),
                     ],
-                    outputs=[d.ctrl, self.tau, self.energy],
+                    outputs=[d.ctrl, self.tau, self.energy, self._contacts_stale],
                 )  # fmt: skip
                 mjw.step(m, d)
 
@@ -506,7 +514,9 @@ class LaikagoWorld:
             wp.launch(
                 contact_flags,
                 dim=self.naconmax,
-                inputs=[d.nacon, d.contact.geom, d.contact.worldid, d.contact.type, self._geom_role],
+                inputs=[
+                    d.nacon, d.contact.geom, d.contact.worldid, d.contact.type, self._geom_role, self._contacts_stale,
+                ],  # fmt: skip
                 outputs=[self.foot_contact, self.fell],
             )
             wp.launch(
@@ -518,7 +528,8 @@ class LaikagoWorld:
 
     def reset_worlds(self, mask: wp.array) -> None:
         """Worlds with ``mask[w] != 0`` (int32, (N,)) go back to the nominal state, exactly; the other
-        worlds are not touched. Their state buffers are set too: no update_state needed after it."""
+        worlds are not touched. Their state buffers are set too: no update_state needed after it (one
+        is harmless: a reset world reports no contact until its next physics step)."""
         d = self.d
         with wp.ScopedDevice(self.device):
             wp.launch(
@@ -527,7 +538,7 @@ class LaikagoWorld:
                 inputs=[mask, self._qpos0],
                 outputs=[
                     d.qpos, d.qvel, d.qacc, d.qacc_warmstart, d.qfrc_applied, d.ctrl, d.act, d.act_dot,
-                    d.xfrc_applied, d.time,
+                    d.xfrc_applied, d.time, self._contacts_stale,
                 ],
             )  # fmt: skip
             wp.launch(

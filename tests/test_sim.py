@@ -336,6 +336,13 @@ def test_default_sizes_fit_a_fallen_robot(spec8):
     assert stats["max_nacon"] <= world.naconmax
     world.check_overflow()  # no overflow: does not raise
     assert world.overflow_stats()["max_nefc"] == 0  # the check starts a new window
+    # reset the fallen worlds; an update_state before their next step must not see the old contacts
+    world.reset_worlds(world.fell)
+    world.update_state()
+    assert not world.torch.fell.any() and not world.torch.foot_contact.any()
+    world.simulate()
+    world.update_state()
+    assert world.torch.foot_contact.all() and not world.torch.fell.any()
 
 
 def test_check_overflow_names_nconmax(spec8):
