@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import bench, train, validate
+from cli import bench, eval, experiment, report, train, validate
 
 app = typer.Typer(
     name="hgait",
@@ -18,6 +18,9 @@ app.command("validate")(validate.validate)
 app.command("schema")(validate.schema)
 app.command("train")(train.train)
 app.command("bench")(bench.bench)
+app.command("eval")(eval.evaluate)
+app.command("report")(report.report)
+app.command("experiment")(experiment.experiment)
 
 
 def main() -> None:

@@ -1,0 +1,157 @@
+"""Roll out a trained controller at fixed command velocities (and through a velocity sweep) and
+record what the robot did; ``metrics.py`` turns the trajectories into the paper's numbers.
+
+The controller is the exported TorchScript file (or a run folder holding one): its policies act on
+the env's own observations, exactly as in training, but deterministically (the Gaussian means).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gaitspec import GaitSpec
+from gaitspec.io import spec_from_yaml
+from hgait_warp.export import load_controller
+
+PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
+
+
+class ControllerNotFound(Exception):
+    pass
+
+
+@dataclass
+class Rollout:
+    """What one evaluation run recorded, time first: (T, N) arrays, contacts (T, N, 4)."""
+
+    command: np.ndarray
+    velocity: np.ndarray  # forward base velocity, world x, m/s
+    power: np.ndarray  # Σ|τ·q̇| averaged over the control step, W
+    period: np.ndarray  # CPG period, s (NaN for end-to-end)
+    gait: np.ndarray
+    contact: np.ndarray
+    alive: np.ndarray  # False from the step an env fell on
+    dt: float
+
+    def as_trajectory(self, mass: float) -> dict:
+        return {**{k: v for k, v in vars(self).items()}, "mass": mass, "gravity": 9.81}
+
+
+def resolve_controller(path: Path) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        path = path / "controller.pt"
+    if not path.exists():
+        raise ControllerNotFound(f"{path}: no such controller (give a run folder or its controller.pt)")
+    return path
+
+
+def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
+    try:
+        controller, spec_yaml = load_controller(resolve_controller(path))
+    except ControllerNotFound:
+        raise
+    except Exception as exc:  # torch.jit.load raises RuntimeError and others for foreign files
+        raise ControllerNotFound(f"{path}: not an hgait controller ({type(exc).__name__})") from None
+    return controller.to(device), spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
+
+
+def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, seconds: float, device: str,
+            command_schedule=None) -> Rollout:  # fmt: skip
+    """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
+    by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused."""
+    from hgait_warp.env import GaitEnv
+
+    steps = int(round(seconds / spec.timing.control_dt))
+    cpg = spec.timing.cpg_decimation
+    steps -= steps % cpg
+    # No timeouts or resampling inside the evaluation window.
+    timing = spec.timing.model_copy(update={"episode_length": (steps + cpg) * spec.timing.control_dt,
+                                            "command_resample": (steps + cpg) * spec.timing.control_dt})  # fmt: skip
+    spec = spec.model_copy(update={"timing": timing})
+    commands = torch.as_tensor(np.asarray(commands), dtype=torch.float32, device=device)
+    n = commands.shape[0]
+    env = GaitEnv(spec, n, device=device)
+    env.fix_command(commands)
+    env.reset()
+    t, w = env.torch, env.world.torch
+    rec = {name: torch.zeros((steps, n), device=device) for name in ("command", "velocity", "power", "period")}
+    rec["gait"] = torch.zeros((steps, n), dtype=torch.int32, device=device)
+    rec["contact"] = torch.zeros((steps, n, 4), dtype=torch.bool, device=device)
+    rec["alive"] = torch.zeros((steps, n), dtype=torch.bool, device=device)
+    alive = torch.ones(n, dtype=torch.bool, device=device)
+    contact_height = spec.costs.contact_height
+    with torch.inference_mode():
+        for step in range(steps):
+            if command_schedule is not None:
+                env.fix_command(command_schedule(step))
+            if step % cpg == 0:
+                env.step_high(controller.act_high(t.obs_high) if env.hierarchical else None)
+            env.step(controller.act_low(t.obs))
+            alive &= ~(t.done.bool() & ~t.timeout.bool())
+            rec["command"][step] = t.command
+            rec["velocity"][step] = w.lin_vel_w[:, 0]
+            rec["power"][step] = w.energy / spec.timing.control_dt
+            rec["period"][step] = 2 * math.pi / t.freq if env.hierarchical else float("nan")
+            rec["gait"][step] = t.gait
+            rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
+            rec["alive"][step] = alive
+    host = {k: v.cpu().numpy() for k, v in rec.items()}
+    return Rollout(dt=spec.timing.control_dt, **host)
+
+
+def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command: int = 64, seconds: float = 8.0,
+             warmup: float = 2.0, sweep_seconds: float = 12.0) -> dict:  # fmt: skip
+    """The eval result of one controller (the contract at the top of ``report.py``): per command
+    velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
+    sweep and a contact trace per command."""
+    import json
+
+    from hgait_warp import metrics
+
+    controller, spec = load(path, device)
+    mass = float(np.sum(_model_masses(spec)))
+    cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
+    traj = rollout(controller, spec, cmds, seconds, device).as_trajectory(mass)
+    warmup_steps = int(round(warmup / spec.timing.control_dt))
+    phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
+    per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
+                                               gait_names=spec.gait_names or None)  # fmt: skip
+    result = {
+        "controller": spec.name,
+        "spec": spec.name,
+        "controller_kind": spec.controller,
+        "transition": spec.transition.mode,
+        "per_command": per_command,
+        "speed_power": metrics.speed_power_pairs(traj, warmup_steps),
+        "gaits": phases or {},
+        "contacts": {
+            f"{c:g} m/s": metrics.contact_trace(traj, env=i * envs_per_command, start=warmup_steps, steps=200)
+            for i, c in enumerate(commands)
+        },
+    }
+    if sweep_seconds > 0:
+        lo, hi = 0.3, 1.5
+        steps = int(round(sweep_seconds / spec.timing.control_dt))
+        sweep_envs = max(4, min(envs_per_command, 32))
+
+        def ramp(step: int) -> float:  # hold 1 s, ramp, hold 1 s
+            return float(np.clip(lo + (hi - lo) * (step * spec.timing.control_dt - 1.0) / (sweep_seconds - 2.0), lo, hi))
+
+        sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp)
+        result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(mass), gait_names=spec.gait_names or None)
+    provenance_file = resolve_controller(path).parent / "provenance.json"
+    if provenance_file.exists():
+        result["provenance"] = json.loads(provenance_file.read_text())
+    return metrics.summary_to_jsonable(result)
+
+
+def _model_masses(spec: GaitSpec) -> np.ndarray:
+    from hgait_warp.robot import laikago_model
+
+    return laikago_model(spec).body_mass
