@@ -338,7 +338,8 @@ def reset_robot_state(
 
 
 # --------------------------------------------------------------------------- sizes
-# Contacts a world can have at most (primitive pairs with the plane): box 4, sphere 1, capsule 2.
+# Contacts a world can have at most (primitive pairs with the plane): sphere 1, capsule 2, box 4 (MuJoCo
+# Warp tests all 8 corners, but only one face's 4 can be under the floor unless the trunk sinks through it).
 _MAX_CONTACTS_PER_GEOM = {
     int(mujoco.mjtGeom.mjGEOM_BOX): 4,
     int(mujoco.mjtGeom.mjGEOM_SPHERE): 1,
@@ -361,8 +362,8 @@ def default_sizes(mjm: mujoco.MjModel) -> tuple[int, int]:
     """(nconmax, njmax) for this model, small as works.
 
     nconmax is per world but pooled over all worlds (MuJoCo Warp allocates nworld * nconmax): a
-    standing robot has 4 foot contacts and needs as many broadphase candidates plus the calves, and a
-    world whose trunk touched is reset after that control step; 16 is ample on average. njmax is a
+    standing robot has 4 foot contacts (and 4 broadphase candidates), a world whose trunk touched is
+    reset after that control step, so 16 on average is ample. njmax is a
     strict per-world limit, so it covers the worst single world: every geom on the floor (a robot
     lying down until its reset), each contact with its friction-cone rows, plus one limit row per
     joint; rounded to MuJoCo Warp's tile of 16 rows."""
