@@ -81,8 +81,10 @@ class Robot(Strict):
     nominal: JointTriple = JointTriple(hip=0.0, thigh=0.5, calf=-1.0)
     base_height: Positive = Field(0.46, description="trunk height of the nominal pose at reset, m")
     action_scale: Positive = Field(0.6, description="joint target = nominal + action_scale * action")
-    kp: Positive = 40.0
-    kd: NonNegative = 1.0
+    # The paper's RaiSim code used Kp 40 / Kd 1; our MuJoCo Laikago cannot hold its nominal pose with
+    # them (it sags and rolls over after 1.7 s, tests/test_robot.py), so the default is stiffer.
+    kp: Positive = Field(100.0, description="joint PD stiffness, N·m/rad (paper's code: 40, too soft here)")
+    kd: NonNegative = Field(2.0, description="joint PD damping, N·m·s/rad (paper's code: 1)")
     torque_limit: JointTriple = JointTriple(hip=20.0, thigh=55.0, calf=55.0)
     friction: Positive = 0.8
 

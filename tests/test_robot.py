@@ -162,21 +162,19 @@ def test_locked_hips_weld_at_the_nominal_angle():
     assert feet_z[0] < feet_z[1]  # a positive hip angle swings every leg towards +y: right feet go down
 
 
-def test_stands_under_stiff_pd(model):
-    """The nominal pose holds under joint PD: feet on the ground, trunk up, no fall contact."""
+def test_stands_under_the_specs_pd(model):
+    """The nominal pose holds under the spec's default joint PD: feet on the ground, trunk up, no
+    fall contact after 2 s."""
     robot, mjm = model
-    r = hold_pose(robot, mjm, kp=100.0, kd=1.0, seconds=2.0)
+    r = hold_pose(robot, mjm, kp=robot.kp, kd=robot.kd, seconds=2.0)
     assert r["fell_at"] is None
     assert r["height"] > 0.44
     assert np.abs(r["feet_z"] - R.FOOT_RADIUS).max() < 0.002
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Kp 40 / Kd 1 (the paper's gains) cannot hold our Laikago's nominal pose: it sags to 0.43 m "
-    "in 0.2 s, sits back and rolls over (a thigh touches at t = 1.7 s); Kp >= 80 holds it",
-)
-def test_stands_under_the_papers_pd(model):
+def test_the_papers_gains_cannot_hold_the_pose(model):
+    """Why the default PD is stiffer than the paper's code: with Kp 40 / Kd 1 our Laikago sags to
+    0.43 m in 0.2 s, sits back and rolls over (a thigh touches at about 1.7 s)."""
     robot, mjm = model
-    r = hold_pose(robot, mjm, kp=robot.kp, kd=robot.kd, seconds=2.0)
-    assert r["fell_at"] is None and r["height"] > 0.35
+    r = hold_pose(robot, mjm, kp=40.0, kd=1.0, seconds=2.0)
+    assert r["fell_at"] is not None and r["fell_at"] < 2.0
