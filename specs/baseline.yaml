@@ -5,3 +5,7 @@ description: End-to-end single policy (the paper's baseline), same costs, leg-ph
 controller: end_to_end
 costs:
   leg_phase: {weight: 0}
+# Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
+# rate (rsl_rl's rule) for the larger batches; everything else is the paper's.
+train: {num_envs: 8192}
+ppo: {schedule: adaptive, learning_rate: 1.0e-3}

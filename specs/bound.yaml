@@ -4,3 +4,7 @@ description: Bound (front pair, hind pair), hierarchical controller, paper value
 gaits:
   bound:
     phase: [pi, pi, 0, 0]   # FR, FL, RR, RL
+# Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
+# rate (rsl_rl's rule) for the larger batches; everything else is the paper's.
+train: {num_envs: 8192}
+ppo: {schedule: adaptive, learning_rate: 1.0e-3}

@@ -12,3 +12,7 @@ bands:
 transition:
   mode: smooth
   duration: 0.5   # seconds to move a phase offset by pi
+# Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
+# rate (rsl_rl's rule) for the larger batches; everything else is the paper's.
+train: {num_envs: 8192}
+ppo: {schedule: adaptive, learning_rate: 1.0e-3}

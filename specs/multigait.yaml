@@ -11,3 +11,7 @@ bands:
   - {gait: bound, velocity: [1.0, 1.5]}
 transition:
   mode: jump
+# Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
+# rate (rsl_rl's rule) for the larger batches; everything else is the paper's.
+train: {num_envs: 8192}
+ppo: {schedule: adaptive, learning_rate: 1.0e-3}

@@ -174,8 +174,9 @@ def test_targets_12dof_and_end_to_end():
     np.testing.assert_allclose(ref.joint_targets(a, None, base), [[0.5, -1.0] * 4 + 0.6 * a[0]], atol=1e-15)
 
 
-def test_pd_torque(trot):
+def test_pd_torque():
     # τ = clip(40·(target − q) − 1·q̇, ±τmax), τmax = [55, 55] per leg (thigh, calf)
+    trot = load("trot", robot={"kp": 40.0, "kd": 1.0})
     target = np.array([[1.0, 0.0, 5.0, -5.0, 0, 0, 0, 0]])
     q = np.zeros((1, 8))
     qd = np.array([[2.0, -3.0, 0, 0, 0, 0, 0, 0]])
