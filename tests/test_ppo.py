@@ -166,6 +166,9 @@ def test_log_prob_entropy_and_kl_match_torch_distributions():
     dist_ = torch.distributions.Normal(mean, std)
     torch.testing.assert_close(logp, dist_.log_prob(actions).sum(-1))
     torch.testing.assert_close(ent, dist_.entropy().sum(-1))
+    sampled, logp_act, value, _, _ = ac.act(obs)
+    torch.testing.assert_close(logp_act, ac.evaluate(obs, sampled)[0])
+    torch.testing.assert_close(value, ac.value(obs))
     mu2, s2 = mean + 0.1, std * 1.3
     kl_ref = torch.distributions.kl_divergence(dist_, torch.distributions.Normal(mu2, s2)).sum(-1)
     torch.testing.assert_close(gaussian_kl(mean, std, mu2, s2), kl_ref)
@@ -442,7 +445,7 @@ def test_checkpoint_resume_continues_exactly():
     a, b = run(3), run(3, resume_after=2)
     for p, q in zip(a.actor_critic.state_dict().values(), b.actor_critic.state_dict().values()):
         assert torch.equal(p, q)
-    for p, q in zip(a.obs_normalizer.state_dict().values(), b.obs_normalizer.state_dict().values()):
+    for p, q in zip(a.obs_normalizer.buffers(), b.obs_normalizer.buffers()):
         assert torch.equal(p, q)
     assert a.lr == b.lr
 

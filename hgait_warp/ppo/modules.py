@@ -139,8 +139,10 @@ class ActorCritic(nn.Module):
         mean = self.actor(obs)
         std = self.std.expand_as(mean)
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        actions = mean + std * noise
-        return actions, gaussian_log_prob(actions, mean, std), self.critic(obs).squeeze(-1), mean, std
+        actions = torch.addcmul(mean, std, noise)  # mean + std * noise
+        # = gaussian_log_prob(actions, mean, std), since (actions - mean) / std = noise; fewer kernels
+        log_prob = -0.5 * noise.square().sum(-1) - (self.std.log() + LOG_SQRT_2PI).sum()
+        return actions, log_prob, self.critic(obs).squeeze(-1), mean, std
 
     def act_inference(self, obs: Tensor) -> Tensor:
         """The deterministic action: the mean."""

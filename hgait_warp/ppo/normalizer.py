@@ -3,9 +3,10 @@
 forward(x) = clip((x - mean) / (std + eps), -clip, clip), std = sqrt(population variance).
 
 Statistics are kept in float64 buffers (so they travel with ``state_dict``) as two parts:
-``base`` = statistics agreed by all ranks at the last ``all_reduce_stats`` (zero on one GPU), and
-``pending`` = what this process has seen since. The statistics in use are base (+) pending, so a single
-process behaves exactly like a plain running normaliser, and a sync never counts a sample twice.
+``base`` = statistics agreed by all ranks at the last ``all_reduce_stats`` (empty until the first sync,
+so on one GPU), and ``pending`` = what this process has seen since. The statistics in use are
+base (+) pending, so a single process behaves exactly like a plain running normaliser, and a sync never
+counts a sample twice.
 Rows with any non-finite entry are ignored by ``update`` (a diverged world cannot poison the statistics).
 Nothing here synchronises with the host.
 """
@@ -57,6 +58,7 @@ class EmpiricalNormalization(nn.Module):
         # float32 copies used by forward (recomputed after every update and sync)
         self.register_buffer("_mean", torch.zeros(shape))
         self.register_buffer("_std", torch.ones(shape))
+        self._synced = False  # host-side: base is empty until the first sync (saves a combine per update)
 
     # ---------------------------------------------------------------- statistics
     def _base(self) -> Stats:
@@ -67,7 +69,7 @@ class EmpiricalNormalization(nn.Module):
 
     def stats(self) -> Stats:
         """(count, mean, M2) of everything seen (all ranks up to the last sync, plus this rank since)."""
-        return combine(self._base(), self._pending())
+        return combine(self._base(), self._pending()) if self._synced else self._pending()
 
     @property
     def count(self) -> Tensor:
@@ -130,8 +132,11 @@ class EmpiricalNormalization(nn.Module):
         self.base_m2.copy_(m2)
         for t in self._pending():
             t.zero_()
+        self._synced = True
         self._refresh()
 
-    def _load_from_state_dict(self, *args, **kwargs):
-        super()._load_from_state_dict(*args, **kwargs)
-        self._refresh()
+    def get_extra_state(self) -> dict:
+        return {"synced": self._synced}
+
+    def set_extra_state(self, state: dict) -> None:
+        self._synced = bool(state.get("synced", True))

@@ -223,7 +223,7 @@ class PPO:
         tensors = list(self.actor_critic.state_dict().values())
         for state in self.optimizer.state.values():
             tensors += [v for v in state.values() if torch.is_tensor(v) and v.is_floating_point()]
-        return torch.stack([torch.isfinite(t).all() for t in tensors]).all()
+        return torch.stack([torch.isfinite(t).all().to(self.device) for t in tensors]).all()  # Adam keeps `step` on the CPU
 
     def update(self) -> dict[str, Tensor | float | int | bool]:
         """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage."""

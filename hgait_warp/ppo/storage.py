@@ -1,8 +1,9 @@
 """Preallocated rollout storage [num_steps, num_envs, ...] with GAE and a seeded minibatch generator.
 
 A ``valid`` mask (1 = used in the PPO batch) comes with every step: the env marks samples of worlds that
-diverged numerically as invalid. ``add`` also marks invalid any sample holding a non-finite number (and
-counts it in ``nonfinite``), and stores zeros in its place, so that no NaN reaches the PPO batch.
+diverged numerically as invalid. ``compute_returns`` also marks invalid any sample holding a non-finite
+number (and counts it in ``nonfinite``) and overwrites it, so that no NaN reaches GAE or the PPO batch;
+``add`` is plain copies (it runs every env step).
 An invalid step ends its env's trajectory for GAE: its advantage is 0 and the step before it bootstraps
 from V(s_t) (see ``compute_returns``). ``add`` and ``compute_returns`` never synchronise with the host.
 """
@@ -107,41 +108,51 @@ class RolloutStorage:
         if self.step >= self.num_steps:
             raise RuntimeError(f"rollout storage is full ({self.num_steps} steps); call clear() first")
         N, t = self.num_envs, self.step
-        rewards, values, log_probs = rewards.reshape(N), values.reshape(N), log_probs.reshape(N)
-        finite = (
-            torch.isfinite(obs).all(-1)
-            & torch.isfinite(actions).all(-1)
-            & torch.isfinite(mus).all(-1)
-            & torch.isfinite(sigmas).all(-1)
-            & torch.isfinite(log_probs)
-            & torch.isfinite(values)
-            & torch.isfinite(rewards)
-        )
-        marked = torch.ones_like(finite) if valid is None else valid.reshape(N) > 0
-        ok = marked & finite
-        self.nonfinite += (marked & ~finite).sum()
-        col = ok.unsqueeze(-1)
-        self.obs[t].copy_(torch.where(col, obs, 0.0))
-        self.actions[t].copy_(torch.where(col, actions, 0.0))
-        self.mus[t].copy_(torch.where(col, mus, 0.0))
-        self.sigmas[t].copy_(torch.where(col, sigmas, 1.0))
-        self.log_probs[t].copy_(torch.where(ok, log_probs, 0.0))
-        # V(s_t) is kept whenever finite: the step before an invalid one bootstraps from it.
-        self.values[t].copy_(torch.where(torch.isfinite(values), values, 0.0))
-        self.rewards[t].copy_(torch.where(ok, rewards, 0.0))
+        self.obs[t].copy_(obs)
+        self.actions[t].copy_(actions)
+        self.log_probs[t].copy_(log_probs.reshape(N))
+        self.values[t].copy_(values.reshape(N))
+        self.mus[t].copy_(mus)
+        self.sigmas[t].copy_(sigmas)
+        self.rewards[t].copy_(rewards.reshape(N))
         self.dones[t].copy_(dones.reshape(N))
         if timeouts is None:
             self.timeouts[t].zero_()
         else:
             self.timeouts[t].copy_(timeouts.reshape(N))
-        self.valid[t].copy_(ok)
+        if valid is None:
+            self.valid[t].fill_(1.0)
+        else:
+            self.valid[t].copy_(valid.reshape(N) > 0)
         self.step += 1
         self.returns_ready = False
 
     @torch.no_grad()
+    def _sanitize(self) -> None:
+        """Mark invalid every sample holding a non-finite number (counted in ``nonfinite``) and overwrite the
+        non-finite numbers of invalid samples, so that nothing non-finite reaches GAE or the PPO batch."""
+        row = lambda x: torch.isfinite(x).all(-1)  # noqa: E731
+        finite = row(self.obs) & row(self.actions) & row(self.mus) & row(self.sigmas)
+        finite &= torch.isfinite(self.log_probs) & torch.isfinite(self.rewards)
+        finite &= torch.isfinite(self.values)
+        marked = self.valid > 0
+        self.nonfinite.copy_((marked & ~finite).sum())
+        bad = ~(marked & finite)
+        self.valid.masked_fill_(bad, 0.0)
+        for x, fill in ((self.obs, 0.0), (self.actions, 0.0), (self.mus, 0.0), (self.sigmas, 1.0)):
+            x.masked_fill_(bad.unsqueeze(-1), fill)
+        self.log_probs.masked_fill_(bad, 0.0)
+        self.rewards.masked_fill_(bad, 0.0)
+        # V(s_t) is kept whenever finite: the step before an invalid one bootstraps from it.
+        self.values.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0)
+
+    @torch.no_grad()
     def compute_returns(self, last_values: Tensor, gamma: float, lam: float) -> None:
-        """GAE over the stored rollout. An invalid step t is treated as a trajectory end with reward V_t:
-        its delta and advantage are 0, and step t-1 bootstraps from V_t (truncation at the fault)."""
+        """Sanitise, then GAE over the stored rollout. An invalid step t is treated as a trajectory end with
+        reward V_t: its delta and advantage are 0, and step t-1 bootstraps from V_t (truncation at the fault)."""
+        if not self.full:
+            raise RuntimeError(f"compute_returns() needs a full rollout: {self.step}/{self.num_steps} steps")
+        self._sanitize()
         valid = self.valid > 0
         last_values = last_values.reshape(self.num_envs)
         last_values = torch.where(torch.isfinite(last_values), last_values, 0.0)
