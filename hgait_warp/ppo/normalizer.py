@@ -35,13 +35,12 @@ def combine(a: Stats, b: Stats) -> Stats:
 
 
 def batch_stats(x: Tensor, mask: Tensor) -> Stats:
-    """(count, mean, M2) over the rows of x [B, *shape] where mask [B] is true, in float64."""
-    x = x.to(torch.float64)
-    w = mask.to(torch.float64).reshape(-1, *([1] * (x.dim() - 1)))
-    x = torch.where(w > 0, x, 0.0)  # masked rows may hold NaN/inf; 0 * NaN would still be NaN
-    n = w.sum()
-    mean = (x * w).sum(0) / n.clamp_min(1.0)
-    m2 = ((x - mean).square() * w).sum(0)
+    """(count, mean, M2) over the rows of x [B, *shape] where the bool mask [B] is true, in float64."""
+    m = mask.reshape(-1, *([1] * (x.dim() - 1)))
+    x = torch.where(m, x, 0.0).to(torch.float64)  # masked rows may hold NaN/inf; 0 * NaN would still be NaN
+    n = mask.sum(dtype=torch.float64)
+    mean = x.sum(0) / n.clamp_min(1.0)
+    m2 = torch.where(m, x - mean, 0.0).square().sum(0)
     return n, mean, m2
 
 
@@ -83,7 +82,7 @@ class EmpiricalNormalization(nn.Module):
     def var(self) -> Tensor:
         """Population variance (numpy's ddof=0); 1 before any sample."""
         n, _, m2 = self.stats()
-        return torch.where(n > 0, m2 / n.clamp_min(1.0), torch.ones_like(m2))
+        return torch.where(n > 0, m2 / n.clamp_min(1.0), 1.0)
 
     @property
     def std(self) -> Tensor:
@@ -92,7 +91,7 @@ class EmpiricalNormalization(nn.Module):
     def _refresh(self) -> None:
         n, mean, m2 = self.stats()
         self._mean.copy_(mean)
-        self._std.copy_(torch.where(n > 0, m2 / n.clamp_min(1.0), torch.ones_like(m2)).sqrt())
+        self._std.copy_(torch.where(n > 0, m2 / n.clamp_min(1.0), 1.0).sqrt())
 
     # ---------------------------------------------------------------- use
     def forward(self, x: Tensor) -> Tensor:
