@@ -42,8 +42,13 @@ def train(
     for name, value in (("num_envs", num_envs), ("iterations", iterations), ("checkpoint_every", checkpoint_every)):
         if value is not None:
             budget[name] = value
+    # A resumed run keeps its own budget (its spec.yaml) except for the flags given now: the spec
+    # file's defaults (4096 envs) would otherwise replace the run's env count and break the resume.
+    base_train = spec.train
+    if resume is not None and (resume / "spec.yaml").is_file():
+        base_train = load_spec_or_exit(resume / "spec.yaml").train
     try:
-        spec = spec.model_validate({**spec.model_dump(), "train": {**spec.train.model_dump(), **budget},
+        spec = spec.model_validate({**spec.model_dump(), "train": {**base_train.model_dump(), **budget},
                                     **({"seed": seed} if seed is not None else {})})  # fmt: skip
     except ValueError as exc:
         fail(f"options do not fit the spec: {exc}")
@@ -60,7 +65,10 @@ def train(
     except Interrupted as exc:
         err.print(f"[yellow]{exc}[/]; continue with: hgait train {spec_path} --resume {run_dir}")
         raise typer.Exit(128 + exc.signum) from None
-    except RuntimeError as exc:  # e.g. a contact buffer overflow, with the size to set
+    except KeyboardInterrupt:  # Ctrl-C before the first iteration (while building the env): nothing to save
+        err.print("[yellow]interrupted before training started; nothing was saved[/]")
+        raise typer.Exit(130) from None
+    except (RuntimeError, OSError) as exc:  # a contact buffer overflow (with the size to set), a full disk
         fail(f"training failed: {exc}", FAILURE)
     err.print(
         f"done: {result.iterations} iterations, {result.env_steps:,} env steps in {result.wall_time:.0f} s; "
