@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import platform
+import shutil
 import signal
 import subprocess
 import time
@@ -24,8 +25,12 @@ import torch
 from rich.console import Console
 
 from gaitspec import GaitSpec
-from gaitspec.io import load_spec, save_spec
+from gaitspec.io import SpecError, load_spec, save_spec
 from hgait_warp.checkpoint import CheckpointError
+
+
+RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
+RUN_FOLDERS = ("checkpoints", "tensorboard")
 
 
 class RunDirExists(Exception):
@@ -68,11 +73,16 @@ def device_name(device: str) -> str:
 def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) -> GaitSpec:
     """Create (or reopen, for --resume) the run folder; return the spec the run trains."""
     run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirExists(f"{run_dir}: exists and is not a folder; give a run folder")
     if resume:
         saved = run_dir / "spec.yaml"
         if not (run_dir / "checkpoints" / "latest.pt").exists():
             raise CheckpointError(f"{run_dir}: no checkpoints/latest.pt to resume from")
-        run_spec = load_spec(saved)
+        try:
+            run_spec = load_spec(saved)
+        except SpecError as exc:
+            raise CheckpointError(f"{run_dir}: the run's spec.yaml is missing or invalid\n{exc}") from None
         if run_spec.compat_hash() != spec.compat_hash():
             raise CheckpointError(
                 f"{run_dir}: the run was trained with another spec than the one given; "
@@ -83,9 +93,33 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
     if run_dir.exists() and any(run_dir.iterdir()):
         if not force:
             raise RunDirExists(f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite")
+        # --force starts a new run: the old run's files go, or its metrics would be appended to and its
+        # later model_<it>.pt would outlive it. Only hgait's own files: nothing else in the folder.
+        for name in RUN_FILES:
+            (run_dir / name).unlink(missing_ok=True)
+        for name in RUN_FOLDERS:
+            shutil.rmtree(run_dir / name, ignore_errors=True)
     (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
     save_spec(spec, run_dir / "spec.yaml")
     return spec
+
+
+def _trim_metrics(path: Path, iteration: int) -> None:
+    """Drop the metrics of iterations after the checkpoint a run resumes from (logged before a kill -9
+    but lost with it): they are about to be trained again, and would appear twice."""
+    if not path.exists():
+        return
+    from hgait_warp.checkpoint import atomic_write_bytes
+
+    keep = []
+    for line in path.read_text().splitlines(keepends=True):
+        try:
+            if json.loads(line)["iteration"] > iteration:
+                continue
+        except (ValueError, KeyError, TypeError):
+            continue  # a line cut short by the kill
+        keep.append(line if line.endswith("\n") else line + "\n")
+    atomic_write_bytes(path, "".join(keep).encode())
 
 
 def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = False, force: bool = False,
@@ -108,6 +142,7 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
     latest = run_dir / "checkpoints" / "latest.pt"
     if resume:
         runner.load(latest)
+        _trim_metrics(run_dir / "metrics.jsonl", runner.iteration)
         console.print(f"resumed {run_dir} at iteration {runner.iteration}")
 
     def checkpoint() -> Path:
@@ -120,7 +155,12 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
     start = time.perf_counter()
     try:
         while runner.iteration < spec.train.iterations:
-            logger(runner.step())
+            stats = runner.step()
+            logger(stats)
+            for level, values in (("low", stats.low), ("high", stats.high)):
+                if values.get("nan_restored"):
+                    console.print(f"[bold yellow]warning:[/] iteration {stats.iteration}: the {level}-level update "
+                                  "left a non-finite parameter and was undone (last good state restored)")  # fmt: skip
             if runner.iteration % spec.train.checkpoint_every == 0:
                 checkpoint()
                 runner.save(run_dir / "checkpoints" / f"model_{runner.iteration:06d}.pt")
@@ -129,6 +169,7 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
             if max_time is not None and time.perf_counter() - start >= max_time:
                 console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
                 break
+        runner.env.world.check_overflow()  # the runner checks every 10 iterations; the last ones too
         checkpoint()
     finally:
         logger.close()
