@@ -6,6 +6,7 @@
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
+DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
 CONTROLLERS="trot pace bound multigait multigait-smooth baseline"
@@ -14,19 +15,19 @@ case "${1:-}" in
   bench)
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
     python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 15
-    hg bench --device cuda --num-envs "${2:-4096,16384,65536}" --repeats 30 --train-iterations 2 \
+    hg bench --device "$DEVICE" --num-envs "${2:-4096,16384,65536}" --repeats 30 --train-iterations 2 \
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     ;;
   train)
     secs=${2:-420} envs=${3:-8192}
     for s in $CONTROLLERS; do  # one process per controller, sharing the GPU
-      hg train "specs/$s.yaml" --device cuda --num-envs "$envs" --iterations 100000 --max-time "$secs" \
+      hg train "specs/$s.yaml" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
         --checkpoint-every 50 --out "runs/$s" --force --no-tensorboard > "runs-$s.log" 2>&1 &
     done
     wait
     for s in $CONTROLLERS; do echo "== $s"; tail -n 4 "runs-$s.log"; cp "runs-$s.log" "runs/$s/train.log" 2>/dev/null; done
     for s in $CONTROLLERS; do
-      hg eval "runs/$s" --device cuda --envs 128 --out "runs/$s/eval.json" > "runs/$s/eval.txt" 2>&1 &
+      hg eval "runs/$s" --device "$DEVICE" --envs 128 --out "runs/$s/eval.json" > "runs/$s/eval.txt" 2>&1 &
     done
     wait
     for s in $CONTROLLERS; do echo "== $s"; tail -n 12 "runs/$s/eval.txt"; done
