@@ -158,6 +158,10 @@ def export_controller(runner, path: Path, metadata: str = "") -> Path:
     meta = metadata or f"hgait controller · spec {runner.spec.name} · {runner.spec.hash()[:12]} · it {runner.iteration}"
     controller = Controller(runner.env.constants, low_actor, low_norm.cpu(), high_actor,
                             high_norm.cpu() if high_norm is not None else None, meta)  # fmt: skip
+    # A controller only runs forward: without requires_grad its calls build no autograd graph, and the
+    # TorchScript executor, once it has profiled calls made with grad enabled, does not fail on
+    # inference-mode inputs later ("Inference tensors cannot be saved for backward").
+    controller.requires_grad_(False)
     scripted = torch.jit.script(controller.eval())
     buffer = io.BytesIO()
     torch.jit.save(scripted, buffer, _extra_files={"spec.yaml": _spec_yaml(runner.spec)})
