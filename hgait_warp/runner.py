@@ -83,6 +83,7 @@ class Runner:
         self.gait_names = spec.gait_names or ["end_to_end"]
         self._ep_return = torch.zeros(n, device=env.device)
         self._ep_length = torch.zeros(n, device=env.device)
+        self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
         env.set_cost_scale(self.cost_scale)
 
     # ------------------------------------------------------------------ one iteration
@@ -108,10 +109,14 @@ class Runner:
                     env.step_high(high.act(t.obs_high))
                 else:
                     env.step_high()
+                self._high_valid.fill_(True)
                 for _ in range(env.cpg_decimation):
                     env.step(low.act(t.obs))
                     done = t.done.bool()
-                    low.process_env_step(t.reward, done, t.timeout.bool(), t.valid.bool())
+                    valid = t.valid.bool()
+                    low.process_env_step(t.reward, done, t.timeout.bool(), valid)
+                    # a high-level sample is invalid if any of its sub-steps was (a diverged world)
+                    self._high_valid &= valid
                     # logging, on device
                     acc["reward"] += t.reward.mean()
                     acc["terms"] += t.terms.mean(0)
@@ -126,7 +131,7 @@ class Runner:
                     self._ep_return.masked_fill_(done, 0.0)
                     self._ep_length.masked_fill_(done, 0.0)
                 if high is not None:
-                    high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), t.valid.bool())
+                    high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), self._high_valid)
             low.compute_returns(t.obs)
             if high is not None:
                 high.compute_returns(t.obs_high)
@@ -195,6 +200,12 @@ class Runner:
 
     def load(self, path: Path) -> None:
         payload = load_checkpoint(path, map_location=self.device)
+        try:
+            self._load(path, payload)
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # e.g. a key or a tensor shape missing
+            raise CheckpointError(f"{path}: checkpoint does not fit this run ({type(exc).__name__}: {exc})") from None
+
+    def _load(self, path: Path, payload: dict) -> None:
         if payload["compat_hash"] != self.spec.compat_hash():
             raise CheckpointError(
                 f"{path}: checkpoint was trained with another spec (hash {payload['spec_hash'][:12]}, "
