@@ -26,7 +26,7 @@ from rich.console import Console
 
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, load_spec, save_spec
-from hgait_warp.checkpoint import CheckpointError
+from hgait_warp.checkpoint import CheckpointError, load_checkpoint
 
 
 RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
@@ -88,6 +88,10 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
                 f"{run_dir}: the run was trained with another spec than the one given; "
                 f"resume with {saved} (or the same spec file)"
             )
+        # A corrupt or foreign checkpoint is reported now, before the (slow) env is built.
+        payload = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+        if payload.get("compat_hash") != run_spec.compat_hash():
+            raise CheckpointError(f"{run_dir}: checkpoints/latest.pt was trained with another spec than the run's spec.yaml")
         # The budget (iterations, envs) may change on resume; the experiment may not.
         return run_spec.model_copy(update={"train": spec.train})
     if run_dir.exists() and any(run_dir.iterdir()):
