@@ -26,6 +26,15 @@ from hgait_warp.ppo import (
 from hgait_warp.ppo.modules import STD_FLOOR
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Tiny tensors: one intra-op thread is fastest, and immune to a loaded machine's oversubscription."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 # --------------------------------------------------------------------------- references (NumPy, float64, loops)
 def gae_reference(rewards, values, dones, timeouts, last_values, gamma, lam):
     T, N = rewards.shape
