@@ -134,10 +134,16 @@ def test_resume_through_the_library_is_bit_identical(tmp_path):
     assert metrics("full") == metrics("split")
 
 
-def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess.CompletedProcess]:
+    """Run ``hgait`` command lines side by side (separate processes); wait for all of them."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200"}
-    return subprocess.run([sys.executable, "-m", "cli", *args], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=timeout)  # fmt: skip
+    procs = [(args, subprocess.Popen([sys.executable, "-m", "cli", *args], cwd=ROOT, env=env, text=True,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)) for args in commands]  # fmt: skip
+    done = []
+    for args, proc in procs:
+        out, err = proc.communicate(timeout=timeout)
+        done.append(subprocess.CompletedProcess(args, proc.returncode, out, err))
+    return done
 
 
 def test_resume_through_the_cli_is_bit_identical(tmp_path):
@@ -145,13 +151,15 @@ def test_resume_through_the_cli_is_bit_identical(tmp_path):
     spec_file = tmp_path / "trot-small.yaml"
     save_spec(make_spec("trot", train={"rollout_steps": 10}), spec_file)
     common = ("--device", "cpu", "--num-envs", "8", "--no-tensorboard")
-    full = run_cli("train", str(spec_file), *common, "--iterations", "4", "--out", str(tmp_path / "full"))
+    full, split = run_cli(
+        ("train", str(spec_file), *common, "--iterations", "4", "--out", str(tmp_path / "full")),
+        ("train", str(spec_file), *common, "--iterations", "2", "--out", str(tmp_path / "split")),
+    )
     assert full.returncode == 0, full.stderr
-    split = run_cli("train", str(spec_file), *common, "--iterations", "2", "--out", str(tmp_path / "split"))
     assert split.returncode == 0, split.stderr
     # resume without repeating --num-envs: the run's own budget (8 envs) must be kept, not the spec file's
-    resumed = run_cli("train", str(spec_file), "--device", "cpu", "--no-tensorboard", "--resume",
-                      str(tmp_path / "split"), "--iterations", "4")  # fmt: skip
+    (resumed,) = run_cli(("train", str(spec_file), "--device", "cpu", "--no-tensorboard", "--resume",
+                          str(tmp_path / "split"), "--iterations", "4"))  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed" in resumed.stdout + resumed.stderr
     for out in (full, split, resumed):
