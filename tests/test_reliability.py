@@ -156,6 +156,9 @@ CASES = [
     ("report {folder}", 2, "no eval.json"),
     ("report {corrupt_json}", 2, "not valid JSON"),
     ("report {spec}", 2, "trot-tiny.yaml"),
+    # experiment
+    ("experiment 3", 2, "experiments 1 and 2"),
+    ("experiment abc", 2, "NUMBER"),
     # render (if there is one)
     ("render {missing}", 2, ""),
     ("render {folder}", 2, ""),
