@@ -22,7 +22,7 @@ from .modules import ActorCritic
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae
 
-__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads"]
+__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads", "union_batch_stats"]
 
 LR_MIN, LR_MAX = 1e-5, 1e-2
 
@@ -52,17 +52,23 @@ def ppo_loss(
     clipped_value_loss: bool = True,
     normalize_advantages: bool = True,
     weights: Tensor | None = None,
+    advantage_stats: tuple[Tensor, Tensor] | None = None,
 ) -> dict[str, Tensor]:
     """The clipped PPO objective on one minibatch (all inputs [B]); means are weighted by ``weights``.
 
     loss = surrogate + value_coef * value - entropy_coef * entropy   (rsl_rl: no 1/2 on the value loss)
+    ``advantage_stats`` (mean, std) replaces the minibatch's own for the normalisation (multi-GPU: the
+    statistics of the union of all ranks' minibatches).
     """
     w = weights
     if normalize_advantages:  # per minibatch, over the valid samples (unbiased std, like torch.std)
-        n = torch.ones_like(advantages).sum() if w is None else w.sum()
-        mean = masked_mean(advantages, w)
-        var = masked_mean((advantages - mean) ** 2, w) * n / (n - 1).clamp_min(1.0)
-        advantages = (advantages - mean) / (var.sqrt() + 1e-8)
+        if advantage_stats is None:
+            n = torch.ones_like(advantages).sum() if w is None else w.sum()
+            mean = masked_mean(advantages, w)
+            std = (masked_mean((advantages - mean) ** 2, w) * n / (n - 1).clamp_min(1.0)).sqrt()
+        else:
+            mean, std = advantage_stats
+        advantages = (advantages - mean) / (std + 1e-8)
 
     ratio = torch.exp(log_prob - old_log_prob)
     surrogate = -torch.min(ratio * advantages, torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * advantages)
@@ -99,6 +105,28 @@ def adaptive_lr(lr: float, kl: float, desired_kl: float, lr_min: float = LR_MIN,
 
 def _distributed() -> bool:
     return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
+
+
+def union_batch_stats(kl: Tensor, advantages: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Over the union of all ranks' minibatches, in one all-reduce (float64): the mean KL, the advantages'
+    mean and unbiased std (valid samples), and this rank's weight = world * its valid count / the total.
+
+    Scaling a rank's loss (a mean over its own valid samples) by its weight makes the average of the ranks'
+    gradients the gradient of the mean over all valid samples, as one process on the union would take it.
+    """
+    w = valid.to(torch.float64)
+    a = advantages.to(torch.float64)
+    local = torch.stack([w.sum(), torch.where(w > 0, kl.to(torch.float64) * w, 0.0).sum(), (w * a).sum(),
+                         (w * a * a).sum()])  # fmt: skip
+    total = local.clone()
+    dist.all_reduce(total, op=dist.ReduceOp.SUM)
+    n, kl_sum, a_sum, a2_sum = total
+    safe_n = n.clamp_min(1e-8)
+    mean = a_sum / safe_n
+    var = ((a2_sum - n * mean * mean) / (n - 1.0).clamp_min(1.0)).clamp_min(0.0)
+    weight = dist.get_world_size() * local[0] / safe_n
+    dtype = advantages.dtype
+    return (kl_sum / safe_n).to(dtype), mean.to(dtype), var.sqrt().to(dtype), weight.to(dtype)
 
 
 def all_reduce_grads(params: Iterable[Tensor]) -> None:
@@ -238,23 +266,27 @@ class PPO:
         saved_optimizer = copy.deepcopy(self.optimizer.state_dict())
         saved_lr = self.lr
 
+        distributed = _distributed()
         keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "kl", "grad_norm")
         sums = {k: torch.zeros((), device=self.device) for k in keys}
         steps = skipped = 0
         for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
             log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
+            advantage_stats, weight = None, None
             with torch.no_grad():
-                kl = masked_mean(gaussian_kl(batch.mus, batch.sigmas, mu, sigma), batch.valid)
-                if _distributed():
-                    dist.all_reduce(kl, op=dist.ReduceOp.SUM)
-                    kl /= dist.get_world_size()
+                kl = gaussian_kl(batch.mus, batch.sigmas, mu, sigma)
+                if distributed:  # the union minibatch's KL and advantage statistics (see union_batch_stats)
+                    kl, adv_mean, adv_std, weight = union_batch_stats(kl, batch.advantages, batch.valid)
+                    advantage_stats = (adv_mean, adv_std)
+                else:
+                    kl = masked_mean(kl, batch.valid)
             losses = ppo_loss(
                 log_prob, batch.log_probs, batch.advantages, value, batch.values, batch.returns, entropy,
                 clip=cfg.clip, value_coef=cfg.value_coef, entropy_coef=cfg.entropy_coef,
-                clipped_value_loss=cfg.clipped_value_loss, weights=batch.valid,
+                clipped_value_loss=cfg.clipped_value_loss, weights=batch.valid, advantage_stats=advantage_stats,
             )  # fmt: skip
             self.optimizer.zero_grad(set_to_none=False)
-            losses["loss"].backward()
+            (losses["loss"] if weight is None else losses["loss"] * weight).backward()
             with torch.no_grad():
                 # A non-finite loss poisons a gradient (x * 0 is NaN for x = +-inf/NaN), so the skip decision
                 # below, taken on the (reduced) gradient norm, is the same on every rank.
