@@ -6,6 +6,9 @@ sub-steps; the local feedback policy acts every low-level step. Both update once
 the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (the paper's baseline)
 trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
 dones move between the Warp buffers and the torch storage without host copies or syncs.
+
+Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
+learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
 """
 
 from __future__ import annotations
@@ -19,10 +22,11 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec
+from hgait_warp import distributed as hd
 from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgait_warp.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
-from hgait_warp.ppo import PPO
+from hgait_warp.ppo import PPO, all_reduce_grads
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
 
@@ -70,13 +74,18 @@ class Runner:
         k = env.constants
         steps, n = spec.train.rollout_steps, env.num_envs
         critic = spec.policy.critic_hidden
+        # Multi-GPU: rank r's generators are seeded seed + 2r and seed + 2r + 1 (rank 0: a one-GPU run).
+        self.rank, self.world_size = hd.rank(), hd.world_size()
+        reducer = all_reduce_grads if self.world_size > 1 else None
         self.low = PPO.from_spec(spec.policy.low, critic, spec.ppo, n, steps, env.num_obs, env.num_actions,
-                                 env.device, seed=spec.seed)  # fmt: skip
+                                 env.device, grad_reducer=reducer, seed=self._learner_seed(0))  # fmt: skip
         self.high = None
         if env.hierarchical:
             # The CPG policy outputs the period itself; its output bias starts it at the initial period.
             self.high = PPO.from_spec(spec.policy.high, critic, spec.ppo, n, steps // k.cpg_decimation, 1, 1,
-                                      env.device, output_bias=[spec.cpg.initial_period], seed=spec.seed + 1)  # fmt: skip
+                                      env.device, output_bias=[spec.cpg.initial_period], grad_reducer=reducer,
+                                      seed=self._learner_seed(1))  # fmt: skip
+        hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's
         self.iteration = 0
         self.env_steps = 0
         self.cost_scale = spec.curriculum.k_c0
@@ -85,6 +94,12 @@ class Runner:
         self._ep_length = torch.zeros(n, device=env.device)
         self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
         env.set_cost_scale(self.cost_scale)
+
+    def _learners(self) -> list[PPO]:
+        return [self.low] + ([self.high] if self.high is not None else [])
+
+    def _learner_seed(self, level: int) -> int:
+        return self.spec.seed + 2 * self.rank + level
 
     # ------------------------------------------------------------------ one iteration
     def _rollout(self) -> dict[str, torch.Tensor]:
@@ -140,6 +155,9 @@ class Runner:
     def step(self) -> IterationStats:
         start = time.perf_counter()
         acc = self._rollout()
+        for learner in self._learners():  # multi-GPU: merge every rank's new samples (collective)
+            if learner.obs_normalizer is not None and self.world_size > 1:
+                learner.obs_normalizer.all_reduce_stats()
         low_stats = self.low.update()
         high_stats = self.high.update() if self.high is not None else {}
         k_d = self.spec.curriculum.k_d
@@ -149,7 +167,12 @@ class Runner:
         if self.iteration % 10 == 0:
             self.env.world.check_overflow()
         steps = self.spec.train.rollout_steps
-        n = self.env.num_envs
+        n = self.env.num_envs * self.world_size  # every rank's worlds
+        if self.world_size > 1:  # the logged numbers are those of all ranks' worlds: sums, and means of means
+            acc = hd.sum_over_ranks({**acc, "diverged": torch.tensor(float(diverged), device=self.device)})
+            diverged = int(acc.pop("diverged"))
+            for key in ("reward", "terms", "track", "falls"):
+                acc[key] = acc[key] / self.world_size
         self.iteration += 1
         self.env_steps += steps * n
         ended = max(float(acc["ended"]), 1.0)
@@ -179,7 +202,21 @@ class Runner:
                 on_iteration(stats)
 
     # ------------------------------------------------------------------ checkpoints
+    def _rank_state(self) -> dict:
+        """What differs between ranks: the worlds, the episode counters, the learners' generators."""
+        return {
+            "env": self.env.state_dict(),
+            "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+            "generators": [ppo.generator.get_state() for ppo in self._learners()],
+        }
+
     def state_dict(self) -> dict:
+        """The checkpoint payload. Multi-GPU: collective (call it on every rank); rank 0's state is the top
+        level (the one-GPU format), the other ranks' in ``rank_states`` (on rank 0 only)."""
+        others = None
+        if self.world_size > 1:
+            gathered = hd.gather_to_main(self._rank_state())
+            others = gathered[1:] if gathered is not None else None
         return {
             "format": CHECKPOINT_FORMAT,
             "spec_yaml": dump_spec(self.spec),
@@ -193,6 +230,8 @@ class Runner:
             "high": self.high.state_dict() if self.high is not None else None,
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+            "world_size": self.world_size,
+            "rank_states": others,
         }
 
     def save(self, path: Path) -> None:
@@ -218,8 +257,20 @@ class Runner:
         self.env_steps = payload["env_steps"]
         self.cost_scale = payload["cost_scale"]
         self.env.set_cost_scale(self.cost_scale)
+        # One-GPU checkpoints have neither key. On another number of GPUs only the learners, normalisers,
+        # curriculum and counters carry over: every rank's worlds start afresh, and the generators loaded
+        # above (rank 0's) are re-seeded on ranks > 0 so that no two ranks draw the same noise.
+        if payload.get("world_size", 1) != self.world_size:
+            if self.rank > 0:
+                for level, ppo in enumerate(self._learners()):
+                    ppo.generator.manual_seed(self._learner_seed(level))
+            return
+        own = payload if self.rank == 0 else payload["rank_states"][self.rank - 1]
+        if self.rank > 0:
+            for ppo, state in zip(self._learners(), own["generators"], strict=True):
+                ppo.generator.set_state(state)
         same_envs = payload["num_envs"] == self.env.num_envs
         if same_envs:
-            self.env.load_state_dict(payload["env"])
-            self._ep_return.copy_(payload["episode"]["return"])
-            self._ep_length.copy_(payload["episode"]["length"])
+            self.env.load_state_dict(own["env"])
+            self._ep_return.copy_(own["episode"]["return"])
+            self._ep_length.copy_(own["episode"]["length"])
