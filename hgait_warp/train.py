@@ -8,6 +8,9 @@ Run folder layout::
     RUN/checkpoints/latest.pt     the last complete checkpoint (atomic), plus model_<it>.pt
     RUN/controller.pt             the exported TorchScript controller (at the end)
     RUN/provenance.json           spec hash, commit, device, wall time, env steps
+
+Multi-GPU (torch.distributed, see distributed.py): every rank calls ``train``; rank 0 alone touches the
+run folder and prints, and every rank stops at the same iteration.
 """
 
 from __future__ import annotations
@@ -26,7 +29,8 @@ from rich.console import Console
 
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, load_spec, save_spec
-from hgait_warp.checkpoint import CheckpointError, load_checkpoint
+from hgait_warp import distributed as hd
+from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 
 RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
@@ -138,48 +142,61 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
     from hgait_warp.runner import Runner
 
     console = console or Console()
-    run_dir = Path(run_dir)
-    spec = prepare_run_dir(run_dir, spec, resume, force)
-    torch.manual_seed(spec.seed)
-    env = GaitEnv(spec, spec.train.num_envs, device=device, seed=spec.seed)
+    main = hd.is_main()
+    # Multi-GPU: rank 0 prepares the folder; its spec and folder (or its error) go to every rank.
+    spec, run_dir = hd.on_main(lambda: (prepare_run_dir(Path(run_dir), spec, resume, force), Path(run_dir)))
+    torch.manual_seed(spec.seed)  # the same initial policies on every rank
+    env = GaitEnv(spec, spec.train.num_envs, device=device, seed=spec.seed + hd.rank())
     runner = Runner(spec, env)
     latest = run_dir / "checkpoints" / "latest.pt"
     if resume:
         runner.load(latest)
-        _trim_metrics(run_dir / "metrics.jsonl", runner.iteration)
-        console.print(f"resumed {run_dir} at iteration {runner.iteration}")
+        if main:
+            _trim_metrics(run_dir / "metrics.jsonl", runner.iteration)
+            console.print(f"resumed {run_dir} at iteration {runner.iteration}")
 
-    def checkpoint() -> Path:
-        runner.save(latest)
+    def checkpoint(*paths: Path) -> Path:
+        payload = runner.state_dict()  # collective under torch.distributed
+        if main:
+            for path in (latest, *paths):
+                save_checkpoint(path, payload)
+        hd.barrier()  # nobody leaves (and, under torchrun, gets rank 0 killed) before the file is there
         return latest
 
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
-    logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard)
+    logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard) if main else None
     start = time.perf_counter()
     try:
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
-            logger(stats)
+            if logger is not None:
+                logger(stats)
             for level, values in (("low", stats.low), ("high", stats.high)):
-                if values.get("nan_restored"):
+                if values.get("nan_restored") and main:
                     console.print(f"[bold yellow]warning:[/] iteration {stats.iteration}: the {level}-level update "
                                   "left a non-finite parameter and was undone (last good state restored)")  # fmt: skip
             if runner.iteration % spec.train.checkpoint_every == 0:
-                checkpoint()
-                runner.save(run_dir / "checkpoints" / f"model_{runner.iteration:06d}.pt")
-            if stop:
-                raise Interrupted(stop[0], checkpoint())
-            if max_time is not None and time.perf_counter() - start >= max_time:
-                console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
+                checkpoint(run_dir / "checkpoints" / f"model_{runner.iteration:06d}.pt")
+            # Multi-GPU: a signal on any rank, or its clock, stops every rank at this iteration.
+            timed_out = max_time is not None and time.perf_counter() - start >= max_time
+            signum, timed_out = hd.max_over_ranks([stop[0] if stop else 0, float(timed_out)])
+            if signum:
+                raise Interrupted(int(signum), checkpoint())
+            if timed_out:
+                if main:
+                    console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
                 break
         runner.env.world.check_overflow()  # the runner checks every 10 iterations; the last ones too
         checkpoint()
     finally:
-        logger.close()
+        if logger is not None:
+            logger.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
     wall = time.perf_counter() - start
+    if not main:
+        return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, None)
     controller = None
     if export:
         controller = export_controller(runner, run_dir / "controller.pt")
@@ -188,7 +205,8 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
         "spec_hash": spec.hash(),
         "commit": git_commit(),
         "device": device_name(device),
-        "num_envs": spec.train.num_envs,
+        "num_envs": spec.train.num_envs,  # per process (GPU)
+        "world_size": hd.world_size(),
         "iterations": runner.iteration,
         "env_steps": runner.env_steps,
         "wall_time_s": round(wall, 1),
