@@ -27,10 +27,19 @@ def train(
     checkpoint_every: Annotated[Optional[int], typer.Option(min=1, help="iterations between checkpoints")] = None,
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
+    gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
+    from hgait_warp import distributed
+
+    distributed.quiet_unless_main(err)  # under torchrun, ranks > 0 print nothing
     spec = load_spec_or_exit(spec_path)
     dev = resolve_device_or_exit(device)
+    if distributed.launched() and gpus not in (1, distributed.env_world_size()):
+        fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
+    if gpus > 1 and not distributed.launched():
+        _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
+                checkpoint_every, no_tensorboard, max_time)  # fmt: skip
     budget = {}
     if dev == "cpu" and resume is None and (num_envs is None or iterations is None):
         budget = {"num_envs": num_envs or CPU_NUM_ENVS, "iterations": iterations or CPU_ITERATIONS}
@@ -58,6 +67,7 @@ def train(
     from hgait_warp.train import Interrupted, RunDirExists, train as run_training
 
     try:
+        dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
                               tensorboard=not no_tensorboard, max_time=max_time)  # fmt: skip
     except (RunDirExists, CheckpointError) as exc:
@@ -70,7 +80,34 @@ def train(
         raise typer.Exit(130) from None
     except (RuntimeError, OSError) as exc:  # a contact buffer overflow (with the size to set), a full disk
         fail(f"training failed: {exc}", FAILURE)
+    finally:
+        distributed.teardown()
     err.print(
         f"done: {result.iterations} iterations, {result.env_steps:,} env steps in {result.wall_time:.0f} s; "
         f"run folder {result.run_dir}" + (f", controller {result.controller}" if result.controller else "")
     )
+
+
+def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out, resume, force, checkpoint_every,
+            no_tensorboard, max_time) -> None:  # fmt: skip
+    """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
+    folder is fixed here, so that every rank names the same one."""
+    from hgait_warp import distributed
+
+    if dev.startswith("cuda"):
+        import torch
+
+        if torch.cuda.device_count() < gpus:
+            fail(f"--gpus {gpus}: this host has {torch.cuda.device_count()} CUDA device(s)")
+    args = ["train", str(spec_path), "--device", device]
+    if resume is not None:
+        args += ["--resume", str(resume)]
+    else:
+        args += ["--out", str(out or Path("runs") / f"{name}-{datetime.datetime.now():%Y%m%d-%H%M%S}")]
+    for flag, value in (("--num-envs", num_envs), ("--iterations", iterations), ("--seed", seed),
+                        ("--checkpoint-every", checkpoint_every), ("--max-time", max_time)):  # fmt: skip
+        if value is not None:
+            args += [flag, str(value)]
+    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard
+    err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")
+    distributed.launch(gpus, args)
