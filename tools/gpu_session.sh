@@ -3,6 +3,7 @@
 # On the device, after the wheels are installed into /tmp/site (see shared/device/README.md):
 #   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs
 #   bash tools/gpu_session.sh train SECS ENVS  # all shipped experiment controllers side by side, then eval
+#   bash tools/gpu_session.sh all SECS ENVS    # both, in one call
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -11,15 +12,22 @@ mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
 CONTROLLERS="trot pace bound multigait multigait-smooth baseline"
 
-case "${1:-}" in
+phase=${1:-}
+shift || true
+if [ "$phase" = all ]; then
+  timeout "${BENCH_LIMIT:-170}" bash "$0" bench "4096,16384,65536"  # never eats the training time
+  phase=train
+fi
+
+case "$phase" in
   bench)
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
     python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 15
-    hg bench --device "$DEVICE" --num-envs "${2:-4096,16384,65536}" --repeats 30 --train-iterations 2 \
+    hg bench --device "$DEVICE" --num-envs "${1:-4096,16384,65536}" --repeats 20 --train-iterations 2 \
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     ;;
   train)
-    secs=${2:-420} envs=${3:-8192}
+    secs=${1:-420} envs=${2:-8192}
     for s in $CONTROLLERS; do  # one process per controller, sharing the GPU
       hg train "specs/$s.yaml" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
         --checkpoint-every 50 --out "runs/$s" --force --no-tensorboard > "runs-$s.log" 2>&1 &
@@ -27,7 +35,7 @@ case "${1:-}" in
     wait
     for s in $CONTROLLERS; do echo "== $s"; tail -n 4 "runs-$s.log"; cp "runs-$s.log" "runs/$s/train.log" 2>/dev/null; done
     for s in $CONTROLLERS; do
-      hg eval "runs/$s" --device "$DEVICE" --envs 128 --out "runs/$s/eval.json" > "runs/$s/eval.txt" 2>&1 &
+      hg eval "runs/$s" --device "$DEVICE" --envs 128 --seconds 6 --sweep 10 --out "runs/$s/eval.json" > "runs/$s/eval.txt" 2>&1 &
     done
     wait
     for s in $CONTROLLERS; do echo "== $s"; tail -n 12 "runs/$s/eval.txt"; done
