@@ -98,7 +98,7 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
             rec["velocity"][step] = w.lin_vel_w[:, 0]
             rec["power"][step] = w.energy / spec.timing.control_dt
             rec["period"][step] = 2 * math.pi / t.freq if env.hierarchical else float("nan")
-            rec["gait"][step] = t.gait
+            rec["gait"][step] = t.gait if env.hierarchical else -1  # an end-to-end policy has no gait code
             rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
             rec["alive"][step] = alive
     host = {k: v.cpu().numpy() for k, v in rec.items()}
