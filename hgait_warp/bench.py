@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import math
+import os
 import time
 from dataclasses import asdict, dataclass
 from typing import Callable
@@ -32,6 +33,38 @@ class BenchRow:
     train_vs_physics: float  # train env steps/s × decimation / physics steps/s
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
+
+
+def array_bytes(*objects, _seen: set | None = None) -> int:
+    """Bytes held by the Warp arrays and torch tensors reachable from ``objects`` (attributes, dicts,
+    lists, modules, optimizers), each counted once: the device memory an env and its learners own."""
+    seen = set() if _seen is None else _seen
+    total = 0
+    for obj in objects:
+        if id(obj) in seen or obj is None or isinstance(obj, (str, bytes, int, float, bool)):
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, wp.array):
+            total += obj.capacity if obj.is_contiguous else obj.size * wp.types.type_size_in_bytes(obj.dtype)
+        elif isinstance(obj, torch.Tensor):
+            if obj.untyped_storage().data_ptr() not in seen:
+                seen.add(obj.untyped_storage().data_ptr())
+                total += obj.untyped_storage().nbytes()
+        elif isinstance(obj, torch.nn.Module):
+            total += array_bytes(*obj.state_dict(keep_vars=True).values(), _seen=seen)
+        elif isinstance(obj, torch.optim.Optimizer):
+            total += array_bytes(*[v for st in obj.state.values() for v in st.values()], _seen=seen)
+        elif isinstance(obj, dict):
+            total += array_bytes(*obj.values(), _seen=seen)
+        elif isinstance(obj, (list, tuple)):
+            total += array_bytes(*obj, _seen=seen)
+        elif hasattr(obj, "__dict__") and type(obj).__module__.split(".")[0] in ("hgait_warp", "mujoco_warp", "types"):
+            total += array_bytes(*vars(obj).values(), _seen=seen)
+    return total
+
+
+def _free_host_memory() -> int:
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 def _sync(device: str) -> None:
@@ -121,7 +154,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
 
     _sync(device)
     cuda = device.startswith("cuda")
-    free_before = torch.cuda.mem_get_info(torch.device(device))[0] if cuda else 0
+    free_before = torch.cuda.mem_get_info(torch.device(device))[0] if cuda else _free_host_memory()
     wp_before = wp.get_mempool_used_mem_current(device) if cuda else 0
     torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
@@ -155,12 +188,12 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
 
-    if cuda:
+    if cuda:  # what the allocators handed out (covers scratch the solver keeps)
         used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
             torch.cuda.memory_allocated(torch.device(device)) - torch_before
         )
-    else:
-        used = 0
+    else:  # the CPU has no allocator statistics: add up the arrays themselves
+        used = array_bytes(env, runner)
     bytes_per_env = used / num_envs
     physics_rate = num_envs / t_physics
     env_rate = num_envs / t_env

@@ -1,0 +1,48 @@
+"""``hgait bench --device cpu --num-envs 8 --json`` runs at CI size and its JSON carries every figure
+issue 7 asks for: physics ceiling, env step and its ratio, gait kernels vs eager torch and their
+share, training throughput and its ratio, memory per env — plus device, versions, commit, spec hash."""
+
+from __future__ import annotations
+
+import json
+
+from typer.testing import CliRunner
+
+from cli.main import app
+
+ROW_FIELDS = {
+    "num_envs", "physics_steps_per_s", "env_steps_per_s", "env_vs_physics", "gait_kernels_ms",
+    "eager_torch_ms", "kernels_speedup", "kernels_share_of_step", "train_env_steps_per_s",
+    "train_vs_physics", "bytes_per_env", "max_envs_estimate",
+}  # fmt: skip
+
+
+def test_bench_json_on_the_cpu(tmp_path):
+    plot = tmp_path / "bench.png"
+    result = CliRunner().invoke(
+        app, ["bench", "--device", "cpu", "--num-envs", "8", "--repeats", "2", "--train-iterations", "1",
+              "--json", "--plot", str(plot)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout[result.stdout.index("{"):])
+    for key in ("device", "versions", "commit", "spec", "spec_hash", "decimation", "rows"):
+        assert key in data
+    assert set(data["versions"]) == {"warp-lang", "mujoco", "mujoco-warp", "torch"}
+    (row,) = data["rows"]
+    assert set(row) == ROW_FIELDS
+    assert row["num_envs"] == 8
+    for key in ROW_FIELDS - {"num_envs"}:
+        assert row[key] > 0, key
+    # memory: at least the env's own float32 observation buffer, at most something sane
+    assert 34 * 4 < row["bytes_per_env"] < 50e6
+    # the ratios are what the figures say they are
+    dec = data["decimation"]
+    assert abs(row["env_vs_physics"] - row["env_steps_per_s"] * dec / row["physics_steps_per_s"]) < 1e-9
+    assert abs(row["kernels_speedup"] - row["eager_torch_ms"] / row["gait_kernels_ms"]) < 1e-9
+    assert plot.stat().st_size > 0
+
+
+def test_bench_rejects_bad_env_counts():
+    result = CliRunner().invoke(app, ["bench", "--device", "cpu", "--num-envs", "eight"])
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output
