@@ -41,7 +41,7 @@ def bench(
     counts = _env_counts(num_envs or ("4096,16384,65536" if dev.startswith("cuda") else "8"))
     from hgait_warp import bench as lib
 
-    console = Console(stderr=as_json)
+    console = Console(stderr=as_json, width=max(Console().width, 150))
     table = Table(title=f"hgait bench · {spec.name} · {dev}")
     for col in ("envs", "physics/s", "env steps/s", "env/ceiling", "kernels ms", "eager ms", "speedup",
                 "kernel share", "train steps/s", "train/ceiling", "bytes/env", "max envs"):  # fmt: skip
