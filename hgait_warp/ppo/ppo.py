@@ -22,7 +22,8 @@ from .modules import ActorCritic
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae
 
-__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads", "union_batch_stats"]
+__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads",
+           "union_batch_stats"]
 
 LR_MIN, LR_MAX = 1e-5, 1e-2
 
