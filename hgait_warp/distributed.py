@@ -103,7 +103,10 @@ def setup(device: str) -> str:
         if local >= torch.cuda.device_count():
             raise RuntimeError(f"LOCAL_RANK {local}: this host has {torch.cuda.device_count()} CUDA device(s)")
         device = f"cuda:{local}"
-        torch.cuda.set_device(local)
+        torch.cuda.set_device(local)  # torch's, NCCL's and the object collectives' device
+        import warp as wp
+
+        wp.set_device(device)  # Warp's default too (the env names its device everywhere; belt and braces)
         backend = "nccl"
     else:
         backend = "gloo"
