@@ -10,7 +10,7 @@ OUT=${OUT:-/tmp/out}
 DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
-CONTROLLERS="trot pace bound multigait multigait-smooth baseline"
+CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
 phase=${1:-}
 shift || true
