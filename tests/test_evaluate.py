@@ -1,0 +1,81 @@
+"""``hgait eval`` on an exported controller: the commands are held where asked, every env is
+recorded, the result follows the report's contract and the report draws it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from gaitspec.io import load_spec
+from hgait_warp.report import make_report, validate_eval
+
+SPECS = Path(__file__).resolve().parents[1] / "specs"
+
+
+def _controller(name: str, folder: Path) -> Path:
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.export import export_controller
+    from hgait_warp.runner import Runner
+
+    spec = load_spec(SPECS / f"{name}.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})
+    return export_controller(Runner(spec, GaitEnv(spec, 2, "cpu")), folder / "controller.pt")
+
+
+@pytest.fixture(scope="module")
+def multigait(tmp_path_factory) -> Path:
+    return _controller("multigait", tmp_path_factory.mktemp("eval-mg"))
+
+
+def test_rollout_holds_each_envs_command(multigait):
+    from hgait_warp.evaluate import load, rollout
+
+    controller, spec = load(multigait, "cpu")
+    commands = np.array([0.3, 0.3, 1.2, 1.2], dtype=np.float32)
+    r = rollout(controller, spec, commands, seconds=0.5, device="cpu")
+    steps = round(0.5 / spec.timing.control_dt)
+    assert r.command.shape == r.velocity.shape == r.power.shape == (steps, 4)
+    assert r.contact.shape == (steps, 4, 4)
+    np.testing.assert_array_equal(r.command, np.broadcast_to(commands, (steps, 4)))
+    # the gait follows the bands: trot at 0.3 m/s, bound at 1.2 m/s
+    assert (r.gait[:, :2] == spec.gait_names.index("trot")).all()
+    assert (r.gait[:, 2:] == spec.gait_names.index("bound")).all()
+    assert np.all(r.power[r.alive] >= 0)
+    lo, hi = spec.cpg.period
+    assert np.all((r.period >= lo - 1e-6) & (r.period <= hi + 1e-6))  # the clamped CPG period
+
+
+def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
+    out = tmp_path / "eval.json"
+    result = CliRunner().invoke(
+        app, ["eval", str(multigait.parent), "--device", "cpu", "--commands", "0.3,0.9", "--envs", "2",
+              "--seconds", "1.0", "--warmup", "0.2", "--sweep", "1.0", "--out", str(out)],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    ev = json.loads(out.read_text())
+    validate_eval(ev)
+    assert [row["command"] for row in ev["per_command"]] == pytest.approx([0.3, 0.9])
+    assert [row["num_envs"] for row in ev["per_command"]] == [2, 2]
+    assert {row["gait"] for row in ev["per_command"]} == {"trot", "pace"}
+    assert ev["controller_kind"] == "hierarchical" and ev["transition"] == "jump"
+    assert len(ev["sweep"]["time"]) == round(1.0 / 0.01)
+    written = make_report([ev], tmp_path / "report")
+    assert any(p.name == "summary.md" for p in written)
+
+
+def test_eval_of_an_end_to_end_controller(tmp_path):
+    path = _controller("baseline", tmp_path)
+    result = CliRunner().invoke(
+        app, ["eval", str(path), "--device", "cpu", "--commands", "0.6", "--envs", "2", "--seconds", "0.6",
+              "--warmup", "0.1", "--sweep", "0", "--json"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    ev = json.loads(result.stdout[result.stdout.index("{"):])
+    (row,) = ev["per_command"]
+    assert ev["controller_kind"] == "end_to_end"
+    assert row["period"] is None and row["gait"] is None  # no CPG, no gait code
