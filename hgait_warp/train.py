@@ -96,6 +96,9 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
         payload = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
         if payload.get("compat_hash") != run_spec.compat_hash():
             raise CheckpointError(f"{run_dir}: checkpoints/latest.pt was trained with another spec than the run's spec.yaml")
+        # A kill -9 during a checkpoint write leaves its temp file behind (latest.pt is intact).
+        for stale in (run_dir / "checkpoints").glob(".*.tmp"):
+            stale.unlink(missing_ok=True)
         # The budget (iterations, envs) may change on resume; the experiment may not.
         return run_spec.model_copy(update={"train": spec.train})
     if run_dir.exists() and any(run_dir.iterdir()):

@@ -450,3 +450,14 @@ def test_kill_9_during_a_checkpoint_write_leaves_the_last_one_loadable(tmp_path)
     with pytest.raises(CheckpointError):  # and a really truncated file would have been caught
         path.write_bytes(path.read_bytes()[:1000])
         load_checkpoint(path)
+
+
+def test_resume_clears_the_temp_file_a_killed_checkpoint_write_left(tmp_path):
+    """Without the clean-up, every kill -9 mid-write would leave a hidden checkpoint-sized file."""
+    run = tmp_path / "run"
+    train(tiny(iterations=1), run, device="cpu", tensorboard=False, export=False)
+    stale = run / "checkpoints" / ".latest.pt.abc123.tmp"
+    stale.write_bytes(b"half a checkpoint")
+    train(tiny(iterations=2), run, device="cpu", resume=True, tensorboard=False, export=False)
+    assert not stale.exists()
+    assert load_checkpoint(run / "checkpoints" / "latest.pt")["iteration"] == 2
