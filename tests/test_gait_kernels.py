@@ -232,7 +232,7 @@ def valid_specs(draw) -> GaitSpec:
     })  # fmt: skip
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 @given(spec=valid_specs(), seed=st.integers(0, 2**16))
 def test_kernels_match_reference_on_random_specs(spec, seed):
     rng = np.random.default_rng(seed)
