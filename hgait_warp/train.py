@@ -170,6 +170,7 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
     logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard) if main else None
     start = time.perf_counter()
+    interrupted: Interrupted | None = None
     try:
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
@@ -184,14 +185,16 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
             # Multi-GPU: a signal on any rank, or its clock, stops every rank at this iteration.
             timed_out = max_time is not None and time.perf_counter() - start >= max_time
             signum, timed_out = hd.max_over_ranks([stop[0] if stop else 0, float(timed_out)])
-            if signum:
-                raise Interrupted(int(signum), checkpoint())
+            if signum:  # stop cleanly: checkpoint, and still export what was learned
+                interrupted = Interrupted(int(signum), checkpoint())
+                break
             if timed_out:
                 if main:
                     console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
                 break
-        runner.env.world.check_overflow()  # the runner checks every 10 iterations; the last ones too
-        checkpoint()
+        if interrupted is None:
+            runner.env.world.check_overflow()  # the runner checks every 10 iterations; the last ones too
+            checkpoint()
     finally:
         if logger is not None:
             logger.close()
@@ -199,6 +202,8 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
             signal.signal(s, handler)
     wall = time.perf_counter() - start
     if not main:
+        if interrupted is not None:
+            raise interrupted
         return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, None)
     controller = None
     if export:
@@ -214,6 +219,9 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
         "env_steps": runner.env_steps,
         "wall_time_s": round(wall, 1),
         "torch": torch.__version__,
+        "interrupted": interrupted is not None,
     }
     (run_dir / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    if interrupted is not None:
+        raise interrupted
     return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, controller)
