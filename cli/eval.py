@@ -33,7 +33,7 @@ def evaluate(
     commands: Annotated[str, typer.Option(help="command velocities, m/s")] = "0.3,0.6,0.9,1.2,1.5",
     envs: Annotated[Optional[int], typer.Option(min=1, help="envs per command (GPU 256, CPU 8)")] = None,
     seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per env")] = 8.0,
-    warmup: Annotated[float, typer.Option(min=0.0, help="seconds left out at the start")] = 2.0,
+    warmup: Annotated[float, typer.Option(min=0.0, help="seconds left out at the start (its first half perturbs the actions so envs differ)")] = 2.0,
     sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="write the JSON result here (default: RUN/eval.json)")] = None,

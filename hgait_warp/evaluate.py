@@ -62,9 +62,15 @@ def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
 
 
 def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, seconds: float, device: str,
-            command_schedule=None) -> Rollout:  # fmt: skip
+            command_schedule=None, perturb_seconds: float = 0.0, perturb_std: float = 0.3,
+            seed: int = 0) -> Rollout:  # fmt: skip
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
-    by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused."""
+    by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
+
+    The policies are deterministic and every env starts from the same pose, so envs with the same
+    command would walk identically: for the first ``perturb_seconds`` Gaussian noise of
+    ``perturb_std`` is added to the low-level actions (seeded), and the envs then differ as they
+    would on a real robot — the spread of the measures over envs means something."""
     from hgait_warp.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
@@ -85,6 +91,8 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     rec["contact"] = torch.zeros((steps, n, 4), dtype=torch.bool, device=device)
     rec["alive"] = torch.zeros((steps, n), dtype=torch.bool, device=device)
     alive = torch.ones(n, dtype=torch.bool, device=device)
+    perturb_steps = int(round(perturb_seconds / spec.timing.control_dt))
+    gen = torch.Generator(device=device).manual_seed(seed)
     contact_height = spec.costs.contact_height
     with torch.inference_mode():
         for step in range(steps):
@@ -92,7 +100,10 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
                 env.fix_command(command_schedule(step))
             if step % cpg == 0:
                 env.step_high(controller.act_high(t.obs_high) if env.hierarchical else None)
-            env.step(controller.act_low(t.obs))
+            action = controller.act_low(t.obs)
+            if step < perturb_steps:
+                action = action + perturb_std * torch.randn(action.shape, generator=gen, device=device)
+            env.step(action)
             alive &= ~(t.done.bool() & ~t.timeout.bool())
             rec["command"][step] = t.command
             rec["velocity"][step] = w.lin_vel_w[:, 0]
@@ -117,7 +128,7 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     controller, spec = load(path, device)
     mass = float(np.sum(_model_masses(spec)))
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
-    traj = rollout(controller, spec, cmds, seconds, device).as_trajectory(mass)
+    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2).as_trajectory(mass)
     warmup_steps = int(round(warmup / spec.timing.control_dt))
     phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
     per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,

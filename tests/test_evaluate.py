@@ -62,6 +62,8 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     assert [row["command"] for row in ev["per_command"]] == pytest.approx([0.3, 0.9])
     assert [row["num_envs"] for row in ev["per_command"]] == [2, 2]
     assert {row["gait"] for row in ev["per_command"]} == {"trot", "pace"}
+    # the warm-up perturbation makes envs of one command differ: the spread is measured, not 0
+    assert all(row["tracking_error_std"] > 0 for row in ev["per_command"])
     assert ev["controller_kind"] == "hierarchical" and ev["transition"] == "jump"
     assert len(ev["sweep"]["time"]) == round(1.0 / 0.01)
     written = make_report([ev], tmp_path / "report")
