@@ -104,7 +104,6 @@ def eager_gait_step(env) -> Callable[[], None]:
     if not k.hierarchical or k.nj != 8:
         raise ValueError("the eager-torch comparison covers hierarchical 8-DOF specs")
     q0 = torch.tensor(k.q0, device=t.action.device)
-    table = torch.tensor(k.phase_table, device=t.action.device)
     weights = torch.tensor(k.weights, device=t.action.device)
     per_leg = k.nj // 4
 
@@ -212,7 +211,6 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         bytes_per_env=bytes_per_env,
         max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,
     )
-    del runner, env
     return row
 
 

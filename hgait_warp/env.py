@@ -37,7 +37,6 @@ class GaitEnv:
         self.hierarchical = k.hierarchical
         self.num_actions = k.num_actions
         self.num_obs = k.num_obs_low
-        self.num_obs_high = 1
         self.cpg_decimation = k.cpg_decimation
         self.use_graph = wp.get_device(device).is_cuda
         self._graphs: dict[str, object] = {}
@@ -82,7 +81,7 @@ class GaitEnv:
         wp.launch(kernel, dim=self.num_envs, inputs=list(inputs), device=self.device)
 
     def _select_and_observe(self, reset_mask: wp.array) -> None:
-        b, kn, w = self.buf, self.kernels, self.world
+        b, kn = self.buf, self.kernels
         self._launch(
             kn.select_gait, self.seed, reset_mask, b.step, b.rng_counter, b.command_fixed, b.command,
             b.freq, b.psi, b.offset, b.gait, b.prev_action, b.obs_high,
@@ -189,7 +188,3 @@ class GaitEnv:
                 raise ValueError(f"env state {key}: shape {value.shape} does not match {expected}")
             arr.assign(wp.array(value, dtype=arr.dtype, device=self.device))
         self._observe()
-
-    @property
-    def robot_mass(self) -> float:
-        return float(np.sum(self.world.mjm.body_mass))

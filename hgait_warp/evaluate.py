@@ -39,7 +39,7 @@ class Rollout:
     dt: float
 
     def as_trajectory(self, mass: float) -> dict:
-        return {**{k: v for k, v in vars(self).items()}, "mass": mass, "gravity": 9.81}
+        return {**vars(self), "mass": mass, "gravity": 9.81}
 
 
 def resolve_controller(path: Path) -> Path:
@@ -148,7 +148,6 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     }
     if sweep_seconds > 0:
         lo, hi = 0.3, 1.5
-        steps = int(round(sweep_seconds / spec.timing.control_dt))
         sweep_envs = max(4, min(envs_per_command, 32))
 
         def ramp(step: int) -> float:  # hold 1 s, ramp, hold 1 s

@@ -30,10 +30,6 @@ class GaitKernels:
     advance_episode: Any
     observe_low: Any
 
-    @property
-    def key(self) -> str:
-        return self.constants.key()
-
 
 _CACHE: dict[str, GaitKernels] = {}
 
