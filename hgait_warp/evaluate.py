@@ -37,9 +37,10 @@ class Rollout:
     contact: np.ndarray
     alive: np.ndarray  # False from the step an env fell on
     dt: float
+    mass: float  # the simulated robot's, kg (for the cost of transport)
 
-    def as_trajectory(self, mass: float) -> dict:
-        return {**vars(self), "mass": mass, "gravity": 9.81}
+    def as_trajectory(self) -> dict:
+        return {**vars(self), "gravity": 9.81}
 
 
 def resolve_controller(path: Path) -> Path:
@@ -113,7 +114,7 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
             rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
             rec["alive"][step] = alive
     host = {k: v.cpu().numpy() for k, v in rec.items()}
-    return Rollout(dt=spec.timing.control_dt, **host)
+    return Rollout(dt=spec.timing.control_dt, mass=float(env.world.mjm.body_mass.sum()), **host)
 
 
 def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command: int = 64, seconds: float = 8.0,
@@ -126,9 +127,8 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     from hgait_warp import metrics
 
     controller, spec = load(path, device)
-    mass = float(np.sum(_model_masses(spec)))
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
-    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2).as_trajectory(mass)
+    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
     phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
     per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
@@ -154,14 +154,9 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
             return float(np.clip(lo + (hi - lo) * (step * spec.timing.control_dt - 1.0) / (sweep_seconds - 2.0), lo, hi))
 
         sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp)
-        result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(mass), gait_names=spec.gait_names or None)
+        result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     provenance_file = resolve_controller(path).parent / "provenance.json"
     if provenance_file.exists():
         result["provenance"] = json.loads(provenance_file.read_text())
     return metrics.summary_to_jsonable(result)
 
-
-def _model_masses(spec: GaitSpec) -> np.ndarray:
-    from hgait_warp.robot import laikago_model
-
-    return laikago_model(spec).body_mass
