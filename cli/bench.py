@@ -52,7 +52,10 @@ def bench(
                       f"{r.env_vs_physics:.2f}", f"{r.gait_kernels_ms:.3f}", f"{r.eager_torch_ms:.3f}",
                       f"{r.kernels_speedup:.1f}×", f"{r.kernels_share_of_step:.1%}", f"{r.train_env_steps_per_s:,.0f}",
                       f"{r.train_vs_physics:.2f}", f"{r.bytes_per_env:,.0f}", f"{r.max_envs_estimate:,}")  # fmt: skip
-        err.print(f"measured {r.num_envs:,} envs")
+        # one line per env count as soon as it is measured: survives a run cut short
+        err.print(f"measured {r.num_envs:,} envs: physics {r.physics_steps_per_s:,.0f}/s · env {r.env_steps_per_s:,.0f}/s "
+                  f"({r.env_vs_physics:.2f} of ceiling) · kernels {r.gait_kernels_ms:.3f} ms vs eager "
+                  f"{r.eager_torch_ms:.3f} ms · train {r.train_env_steps_per_s:,.0f}/s ({r.train_vs_physics:.2f})")
 
     try:
         result = lib.run_bench(spec, counts, dev, repeats=repeats, train_iterations=train_iterations, on_row=show)

@@ -16,6 +16,7 @@ run folder and prints, and every rank stops at the same iteration.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shutil
 import signal
@@ -60,6 +61,9 @@ class TrainResult:
 
 
 def git_commit() -> str:
+    """The checkout's commit; ``HGAIT_COMMIT`` where the code runs from a copy without ``.git``."""
+    if os.environ.get("HGAIT_COMMIT"):
+        return os.environ["HGAIT_COMMIT"]
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
                              cwd=Path(__file__).resolve().parent)  # fmt: skip

@@ -3,9 +3,12 @@
 # On the device, after the wheels are installed into /tmp/site (see shared/device/README.md):
 #   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs
 #   bash tools/gpu_session.sh train SECS ENVS  # all shipped experiment controllers side by side, then eval
-#   bash tools/gpu_session.sh all SECS ENVS    # both, in one call
+#   bash tools/gpu_session.sh all TOTAL ENVS   # both in one call of TOTAL seconds: training gets what the
+#                                              # bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+# the device gets a copy of the tree without .git: name the commit for the provenance files
+export HGAIT_COMMIT=${HGAIT_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 OUT=${OUT:-/tmp/out}
 DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
@@ -15,7 +18,10 @@ CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"
 phase=${1:-}
 shift || true
 if [ "$phase" = all ]; then
-  timeout "${BENCH_LIMIT:-170}" bash "$0" bench "4096,16384,65536"  # never eats the training time
+  total=${1:-560}
+  timeout "${BENCH_LIMIT:-240}" bash "$0" bench "${BENCH_COUNTS:-4096,16384,65536}" 2>&1 | tee "$OUT/bench.log"
+  set -- $((total - SECONDS - ${EVAL_MARGIN:-90})) "${2:-8192}"
+  echo "== training for $1 s"
   phase=train
 fi
 
