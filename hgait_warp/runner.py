@@ -238,7 +238,9 @@ class Runner:
         save_checkpoint(path, self.state_dict())
 
     def load(self, path: Path) -> None:
-        payload = load_checkpoint(path, map_location=self.device)
+        # Onto the CPU: load_state_dict copies tensors to their module's device, and a generator's state
+        # must stay a CPU ByteTensor (loading it onto a GPU broke --resume of CUDA runs).
+        payload = load_checkpoint(path, map_location="cpu")
         try:
             self._load(path, payload)
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:  # e.g. a key or a tensor shape missing
