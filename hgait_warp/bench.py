@@ -31,6 +31,9 @@ class BenchRow:
     kernels_share_of_step: float  # kernels / env step time
     train_env_steps_per_s: float  # full PPO iterations (rollout + update)
     train_vs_physics: float  # train env steps/s × decimation / physics steps/s
+    rollout_ms: float  # one iteration's rollout: env steps + policy act + storage + logging
+    rollout_env_ms: float  # of which the env steps (rollout steps × the env step time above)
+    update_ms: float  # one iteration's PPO updates (both levels)
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
 
@@ -146,11 +149,15 @@ def eager_gait_step(env) -> Callable[[], None]:
 
 
 def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
-    import mujoco_warp as mjw
-
     from hgait_warp.env import GaitEnv
     from hgait_warp.runner import Runner
+    from hgait_warp.sim import physics_ceiling
 
+    # Bare mjw.step on a world of its own (freed before the memory figures), reset every 0.1 s so that
+    # its contact load is the env's (standing robots; the env resets the fallen). Timed on the env's
+    # world without resets, the unpowered robots fold onto their knees and the ceiling read low (H100,
+    # 16 384 envs: 14.4 M/s, while the full env step alone implied 16.1 M physics steps/s).
+    physics_rate = physics_ceiling(spec, num_envs, device, steps=repeats * spec.timing.decimation)
     _sync(device)
     cuda = device.startswith("cuda")
     free_before = torch.cuda.mem_get_info(torch.device(device))[0] if cuda else _free_host_memory()
@@ -162,9 +169,6 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     world = env.world
     dec = spec.timing.decimation
 
-    physics = capture(lambda: mjw.step(world.m, world.d), device)
-    t_physics = timed(physics, device, repeats * dec)
-    env.reset()
     t_env = timed(env.step, device, repeats)
 
     kn, b = env.kernels, env.buf
@@ -186,6 +190,9 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         runner.step()
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
+    # Where an iteration's time goes: one more iteration split at the rollout/update boundary (synced).
+    t_rollout = timed(runner._rollout, device, 1, warmup=0)
+    t_update = timed(lambda: [learner.update() for learner in runner._learners()], device, 1, warmup=0)
 
     if cuda:  # what the allocators handed out (covers scratch the solver keeps)
         used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
@@ -194,7 +201,6 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     else:  # the CPU has no allocator statistics: add up the arrays themselves
         used = array_bytes(env, runner)
     bytes_per_env = used / num_envs
-    physics_rate = num_envs / t_physics
     env_rate = num_envs / t_env
     train_rate = num_envs / t_train
     row = BenchRow(
@@ -208,6 +214,9 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         kernels_share_of_step=t_kernels / t_env,
         train_env_steps_per_s=train_rate,
         train_vs_physics=train_rate * dec / physics_rate,
+        rollout_ms=t_rollout * 1e3,
+        rollout_env_ms=t_env * spec.train.rollout_steps * 1e3,
+        update_ms=t_update * 1e3,
         bytes_per_env=bytes_per_env,
         max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,
     )
@@ -220,7 +229,10 @@ def versions() -> dict[str, str]:
         try:
             out[pkg] = importlib.metadata.version(pkg)
         except importlib.metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
+            try:  # MuJoCo's bindings also come as the bare "mujoco-core" distribution
+                out[pkg] = importlib.metadata.version(f"{pkg}-core")
+            except importlib.metadata.PackageNotFoundError:
+                out[pkg] = "not installed"
     return out
 
 

@@ -13,7 +13,7 @@ from cli.main import app
 ROW_FIELDS = {
     "num_envs", "physics_steps_per_s", "env_steps_per_s", "env_vs_physics", "gait_kernels_ms",
     "eager_torch_ms", "kernels_speedup", "kernels_share_of_step", "train_env_steps_per_s",
-    "train_vs_physics", "bytes_per_env", "max_envs_estimate",
+    "train_vs_physics", "rollout_ms", "rollout_env_ms", "update_ms", "bytes_per_env", "max_envs_estimate",
 }  # fmt: skip
 
 
@@ -39,6 +39,8 @@ def test_bench_json_on_the_cpu(tmp_path):
     dec = data["decimation"]
     assert abs(row["env_vs_physics"] - row["env_steps_per_s"] * dec / row["physics_steps_per_s"]) < 1e-9
     assert abs(row["kernels_speedup"] - row["eager_torch_ms"] / row["gait_kernels_ms"]) < 1e-9
+    # the split of an iteration: the env steps are part of the rollout
+    assert row["rollout_env_ms"] < row["rollout_ms"] * 1.5  # (noise of a shared CPU aside)
     assert plot.stat().st_size > 0
 
 
