@@ -1,6 +1,5 @@
-name: multigait
-description: Trot below 0.5 m/s, pace to 1.0 m/s, bound above; the paper's phase jump
-  at a band change.
+name: pace
+description: Pace (lateral pairs), hierarchical controller, paper values.
 controller: hierarchical
 robot:
   model: laikago
@@ -21,22 +20,12 @@ cpg:
   initial_period: 0.5
   amplitude: relu
 gaits:
-  trot:
-    phase: [pi, 0.0, 0.0, pi]
-    description: ''
   pace:
     phase: [pi, 0.0, pi, 0.0]
     description: ''
-  bound:
-    phase: [pi, pi, 0.0, 0.0]
-    description: ''
 bands:
-- gait: trot
-  velocity: [0.1, 0.5]
 - gait: pace
-  velocity: [0.5, 1.0]
-- gait: bound
-  velocity: [1.0, 1.5]
+  velocity: [0.1, 1.5]
 transition: {mode: jump, duration: 0.5}
 costs:
   angular_velocity: {weight: 120.0}
@@ -72,5 +61,5 @@ policy:
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
   clipped_value_loss: true, obs_clip: 5.0}
-train: {num_envs: 256, iterations: 100000, rollout_steps: 50, checkpoint_every: 20}
+train: {num_envs: 8192, iterations: 100000, rollout_steps: 50, checkpoint_every: 50}
 seed: 1
