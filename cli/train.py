@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from gaitspec.overrides import OverrideError, apply_overrides
 
 # On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
 CPU_NUM_ENVS = 16
@@ -28,18 +29,26 @@ def train(
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
     gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
+    overrides: Annotated[Optional[list[str]], typer.Option("--set", metavar="FIELD=VALUE",
+        help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
     from hgait_warp import distributed
 
     distributed.quiet_unless_main(err)  # under torchrun, ranks > 0 print nothing
     spec = load_spec_or_exit(spec_path)
+    if overrides and resume is not None:
+        fail("--set cannot be combined with --resume: a resumed run keeps its own spec.yaml")
+    try:
+        spec = apply_overrides(spec, overrides or [])
+    except OverrideError as exc:
+        fail(str(exc))
     dev = resolve_device_or_exit(device)
     if distributed.launched() and gpus not in (1, distributed.env_world_size()):
         fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
     if gpus > 1 and not distributed.launched():
         _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
-                checkpoint_every, no_tensorboard, max_time)  # fmt: skip
+                checkpoint_every, no_tensorboard, max_time, overrides or [])  # fmt: skip
     budget = {}
     if dev == "cpu" and resume is None and (num_envs is None or iterations is None):
         budget = {"num_envs": num_envs or CPU_NUM_ENVS, "iterations": iterations or CPU_ITERATIONS}
@@ -89,7 +98,7 @@ def train(
 
 
 def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out, resume, force, checkpoint_every,
-            no_tensorboard, max_time) -> None:  # fmt: skip
+            no_tensorboard, max_time, overrides) -> None:  # fmt: skip
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
     from hgait_warp import distributed
@@ -109,5 +118,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
         if value is not None:
             args += [flag, str(value)]
     args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard
+    for override in overrides:
+        args += ["--set", override]
     err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")
     distributed.launch(gpus, args)

@@ -19,11 +19,13 @@ from gaitspec.models import (
     Train,
     Transition,
 )
+from gaitspec.overrides import OverrideError, apply_overrides
 from gaitspec.phase import PhaseSyntaxError, format_phase, parse_phase
 
 __all__ = [
     "CATALOGUE",
     "LEGS",
+    "OverrideError",
     "Band",
     "Command",
     "Costs",
@@ -41,6 +43,7 @@ __all__ = [
     "Timing",
     "Train",
     "Transition",
+    "apply_overrides",
     "dump_spec",
     "format_phase",
     "gait",
