@@ -158,5 +158,11 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     provenance_file = resolve_controller(path).parent / "provenance.json"
     if provenance_file.exists():
         result["provenance"] = json.loads(provenance_file.read_text())
+    from hgait_warp.train import device_name, git_commit
+
+    result["evaluation"] = {  # how these numbers were made (the provenance above is the training's)
+        "device": device_name(device), "commit": git_commit(), "envs_per_command": envs_per_command,
+        "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds,
+    }  # fmt: skip
     return metrics.summary_to_jsonable(result)
 

@@ -38,6 +38,8 @@ controller. NaN is written as ``null``. Keys (``T`` = steps of a trace, legs [FR
     The spec's gaits in code order, ``{name: [4 phases, rad]}``: names the sweep's gait codes.
 ``provenance`` (object, optional)
     Anything worth listing (spec hash, commit, device, wall time, env steps); shown verbatim.
+``evaluation`` (object, optional)
+    How the eval ran (device, commit, envs per command, seconds, warm-up, sweep seconds).
 
 ``paper`` is ``results/paper.json``: ``{commands: [m/s], tracking_error: {controller: [m/s]}}``.
 """
@@ -492,11 +494,11 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
     lines += ["## Controllers", ""]
     rows = []
     for ev, label in zip(evals, labels):
-        prov = ev.get("provenance")
-        prov_s = ", ".join(f"{k}: {v}" for k, v in prov.items()) if isinstance(prov, Mapping) else "—"
+        listed = [", ".join(f"{k}: {v}" for k, v in block.items()) if isinstance(block, Mapping) else "—"
+                  for block in (ev.get("provenance"), ev.get("evaluation"))]  # fmt: skip
         meta = [str(ev.get(k, "—")) for k in ("spec", "controller_kind", "transition")]
-        rows.append([label, *meta, prov_s])
-    lines += _md_table(["controller", "spec", "kind", "transition", "provenance"], rows)
+        rows.append([label, *meta, *listed])
+    lines += _md_table(["controller", "spec", "kind", "transition", "provenance (training)", "evaluation"], rows)
     lines.append("")
 
     # our tracking error against the paper's, one column pair per controller
