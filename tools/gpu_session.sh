@@ -2,9 +2,10 @@
 # What we ran on the GPU machine to produce BENCHMARKS.md and results/.
 # On the device, after the wheels are installed into /tmp/site (see shared/device/README.md):
 #   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs
-#   bash tools/gpu_session.sh train SECS ENVS  # all shipped experiment controllers side by side, then eval
-#   bash tools/gpu_session.sh all TOTAL ENVS   # both in one call of TOTAL seconds: training gets what the
-#                                              # bench leaves, less EVAL_MARGIN for eval and packing
+#   bash tools/gpu_session.sh train SECS ENVS  # the shipped controllers ($CONTROLLERS) side by side, then eval
+#   bash tools/gpu_session.sh sweep SECS ENVS FILE  # the variants of FILE (name spec [--set ...] per line)
+#   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
+#                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 # the device gets a copy of the tree without .git: name the commit for the provenance files
@@ -14,6 +15,30 @@ DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
+
+# Train every "name spec [hgait train options]" line of stdin side by side (one process each, sharing
+# the GPU) for SECS seconds, evaluate each, and pack the runs into $OUT/runs.tar.gz.
+train_side_by_side() {
+  local secs=$1 envs=$2 names=() name spec opts
+  while read -r name spec opts; do
+    [ -z "$name" ] || [ "${name:0:1}" = "#" ] && continue
+    names+=("$name")
+    # shellcheck disable=SC2086  # opts are the line's own --set words
+    hg train "$spec" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
+      --checkpoint-every 50 --out "runs/$name" --force --no-tensorboard $opts < /dev/null > "runs-$name.log" 2>&1 &
+  done
+  wait
+  for name in "${names[@]}"; do echo "== $name"; tail -n 4 "runs-$name.log"; cp "runs-$name.log" "runs/$name/train.log" 2>/dev/null; done
+  for name in "${names[@]}"; do
+    hg eval "runs/$name" --device "$DEVICE" --envs 128 --seconds 6 --sweep 10 --out "runs/$name/eval.json" \
+      > "runs/$name/eval.txt" 2>&1 &
+  done
+  wait
+  for name in "${names[@]}"; do echo "== $name"; tail -n 12 "runs/$name/eval.txt"; done
+  tar czf "$OUT/runs.tar.gz" runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
+    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
+  ls -la "$OUT"
+}
 
 phase=${1:-}
 shift || true
@@ -33,21 +58,10 @@ case "$phase" in
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     ;;
   train)
-    secs=${1:-420} envs=${2:-8192}
-    for s in $CONTROLLERS; do  # one process per controller, sharing the GPU
-      hg train "specs/$s.yaml" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
-        --checkpoint-every 50 --out "runs/$s" --force --no-tensorboard > "runs-$s.log" 2>&1 &
-    done
-    wait
-    for s in $CONTROLLERS; do echo "== $s"; tail -n 4 "runs-$s.log"; cp "runs-$s.log" "runs/$s/train.log" 2>/dev/null; done
-    for s in $CONTROLLERS; do
-      hg eval "runs/$s" --device "$DEVICE" --envs 128 --seconds 6 --sweep 10 --out "runs/$s/eval.json" > "runs/$s/eval.txt" 2>&1 &
-    done
-    wait
-    for s in $CONTROLLERS; do echo "== $s"; tail -n 12 "runs/$s/eval.txt"; done
-    tar czf "$OUT/runs.tar.gz" runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
-      runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
-    ls -la "$OUT"
+    for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done | train_side_by_side "${1:-420}" "${2:-8192}"
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS" >&2; exit 2 ;;
+  sweep)
+    train_side_by_side "${1:-420}" "${2:-8192}" < "${3:?sweep FILE}"
+    ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | all TOTAL ENVS" >&2; exit 2 ;;
 esac
