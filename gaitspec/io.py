@@ -310,7 +310,7 @@ def _named_field(loc: Loc, message: str) -> Loc:
     """A model validator's error is about the whole model; point it at the field its message names first
     (``cpg_dt (0.03) must be ...``, ``... needs at least one gait in 'gaits'``, ``train.rollout_steps``)."""
     fields = _model_fields_at(loc)
-    words = [message.split(" ", 1)[0], *re.findall(r"'([A-Za-z_][\w.]*)'", message)]
+    words = [message.split(" ", 1)[0].rstrip(":,"), *re.findall(r"'([A-Za-z_][\w.]*)'", message)]
     for word in words:
         sub = tuple(word.split("."))
         if sub[0] in fields and _annotation_at(loc + sub) is not None:
@@ -340,7 +340,9 @@ def _translate(err: dict, loc: Loc, about_key: bool) -> tuple[Loc, str]:
         message = err["msg"].removeprefix("Value error, ")
         if message == "must be a finite number":  # models._finite does not say what it got
             message += f", got {_describe(value)}"
-        return _named_field(loc, message), message
+        named = _named_field(loc, message)
+        # "field: what is wrong" names its field once: the problem's field says it already
+        return named, message.removeprefix(".".join(map(str, named)) + ": ")
     if kind == "literal_error":
         return loc, f"must be {ctx['expected']}, got {_describe(value)}"
     if kind in _BOUNDS:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from typing import Annotated, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import (
     AfterValidator,
@@ -19,6 +19,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PlainSerializer,
+    ValidationError,
     WithJsonSchema,
     field_validator,
     model_validator,
@@ -310,6 +311,10 @@ class GaitSpec(Strict):
     curriculum: Curriculum = Curriculum()
     policy: Policy = Policy()
     ppo: Ppo = Ppo()
+    ppo_high: dict[str, Any] = Field(
+        default_factory=dict,
+        description="the high level's PPO settings where they differ from 'ppo' (its field names), e.g. {gamma: 0.95}",
+    )
     train: Train = Train()
     seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
 
@@ -340,6 +345,21 @@ class GaitSpec(Strict):
             )
         return self
 
+    @model_validator(mode="after")
+    def _ppo_high_fits(self) -> GaitSpec:
+        if self.ppo_high:
+            if self.controller != "hierarchical":
+                raise ValueError("ppo_high: an end_to_end controller has no high level to give settings to")
+            self.high_ppo()  # raises, naming the field
+        return self
+
+    def high_ppo(self) -> Ppo:
+        """The high level's PPO settings: ``ppo`` with ``ppo_high`` laid over it."""
+        try:
+            return Ppo.model_validate({**self.ppo.model_dump(), **self.ppo_high})
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"ppo_high.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())) from None
+
     # ------------------------------------------------------------------ derived views
     @property
     def gait_names(self) -> list[str]:
@@ -361,12 +381,17 @@ class GaitSpec(Strict):
 
     def hash(self) -> str:
         """SHA-256 of the canonical JSON of the resolved spec (its provenance id)."""
-        return _sha256(self.model_dump(mode="json"))
+        return _sha256(self.model_dump(mode="json", exclude=self._unset_since_v1()))
 
     def compat_hash(self) -> str:
         """The experiment without its training budget: a checkpoint resumes under any spec with this
         hash (more iterations, another env count)."""
-        return _sha256(self.model_dump(mode="json", exclude={"train"}))
+        return _sha256(self.model_dump(mode="json", exclude={"train"} | self._unset_since_v1()))
+
+    def _unset_since_v1(self) -> set[str]:
+        # Fields added after specs were first hashed stay out of the hash while empty, so a spec keeps
+        # the hash that its runs' provenance records.
+        return set() if self.ppo_high else {"ppo_high"}
 
 
 def _sha256(data: dict) -> str:

@@ -82,7 +82,7 @@ class Runner:
         self.high = None
         if env.hierarchical:
             # The CPG policy outputs the period itself; its output bias starts it at the initial period.
-            self.high = PPO.from_spec(spec.policy.high, critic, spec.ppo, n, steps // k.cpg_decimation, 1, 1,
+            self.high = PPO.from_spec(spec.policy.high, critic, spec.high_ppo(), n, steps // k.cpg_decimation, 1, 1,
                                       env.device, output_bias=[spec.cpg.initial_period], grad_reducer=reducer,
                                       seed=self._learner_seed(1))  # fmt: skip
         hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's

@@ -234,3 +234,36 @@ def test_import_pulls_no_warp_mujoco_or_torch(module):
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+# --------------------------------------------------------------------------- the high level's PPO settings
+def test_ppo_high_lays_its_fields_over_ppo():
+    spec = GaitSpec.model_validate({"name": "x", "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
+                                    "ppo": {"gamma": 0.99, "epochs": 5}, "ppo_high": {"gamma": 0.95}})  # fmt: skip
+    high = spec.high_ppo()
+    assert (high.gamma, high.epochs) == (0.95, 5)  # its own gamma, the rest from ppo
+    assert spec.ppo.gamma == 0.99
+    assert GaitSpec.model_validate({**spec.model_dump(), "ppo_high": {}}).high_ppo() == spec.ppo
+
+
+@pytest.mark.parametrize("ppo_high, controller, needle", [
+    ({"gama": 0.9}, "hierarchical", "ppo_high.gama: Extra inputs"),
+    ({"gamma": 2}, "hierarchical", "ppo_high.gamma: Input should be less than 1"),
+    ({"gamma": 0.9}, "end_to_end", "an end_to_end controller has no high level"),
+])  # fmt: skip
+def test_ppo_high_errors_name_the_field(ppo_high, controller, needle):
+    data = {"name": "x", "controller": controller, "ppo_high": ppo_high}
+    if controller == "hierarchical":
+        data["gaits"] = {"trot": {"phase": ["pi", 0, 0, "pi"]}}
+    with pytest.raises(ValueError, match=needle):
+        GaitSpec.model_validate(data)
+
+
+def test_shipped_results_record_the_hash_of_their_spec():
+    # A spec keeps its hash as fields are added (an empty ppo_high stays out of it): the provenance of
+    # every shipped controller names the hash of the spec.yaml beside it.
+    results = Path(__file__).resolve().parents[1] / "results"
+    runs = [p.parent for p in results.glob("*/provenance.json")]
+    assert runs, "no shipped results"
+    for run in runs:
+        assert load_spec(run / "spec.yaml").hash() == json.loads((run / "provenance.json").read_text())["spec_hash"], run

@@ -286,3 +286,11 @@ def test_curriculum_follows_k_c0_to_the_k_d_to_the_n(runner):
     assert runner.env.torch.cost_scale.item() == pytest.approx(k_c, rel=1e-6)
     # and a checkpoint carries it
     assert runner.state_dict()["cost_scale"] == runner.cost_scale
+
+
+def test_the_high_level_learns_with_its_own_ppo_settings():
+    # ppo_high reaches the high learner only; the low learner keeps ppo's.
+    spec = make_spec("multigait", train={"num_envs": 2, "rollout_steps": 10}, ppo_high={"gamma": 0.9, "epochs": 2})
+    r = Runner(spec, GaitEnv(spec, 2, "cpu"))
+    assert (r.high.cfg.gamma, r.high.cfg.epochs) == (0.9, 2)
+    assert (r.low.cfg.gamma, r.low.cfg.epochs) == (spec.ppo.gamma, spec.ppo.epochs)
