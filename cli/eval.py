@@ -37,6 +37,7 @@ def evaluate(
     sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="write the JSON result here (default: RUN/eval.json)")] = None,
+    period: Annotated[Optional[float], typer.Option(min=0.01, help="hold the CPG period (s) instead of asking the high level: what the low level makes of it")] = None,
 ) -> None:
     """Run a trained controller at fixed command velocities (many envs in parallel) and report
     tracking error, power, cost of transport, CPG period, falls, footfall pattern and duty factor."""
@@ -49,12 +50,15 @@ def evaluate(
     try:
         path = resolve_controller(controller)
         result = run_eval(path, dev, velocities, envs or (256 if dev.startswith("cuda") else 8), seconds,
-                          warmup, sweep)  # fmt: skip
+                          warmup, sweep, period)  # fmt: skip
     except ControllerNotFound as exc:
+        fail(str(exc))
+    except ValueError as exc:  # e.g. --period for an end-to-end controller
         fail(str(exc))
     except RuntimeError as exc:
         fail(f"evaluation failed: {exc}", FAILURE)
-    target = out or (path.parent / "eval.json")
+    # a fixed-period diagnostic never replaces the run's own evaluation
+    target = out or (path.parent / ("eval.json" if period is None else f"eval-period-{period:g}.json"))
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(result, indent=1) + "\n")
     if as_json:

@@ -64,14 +64,17 @@ def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
 
 def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, seconds: float, device: str,
             command_schedule=None, perturb_seconds: float = 0.0, perturb_std: float = 0.3,
-            seed: int = 0) -> Rollout:  # fmt: skip
+            seed: int = 0, period: float | None = None) -> Rollout:  # fmt: skip
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
     by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
 
     The policies are deterministic and every env starts from the same pose, so envs with the same
     command would walk identically: for the first ``perturb_seconds`` Gaussian noise of
     ``perturb_std`` is added to the low-level actions (seeded), and the envs then differ as they
-    would on a real robot — the spread of the measures over envs means something."""
+    would on a real robot — the spread of the measures over envs means something.
+
+    ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
+    makes of a period it is given (a diagnostic of the hierarchy)."""
     from hgait_warp.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
@@ -84,6 +87,9 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     commands = torch.as_tensor(np.asarray(commands), dtype=torch.float32, device=device)
     n = commands.shape[0]
     env = GaitEnv(spec, n, device=device)
+    if period is not None and not env.hierarchical:
+        raise ValueError("--period: a fixed CPG period needs a hierarchical controller; this one is end_to_end")
+    fixed_period = None if period is None else torch.full((n, 1), float(period), device=device)
     env.fix_command(commands)
     env.reset()
     t, w = env.torch, env.world.torch
@@ -100,7 +106,10 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
             if command_schedule is not None:
                 env.fix_command(command_schedule(step))
             if step % cpg == 0:
-                env.step_high(controller.act_high(t.obs_high) if env.hierarchical else None)
+                if not env.hierarchical:
+                    env.step_high()
+                else:
+                    env.step_high(fixed_period if fixed_period is not None else controller.act_high(t.obs_high))
             action = controller.act_low(t.obs)
             if step < perturb_steps:
                 action = action + perturb_std * torch.randn(action.shape, generator=gen, device=device)
@@ -118,17 +127,17 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
 
 
 def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command: int = 64, seconds: float = 8.0,
-             warmup: float = 2.0, sweep_seconds: float = 12.0) -> dict:  # fmt: skip
+             warmup: float = 2.0, sweep_seconds: float = 12.0, period: float | None = None) -> dict:  # fmt: skip
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
-    sweep and a contact trace per command."""
+    sweep and a contact trace per command. ``period``: see ``rollout`` (the sweep too)."""
     import json
 
     from hgait_warp import metrics
 
     controller, spec = load(path, device)
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
-    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2).as_trajectory()
+    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
     phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
     per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
@@ -153,7 +162,8 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         def ramp(step: int) -> float:  # hold 1 s, ramp, hold 1 s
             return float(np.clip(lo + (hi - lo) * (step * spec.timing.control_dt - 1.0) / (sweep_seconds - 2.0), lo, hi))
 
-        sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp)
+        sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp,
+                        period=period)  # fmt: skip
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     provenance_file = resolve_controller(path).parent / "provenance.json"
     if provenance_file.exists():
@@ -162,7 +172,7 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
 
     result["evaluation"] = {  # how these numbers were made (the provenance above is the training's)
         "device": device_name(device), "commit": git_commit(), "envs_per_command": envs_per_command,
-        "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds,
+        "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds, "fixed_period": period,
     }  # fmt: skip
     return metrics.summary_to_jsonable(result)
 

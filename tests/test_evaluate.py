@@ -50,6 +50,31 @@ def test_rollout_holds_each_envs_command(multigait):
     assert np.all((r.period >= lo - 1e-6) & (r.period <= hi + 1e-6))  # the clamped CPG period
 
 
+def test_a_fixed_period_bypasses_the_high_level(multigait, tmp_path):
+    from hgait_warp.evaluate import load, rollout
+
+    controller, spec = load(multigait, "cpu")
+    r = rollout(controller, spec, np.array([0.3, 1.2], dtype=np.float32), seconds=0.2, device="cpu", period=0.3)
+    np.testing.assert_allclose(r.period, 0.3, rtol=1e-5)
+    # through the CLI: the diagnostic gets a file of its own, never the run's eval.json
+    own = multigait.parent / "eval.json"
+    before = own.read_bytes() if own.exists() else None
+    result = CliRunner().invoke(app, ["eval", str(multigait.parent), "--device", "cpu", "--commands", "0.6",
+                                      "--envs", "1", "--seconds", "1.0", "--warmup", "0.2", "--sweep", "0",
+                                      "--period", "0.4"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    ev = json.loads((multigait.parent / "eval-period-0.4.json").read_text())
+    assert ev["evaluation"]["fixed_period"] == 0.4
+    assert ev["per_command"][0]["period"] == pytest.approx(0.4, rel=1e-4)
+    assert (own.read_bytes() if own.exists() else None) == before
+
+
+def test_a_fixed_period_needs_a_hierarchical_controller(tmp_path):
+    controller = _controller("baseline", tmp_path)
+    result = CliRunner().invoke(app, ["eval", str(controller), "--device", "cpu", "--period", "0.4"])
+    assert result.exit_code == 2 and "hierarchical" in result.output
+
+
 def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     out = tmp_path / "eval.json"
     result = CliRunner().invoke(
@@ -67,7 +92,8 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     assert ev["controller_kind"] == "hierarchical" and ev["transition"] == "jump"
     assert len(ev["sweep"]["time"]) == round(1.0 / 0.01)
     assert ev["evaluation"] == {"device": ev["evaluation"]["device"], "commit": ev["evaluation"]["commit"],
-                                "envs_per_command": 2, "seconds": 1.0, "warmup": 0.2, "sweep_seconds": 1.0}
+                                "envs_per_command": 2, "seconds": 1.0, "warmup": 0.2, "sweep_seconds": 1.0,
+                                "fixed_period": None}
     assert ev["evaluation"]["device"].startswith("cpu")
     written = make_report([ev], tmp_path / "report")
     assert any(p.name == "summary.md" for p in written)
