@@ -250,6 +250,9 @@ class PolicyNet(Strict):
     init_std: Positive = 1.0
     min_std: NonNegative = 0.0
     learn_std: bool = True
+    noise_hold: Annotated[int, Field(ge=1, le=100000)] = Field(
+        1, description="policy steps one draw of exploration noise is kept (1: fresh every step, the paper's)"
+    )
 
     @model_validator(mode="after")
     def _std_bounds(self) -> PolicyNet:
@@ -386,12 +389,16 @@ class GaitSpec(Strict):
     def compat_hash(self) -> str:
         """The experiment without its training budget: a checkpoint resumes under any spec with this
         hash (more iterations, another env count)."""
-        return _sha256(self.model_dump(mode="json", exclude={"train"} | self._unset_since_v1()))
+        return _sha256(self.model_dump(mode="json", exclude={**self._unset_since_v1(), "train": True}))
 
-    def _unset_since_v1(self) -> set[str]:
-        # Fields added after specs were first hashed stay out of the hash while empty, so a spec keeps
-        # the hash that its runs' provenance records.
-        return set() if self.ppo_high else {"ppo_high"}
+    def _unset_since_v1(self) -> dict:
+        # Fields added after specs were first hashed stay out of the hash while at their defaults, so a
+        # spec keeps the hash that its runs' provenance records.
+        exclude: dict = {} if self.ppo_high else {"ppo_high": True}
+        held = {level: {"noise_hold"} for level in ("low", "high") if getattr(self.policy, level).noise_hold == 1}
+        if held:
+            exclude["policy"] = held
+        return exclude
 
 
 def _sha256(data: dict) -> str:

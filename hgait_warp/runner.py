@@ -208,6 +208,7 @@ class Runner:
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
             "generators": [ppo.generator.get_state() for ppo in self._learners()],
+            "noise": [ppo._noise.cpu() for ppo in self._learners()],  # the held exploration draws
         }
 
     def state_dict(self) -> dict:
@@ -269,8 +270,9 @@ class Runner:
             return
         own = payload if self.rank == 0 else payload["rank_states"][self.rank - 1]
         if self.rank > 0:
-            for ppo, state in zip(self._learners(), own["generators"], strict=True):
+            for ppo, state, noise in zip(self._learners(), own["generators"], own["noise"], strict=True):
                 ppo.generator.set_state(state)
+                ppo._noise.copy_(noise)
         same_envs = payload["num_envs"] == self.env.num_envs
         if same_envs:
             self.env.load_state_dict(own["env"])

@@ -23,7 +23,7 @@ from hgait_warp.ppo import (
     gaussian_kl,
     ppo_loss,
 )
-from hgait_warp.ppo.modules import STD_FLOOR
+from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
 
 
 @pytest.fixture(autouse=True)
@@ -326,9 +326,9 @@ def bandit_iteration(ppo: PPO, env_gen: torch.Generator, num_steps: int, poison=
     return torch.stack(rewards), ppo.update()
 
 
-def make_ppo(seed=0, num_envs=32, num_steps=8, **cfg) -> PPO:
+def make_ppo(seed=0, num_envs=32, num_steps=8, noise_hold=1, **cfg) -> PPO:
     torch.manual_seed(seed)
-    net = PolicyNet(hidden=[32, 32], activation="elu", init_std=1.0, min_std=0.05)
+    net = PolicyNet(hidden=[32, 32], activation="elu", init_std=1.0, min_std=0.05, noise_hold=noise_hold)
     return PPO.from_spec(net, None, Ppo(**cfg), num_envs, num_steps, OBS, ACT, "cpu", seed=seed)
 
 
@@ -452,11 +452,44 @@ def test_checkpoint_resume_continues_exactly():
         return ppo
 
     a, b = run(3), run(3, resume_after=2)
+    _assert_same_learner(a, b)
+
+
+def _assert_same_learner(a: PPO, b: PPO) -> None:
     for p, q in zip(a.actor_critic.state_dict().values(), b.actor_critic.state_dict().values()):
         assert torch.equal(p, q)
     for p, q in zip(a.obs_normalizer.buffers(), b.obs_normalizer.buffers()):
         assert torch.equal(p, q)
     assert a.lr == b.lr
+
+
+def test_held_noise_is_kept_for_noise_hold_acts_and_resumes_exactly():
+    ppo = make_ppo(seed=1, num_envs=4, num_steps=7, noise_hold=3)
+    obs = torch.rand(4, OBS)
+    noises = []
+    for _ in range(7):
+        ppo.act(obs)
+        _, actions, log_prob, _, mean, std = ppo._pending
+        noises.append((actions - mean) / std)
+        # the stored log-prob is the action's under pi(.|obs), held noise or not
+        torch.testing.assert_close(log_prob, gaussian_log_prob(actions, mean, std))
+        ppo.process_env_step(torch.zeros(4), torch.zeros(4), torch.zeros(4), torch.ones(4))
+    for i in range(7):  # a new draw at acts 0, 3, 6 and the same one in between
+        assert torch.allclose(noises[i], noises[i - i % 3], atol=1e-5), i
+    assert not torch.allclose(noises[0], noises[3]) and not torch.allclose(noises[3], noises[6])
+
+    # a checkpoint taken inside a hold continues that hold
+    def run(iterations, resume_after=None):
+        ppo, gen = make_ppo(seed=5, noise_hold=3), torch.Generator().manual_seed(9)
+        for i in range(iterations):
+            if i == resume_after:
+                state = ppo.state_dict()
+                ppo = make_ppo(seed=123, noise_hold=3)
+                ppo.load_state_dict(state)
+            bandit_iteration(ppo, gen, 8)  # 8 acts per iteration: the holds straddle iterations
+        return ppo
+
+    _assert_same_learner(run(3), run(3, resume_after=2))
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

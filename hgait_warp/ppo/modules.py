@@ -134,11 +134,13 @@ class ActorCritic(nn.Module):
             return (self.min_std + F.softplus(self.std_param)).clamp_min(STD_FLOOR)
         return self.std_fixed
 
-    def act(self, obs: Tensor, generator: torch.Generator | None = None):
-        """Sample a ~ pi(.|obs). Returns (actions, log_prob, value, mean, std), std expanded to the mean's shape."""
+    def act(self, obs: Tensor, generator: torch.Generator | None = None, noise: Tensor | None = None):
+        """Sample a ~ pi(.|obs) (a = mean + std * noise, ``noise`` ~ N(0, 1) drawn here unless given).
+        Returns (actions, log_prob, value, mean, std), std expanded to the mean's shape."""
         mean = self.actor(obs)
         std = self.std.expand_as(mean)
-        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        if noise is None:
+            noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         actions = torch.addcmul(mean, std, noise)  # mean + std * noise
         # = gaussian_log_prob(actions, mean, std), since (actions - mean) / std = noise; fewer kernels
         log_prob = -0.5 * noise.square().sum(-1) - (self.std.log() + LOG_SQRT_2PI).sum()

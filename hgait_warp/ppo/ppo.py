@@ -154,7 +154,10 @@ class PPO:
     ``PPO.from_spec`` for the spec's running normaliser clipped at ``cfg.obs_clip``). ``grad_reducer`` is
     called with the parameters after backward and before clipping (multi-GPU: ``all_reduce_grads``).
     ``seed`` seeds the learner's own generator (action noise and minibatch order), which is saved in
-    ``state_dict`` so that a resumed run continues exactly.
+    ``state_dict`` so that a resumed run continues exactly. ``noise_hold`` > 1 keeps one draw of the
+    exploration noise for that many ``act`` calls: for an action whose effect builds up over many steps
+    (the CPG period sets the speed over a stride, not in one 0.05 s window), white noise averages out
+    before the return can tell which way was better.
     """
 
     def __init__(
@@ -169,7 +172,10 @@ class PPO:
         obs_normalizer: EmpiricalNormalization | None = None,
         grad_reducer: GradReducer | None = None,
         seed: int = 0,
+        noise_hold: int = 1,
     ):
+        if noise_hold < 1:
+            raise ValueError(f"noise_hold must be >= 1, got {noise_hold}")
         self.cfg = cfg
         self.device = torch.device(device)
         self.actor_critic = actor_critic.to(self.device)
@@ -183,6 +189,9 @@ class PPO:
         self.nan_restores = 0  # updates undone by the NaN guard, over the learner's life
         self.skipped_steps = 0  # optimiser steps skipped for a non-finite loss or gradient, over its life
         self._pending: tuple[Tensor, ...] | None = None
+        self.noise_hold = noise_hold
+        self._noise = torch.zeros(num_envs, action_dim, device=self.device)  # the held draw
+        self._acts = 0  # act() calls so far: a new draw every noise_hold of them
 
     @classmethod
     def from_spec(
@@ -202,7 +211,8 @@ class PPO:
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
-        return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed)
+        return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed,
+                   noise_hold=net.noise_hold)  # fmt: skip
 
     # ------------------------------------------------------------------ rollout
     def normalize(self, obs: Tensor) -> Tensor:
@@ -218,7 +228,13 @@ class PPO:
             obs = self.obs_normalizer(obs)
         else:
             obs = obs.clone()  # the env may overwrite its observation buffer in place
-        actions, log_prob, value, mean, std = self.actor_critic.act(obs, generator=self.generator)
+        noise = None
+        if self.noise_hold > 1:
+            if self._acts % self.noise_hold == 0:
+                self._noise.normal_(generator=self.generator)
+            noise = self._noise
+        self._acts += 1
+        actions, log_prob, value, mean, std = self.actor_critic.act(obs, generator=self.generator, noise=noise)
         self._pending = (obs, actions, log_prob, value, mean, std)
         return actions.clone()  # the caller may clamp/modify it in place; the stored copy stays exact
 
@@ -338,6 +354,8 @@ class PPO:
             "normalizer": self.obs_normalizer.state_dict() if self.obs_normalizer is not None else None,
             "lr": self.lr,
             "generator": self.generator.get_state(),
+            "noise": self._noise.clone(),
+            "acts": self._acts,
             "nan_restores": self.nan_restores,
             "skipped_steps": self.skipped_steps,
         }
@@ -352,6 +370,9 @@ class PPO:
         self._set_lr(float(state["lr"]))
         if "generator" in state:
             self.generator.set_state(state["generator"])
+        if "noise" in state:
+            self._noise.copy_(state["noise"])
+            self._acts = int(state["acts"])
         self.nan_restores = int(state.get("nan_restores", 0))
         self.skipped_steps = int(state.get("skipped_steps", 0))
         self._pending = None
