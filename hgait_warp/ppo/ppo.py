@@ -156,8 +156,8 @@ class PPO:
     ``seed`` seeds the learner's own generator (action noise and minibatch order), which is saved in
     ``state_dict`` so that a resumed run continues exactly. ``noise_hold`` > 1 keeps one draw of the
     exploration noise for that many ``act`` calls: for an action whose effect builds up over many steps
-    (the CPG period sets the speed over a stride, not in one 0.05 s window), white noise averages out
-    before the return can tell which way was better.
+    (the CPG period sets the speed over a stride, not in one 0.05 s window), white noise may average
+    out before the return can tell which way was better.
     """
 
     def __init__(
