@@ -3,17 +3,22 @@
 Experiment 1 trains trot, pace and bound separately and compares them by velocity; experiment 2
 trains the multigait controller (the paper's phase jump and our smooth transition) and the
 end-to-end baseline. Each controller is trained, evaluated, and the report is written at the end.
+``--side-by-side`` trains the three at once, one process each, sharing the device (how
+``results/`` was made: three 8 192-env runs fill an H100 better than one).
 """
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.train import CPU_ITERATIONS, CPU_NUM_ENVS
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 EXPERIMENTS = {1: ("trot", "pace", "bound"), 2: ("multigait", "multigait-smooth", "baseline")}
@@ -26,35 +31,74 @@ def experiment(
     num_envs: Annotated[Optional[int], typer.Option(min=1, help="envs per run (default: the spec's)")] = None,
     iterations: Annotated[Optional[int], typer.Option(min=1, help="iterations per run (default: the spec's)")] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="seconds of training per controller")] = None,
+    side_by_side: Annotated[bool, typer.Option("--side-by-side", help="train the controllers at once, one process each")] = False,
+    eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
+    eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
+    sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
     force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
 ) -> None:
     """Train, evaluate and report one of the paper's two experiments."""
     if number not in EXPERIMENTS:
         fail(f"experiment {number}: the paper has experiments 1 and 2")
     dev = resolve_device_or_exit(device)
-    if dev == "cpu":
-        err.print("[yellow]notice:[/] training on the CPU; expect a demonstration, not the paper's numbers")
-    from hgait_warp.checkpoint import CheckpointError
+    names = EXPERIMENTS[number]
+    budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
+    if dev == "cpu":  # as `hgait train` does: small defaults that show every part working
+        budget = {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS, **budget}
+        err.print(f"[yellow]notice:[/] training on the CPU ({budget['num_envs']} envs, {budget['iterations']} "
+                  "iterations unless --num-envs/--iterations say otherwise): a demonstration, not the paper's numbers")
+    if side_by_side:
+        controllers = _train_side_by_side(names, dev, out, budget, max_time, force)
+    else:
+        controllers = [_train_one(name, dev, out, budget, max_time, force) for name in names]
+
     from hgait_warp.evaluate import evaluate
     from hgait_warp.report import make_report
-    from hgait_warp.train import RunDirExists, train
 
     evals = []
-    for name in EXPERIMENTS[number]:
-        spec = load_spec_or_exit(SPECS / f"{name}.yaml")
-        budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
-        spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
-        run_dir = out / name
-        err.print(f"[bold]training {name}[/] → {run_dir}")
-        try:
-            result = train(spec, run_dir, device=dev, force=force, max_time=max_time)
-        except (RunDirExists, CheckpointError) as exc:
-            fail(str(exc))
-        except RuntimeError as exc:
-            fail(f"training {name} failed: {exc}", FAILURE)
+    for name, controller in zip(names, controllers):
         err.print(f"evaluating {name}")
-        ev = evaluate(result.controller, dev, envs_per_command=256 if dev.startswith("cuda") else 8)
-        (run_dir / "eval.json").write_text(json.dumps(ev, indent=1) + "\n")
+        envs = eval_envs or (256 if dev.startswith("cuda") else 8)
+        warmup = min(2.0, eval_seconds / 4)
+        ev = evaluate(controller, dev, envs_per_command=envs, seconds=eval_seconds, warmup=warmup, sweep_seconds=sweep)
+        (out / name / "eval.json").write_text(json.dumps(ev, indent=1) + "\n")
         evals.append(ev)
     written = make_report(evals, out / "report")
     err.print("report: " + ", ".join(str(p) for p in written))
+
+
+def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> Path:
+    from hgait_warp.checkpoint import CheckpointError
+    from hgait_warp.train import RunDirExists, train
+
+    spec = load_spec_or_exit(SPECS / f"{name}.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
+    err.print(f"[bold]training {name}[/] → {out / name}")
+    try:
+        controller = train(spec, out / name, device=dev, force=force, max_time=max_time).controller
+    except (RunDirExists, CheckpointError) as exc:
+        fail(str(exc))
+    except RuntimeError as exc:
+        fail(f"training {name} failed: {exc}", FAILURE)
+    if controller is None:
+        fail(f"training {name} ended without a controller (see {out / name})", FAILURE)
+    return controller
+
+
+def _train_side_by_side(names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> list[Path]:
+    """One ``hgait train`` process per controller, all at once; each one's output goes to OUT/NAME.log."""
+    out.mkdir(parents=True, exist_ok=True)
+    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force
+    flags += [f"--{k.replace('_', '-')}={v}" for k, v in budget.items()]
+    flags += [f"--max-time={max_time}"] if max_time is not None else []
+    procs = {}
+    for name in names:
+        log = out / f"{name}.log"
+        err.print(f"[bold]training {name}[/] → {out / name} (log: {log})")
+        cmd = [sys.executable, "-m", "cli", "train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags]
+        with log.open("w") as f:
+            procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+    failed = [name for name, proc in procs.items() if proc.wait() != 0]  # Ctrl-C reaches them too: they save
+    if failed:
+        fail(f"training {', '.join(failed)} failed; see {', '.join(str(out / f'{n}.log') for n in failed)}", FAILURE)
+    return [out / name / "controller.pt" for name in names]
