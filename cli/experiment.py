@@ -59,7 +59,7 @@ def experiment(
     for name, controller in zip(names, controllers):
         err.print(f"evaluating {name}")
         envs = eval_envs or (256 if dev.startswith("cuda") else 8)
-        warmup = min(2.0, eval_seconds / 4)
+        warmup = min(2.0, eval_seconds / 2)  # as hgait eval: 2 s left out
         ev = evaluate(controller, dev, envs_per_command=envs, seconds=eval_seconds, warmup=warmup, sweep_seconds=sweep)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=1) + "\n")
         evals.append(ev)
