@@ -30,16 +30,18 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=64)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--cost-scale", type=float, default=0.45, help="k_c held fixed (where 8-min runs end)")
+    parser.add_argument("--seed", type=int, default=3, help="the high level's init and noise (the worlds: seed + 4)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 
     controller, spec = load(args.controller, args.device)
     spec = apply_overrides(spec, args.overrides)
-    env = GaitEnv(spec, args.envs, device=args.device, seed=7)
+    torch.manual_seed(args.seed)  # the high level's initial weights
+    env = GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4)
     env.set_cost_scale(args.cost_scale)
     steps, k = spec.train.rollout_steps, env.cpg_decimation
     high = PPO.from_spec(spec.policy.high, spec.policy.critic_hidden, spec.high_ppo(), args.envs, steps // k, 1, 1,
-                         args.device, output_bias=[spec.cpg.initial_period], seed=3)  # fmt: skip
+                         args.device, output_bias=[spec.cpg.initial_period], seed=args.seed)  # fmt: skip
     t, lin_vel = env.torch, env.world.torch.lin_vel_w
     probe = torch.tensor(PROBE, device=args.device).unsqueeze(1)
     start = time.time()
