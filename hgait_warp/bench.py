@@ -155,7 +155,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
 
     # Bare mjw.step on a world of its own (freed before the memory figures), reset every 0.1 s so that
     # its contact load is the env's (standing robots; the env resets the fallen). Timed on the env's
-    # world without resets, the unpowered robots fold onto their knees and the ceiling read low (H100,
+    # world without resets, the unpowered robots sink and the ceiling read low (H100,
     # 16 384 envs: 14.4 M/s, while the full env step alone implied 16.1 M physics steps/s).
     physics_rate = physics_ceiling(spec, num_envs, device, steps=repeats * spec.timing.decimation)
     _sync(device)

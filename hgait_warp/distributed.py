@@ -29,8 +29,8 @@ What each rank does (the whole contract, implemented in runner.py, ppo/ppo.py an
   rank, or the time limit), so all ranks leave the loop at the same iteration; rank 0 then saves the
   checkpoint and everyone waits for it (a barrier) before exiting.
 - **Checkpoints.** One file: rank 0's state at the top level (the one-GPU format) plus every other rank's
-  worlds, episode counters and generators (``rank_states``). Resuming on the same number of GPUs (and
-  envs) restores each rank exactly; on a different number, the learners, normalisers, curriculum and
+  worlds, episode counters and learners' noise states (generator and held draw; ``rank_states``).
+  Resuming on the same number of GPUs (and envs) restores each rank exactly; on a different number, the learners, normalisers, curriculum and
   counters are restored, every rank's worlds start afresh, and ranks > 0 re-seed their generators.
 """
 

@@ -203,12 +203,11 @@ class Runner:
 
     # ------------------------------------------------------------------ checkpoints
     def _rank_state(self) -> dict:
-        """What differs between ranks: the worlds, the episode counters, the learners' generators."""
+        """What differs between ranks: the worlds, the episode counters, the learners' randomness."""
         return {
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
-            "generators": [ppo.generator.get_state() for ppo in self._learners()],
-            "noise": [ppo._noise.cpu() for ppo in self._learners()],  # the held exploration draws
+            "noise_states": [ppo.noise_state() for ppo in self._learners()],
         }
 
     def state_dict(self) -> dict:
@@ -270,9 +269,8 @@ class Runner:
             return
         own = payload if self.rank == 0 else payload["rank_states"][self.rank - 1]
         if self.rank > 0:
-            for ppo, state, noise in zip(self._learners(), own["generators"], own["noise"], strict=True):
-                ppo.generator.set_state(state)
-                ppo._noise.copy_(noise)
+            for ppo, state in zip(self._learners(), own["noise_states"], strict=True):
+                ppo.load_noise_state(state)
         same_envs = payload["num_envs"] == self.env.num_envs
         if same_envs:
             self.env.load_state_dict(own["env"])

@@ -309,7 +309,7 @@ def test_two_rank_training_run(two_rank_run):
     assert_same_learners(payload, ranks[0])
     own = payload["rank_states"][0]  # rank 1's worlds and generators travel with rank 0's file
     np.testing.assert_array_equal(own["env"]["world.qpos"], ranks[1]["qpos"])
-    assert torch.equal(own["generators"][0], ranks[1]["low"]["generator"])
+    assert torch.equal(own["noise_states"][0]["generator"], ranks[1]["low"]["generator"])
 
 
 def test_sigint_on_rank_0_stops_both_ranks(tmp_path):
@@ -373,7 +373,7 @@ def test_resume_on_another_number_of_processes(two_rank_run, tmp_path):
     assert two["iteration"] == 5 and two["world_size"] == 2 and len(two["rank_states"]) == 1
     assert two["env_steps"] == one["env_steps"] + 10 * 4 * 2
     # rank 1 re-seeded its generators (it loaded rank 0's): the two ranks draw different noise
-    assert not torch.equal(two["low"]["generator"], two["rank_states"][0]["generators"][0])
+    assert not torch.equal(two["low"]["generator"], two["rank_states"][0]["noise_states"][0]["generator"])
     lines = [json.loads(x)["iteration"] for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert lines == [1, 2, 3, 4, 5]
     assert "it     5/5" in proc.stdout + proc.stderr

@@ -353,12 +353,22 @@ class PPO:
             "optimizer": self.optimizer.state_dict(),
             "normalizer": self.obs_normalizer.state_dict() if self.obs_normalizer is not None else None,
             "lr": self.lr,
-            "generator": self.generator.get_state(),
-            "noise": self._noise.clone(),
-            "acts": self._acts,
+            **self.noise_state(),
             "nan_restores": self.nan_restores,
             "skipped_steps": self.skipped_steps,
         }
+
+    def noise_state(self) -> dict:
+        """Where the learner's randomness stands: its generator and the held noise draw (part of
+        ``state_dict``; multi-GPU checkpoints keep one per rank)."""
+        return {"generator": self.generator.get_state(), "noise": self._noise.to("cpu", copy=True), "acts": self._acts}
+
+    def load_noise_state(self, state: dict) -> None:
+        if "generator" in state:
+            self.generator.set_state(state["generator"])
+        if "noise" in state:
+            self._noise.copy_(state["noise"])
+            self._acts = int(state["acts"])
 
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["model"])
@@ -368,11 +378,7 @@ class PPO:
                 raise ValueError("checkpoint has no observation normaliser but this learner uses one")
             self.obs_normalizer.load_state_dict(state["normalizer"])
         self._set_lr(float(state["lr"]))
-        if "generator" in state:
-            self.generator.set_state(state["generator"])
-        if "noise" in state:
-            self._noise.copy_(state["noise"])
-            self._acts = int(state["acts"])
+        self.load_noise_state(state)
         self.nan_restores = int(state.get("nan_restores", 0))
         self.skipped_steps = int(state.get("skipped_steps", 0))
         self._pending = None
