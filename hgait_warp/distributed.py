@@ -30,8 +30,9 @@ What each rank does (the whole contract, implemented in runner.py, ppo/ppo.py an
   checkpoint and everyone waits for it (a barrier) before exiting.
 - **Checkpoints.** One file: rank 0's state at the top level (the one-GPU format) plus every other rank's
   worlds, episode counters and learners' noise states (generator and held draw; ``rank_states``).
-  Resuming on the same number of GPUs (and envs) restores each rank exactly; on a different number, the learners, normalisers, curriculum and
-  counters are restored, every rank's worlds start afresh, and ranks > 0 re-seed their generators.
+  Resuming on the same number of GPUs (and envs) restores each rank exactly; on a different number,
+  the learners, normalisers, curriculum and counters are restored, every rank's worlds start afresh,
+  and ranks > 0 re-seed their generators.
 """
 
 from __future__ import annotations
