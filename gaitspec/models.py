@@ -361,7 +361,7 @@ class GaitSpec(Strict):
         try:
             return Ppo.model_validate({**self.ppo.model_dump(), **self.ppo_high})
         except ValidationError as exc:
-            raise ValueError("; ".join(f"ppo_high.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())) from None
+            raise ValueError(error_summary(exc, prefix="ppo_high")) from None
 
     # ------------------------------------------------------------------ derived views
     @property
@@ -399,6 +399,14 @@ class GaitSpec(Strict):
         if held:
             exclude["policy"] = held
         return exclude
+
+
+def error_summary(exc: ValidationError, prefix: str = "") -> str:
+    """pydantic's errors on one line, each as ``field.path: message`` (under ``prefix``; ``spec`` for the whole)."""
+    return "; ".join(
+        f"{'.'.join(str(p) for p in ((prefix,) if prefix else ()) + tuple(e['loc'])) or 'spec'}: {e['msg']}"
+        for e in exc.errors()
+    )
 
 
 def _sha256(data: dict) -> str:

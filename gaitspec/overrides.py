@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import yaml
 from pydantic import ValidationError
 
-from gaitspec.models import GaitSpec
+from gaitspec.models import GaitSpec, error_summary
 
 
 class OverrideError(ValueError):
@@ -60,5 +60,4 @@ def apply_overrides(spec: GaitSpec, overrides: Sequence[str]) -> GaitSpec:
     try:
         return GaitSpec.model_validate(data)
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'spec'}: {e['msg']}" for e in exc.errors())
-        raise OverrideError(f"--set {' '.join(overrides)}: {problems}") from None
+        raise OverrideError(f"--set {' '.join(overrides)}: {error_summary(exc)}") from None
