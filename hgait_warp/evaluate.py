@@ -7,6 +7,7 @@ the env's own observations, exactly as in training, but deterministically (the G
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,10 +132,10 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
     sweep and a contact trace per command. ``period``: see ``rollout`` (the sweep too)."""
-    import json
-
     from hgait_warp import metrics
+    from hgait_warp.train import device_name, git_commit
 
+    path = resolve_controller(path)
     controller, spec = load(path, device)
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
     traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period).as_trajectory()
@@ -165,11 +166,9 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp,
                         period=period)  # fmt: skip
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
-    provenance_file = resolve_controller(path).parent / "provenance.json"
+    provenance_file = path.parent / "provenance.json"
     if provenance_file.exists():
         result["provenance"] = json.loads(provenance_file.read_text())
-    from hgait_warp.train import device_name, git_commit
-
     result["evaluation"] = {  # how these numbers were made (the provenance above is the training's)
         "device": device_name(device), "commit": git_commit(), "envs_per_command": envs_per_command,
         "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds, "fixed_period": period,
