@@ -45,11 +45,11 @@ def evaluate(
         fail(f"--warmup {warmup} must be shorter than --seconds {seconds}")
     velocities = _commands(commands)
     dev = resolve_device_or_exit(device)
-    from hgait_warp.evaluate import ControllerNotFound, evaluate as run_eval, resolve_controller
+    from hgait_warp.evaluate import ControllerNotFound, default_envs_per_command, evaluate as run_eval, resolve_controller
 
     try:
         path = resolve_controller(controller)
-        result = run_eval(path, dev, velocities, envs or (256 if dev.startswith("cuda") else 8), seconds,
+        result = run_eval(path, dev, velocities, envs or default_envs_per_command(dev), seconds,
                           warmup, sweep, period)  # fmt: skip
     except ControllerNotFound as exc:
         fail(str(exc))

@@ -52,13 +52,13 @@ def experiment(
     else:
         controllers = [_train_one(name, dev, out, budget, max_time, force) for name in names]
 
-    from hgait_warp.evaluate import evaluate
+    from hgait_warp.evaluate import default_envs_per_command, evaluate
     from hgait_warp.report import make_report
 
     evals = []
     for name, controller in zip(names, controllers):
         err.print(f"evaluating {name}")
-        envs = eval_envs or (256 if dev.startswith("cuda") else 8)
+        envs = eval_envs or default_envs_per_command(dev)
         warmup = min(2.0, eval_seconds / 2)  # as hgait eval: 2 s left out
         ev = evaluate(controller, dev, envs_per_command=envs, seconds=eval_seconds, warmup=warmup, sweep_seconds=sweep)
         (out / name / "eval.json").write_text(json.dumps(ev, indent=1) + "\n")

@@ -22,6 +22,11 @@ from hgait_warp.export import load_controller
 PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
 
 
+def default_envs_per_command(device: str) -> int:
+    """Envs per command when none are asked for: a GPU runs hundreds in the time a CPU runs a few."""
+    return 256 if device.startswith("cuda") else 8
+
+
 class ControllerNotFound(Exception):
     pass
 
