@@ -283,6 +283,12 @@ class Ppo(Strict):
     max_grad_norm: Positive = 0.5
     clipped_value_loss: bool = True
     obs_clip: Positive = 5.0
+    bounds_loss_coef: NonNegative = Field(
+        0.0,
+        description="weight of sum((mu - clamp(mu, lo, hi))^2) in the loss, for a learner whose actions the env "
+        "clamps to [lo, hi] (the CPG period): outside the range every sample is clamped to the same action, "
+        "the surrogate has no gradient there, and a mean that drifted out stays out (rl_games' bounds loss)",
+    )
 
 
 class Train(Strict):
@@ -398,6 +404,8 @@ class GaitSpec(Strict):
         held = {level: {"noise_hold"} for level in ("low", "high") if getattr(self.policy, level).noise_hold == 1}
         if held:
             exclude["policy"] = held
+        if self.ppo.bounds_loss_coef == 0.0:
+            exclude["ppo"] = {"bounds_loss_coef"}
         return exclude
 
 

@@ -66,6 +66,11 @@ class IterationStats:
         return out
 
 
+def period_bounds(spec: GaitSpec) -> tuple[list[float], list[float]]:
+    """The CPG policy's action bounds: the period range the env clamps its output to."""
+    return [spec.cpg.period[0]], [spec.cpg.period[1]]
+
+
 class Runner:
     def __init__(self, spec: GaitSpec, env: GaitEnv):
         self.spec = spec
@@ -84,7 +89,7 @@ class Runner:
             # The CPG policy outputs the period itself; its output bias starts it at the initial period.
             self.high = PPO.from_spec(spec.policy.high, critic, spec.high_ppo(), n, steps // k.cpg_decimation, 1, 1,
                                       env.device, output_bias=[spec.cpg.initial_period], grad_reducer=reducer,
-                                      seed=self._learner_seed(1))  # fmt: skip
+                                      seed=self._learner_seed(1), action_bounds=period_bounds(spec))  # fmt: skip
         hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's
         self.iteration = 0
         self.env_steps = 0

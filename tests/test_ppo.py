@@ -19,6 +19,7 @@ from hgait_warp.ppo import (
     EmpiricalNormalization,
     RolloutStorage,
     adaptive_lr,
+    bounds_loss,
     gae,
     gaussian_kl,
     ppo_loss,
@@ -490,6 +491,41 @@ def test_held_noise_is_kept_for_noise_hold_acts_and_resumes_exactly():
         return ppo
 
     _assert_same_learner(run(3), run(3, resume_after=2))
+
+
+def test_bounds_loss_hand_computed():
+    mean = torch.tensor([[0.05, 0.5], [0.3, 1.2], [-0.2, 0.9]], dtype=torch.float64)
+    low, high = torch.tensor([0.1, 0.0], dtype=torch.float64), torch.tensor([1.0, 1.0], dtype=torch.float64)
+    # per sample: 0.05^2 + 0 | 0 + 0.2^2 | 0.3^2 + 0  ->  0.0025, 0.04, 0.09
+    assert bounds_loss(mean, low, high).item() == pytest.approx((0.0025 + 0.04 + 0.09) / 3, rel=1e-12)
+    weights = torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)
+    assert bounds_loss(mean, low, high, weights).item() == pytest.approx((0.0025 + 0.09) / 2, rel=1e-12)
+    assert bounds_loss(mean.clamp(0.1, 1.0), low, high).item() == 0.0
+
+
+@pytest.mark.parametrize("coef", [0.0, 10.0])
+def test_bounds_loss_brings_a_clamped_mean_back(coef):
+    """The CPG period's trap: the env clamps the action to [0.1, 1.0], so a mean far below 0.1 gets the same
+    reward for every sample and no surrogate gradient. The bounds loss brings it back; then the surrogate
+    finds the best action (0.3) inside the range."""
+    torch.manual_seed(0)
+    net = PolicyNet(hidden=[16], activation="elu", init_std=0.05, learn_std=False)
+    n, steps = 64, 8
+    ppo = PPO.from_spec(net, None, Ppo(learning_rate=3e-3, bounds_loss_coef=coef), n, steps, 1, 1, "cpu",
+                        output_bias=[-0.4], normalize_obs=False, seed=0, action_bounds=([0.1], [1.0]))  # fmt: skip
+    obs = torch.ones(n, 1)
+    for _ in range(60):
+        for _ in range(steps):
+            period = ppo.act(obs).clamp(0.1, 1.0)
+            ppo.process_env_step(-((period - 0.3) ** 2).squeeze(-1), torch.ones(n), torch.zeros(n), torch.ones(n))
+        ppo.compute_returns(obs)
+        stats = ppo.update()
+    mean = ppo.act_inference(obs[:1]).item()
+    if coef == 0.0:
+        assert mean < 0.0 and stats["bounds"] == 0.0  # still trapped; the loss term is off
+    else:
+        assert mean == pytest.approx(0.3, abs=0.03)
+        assert stats["bounds"] < 1e-4
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")

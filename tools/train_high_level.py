@@ -19,6 +19,7 @@ from gaitspec.overrides import apply_overrides
 from hgait_warp.env import GaitEnv
 from hgait_warp.evaluate import load
 from hgait_warp.ppo import PPO
+from hgait_warp.runner import period_bounds
 
 PROBE = (0.3, 0.6, 0.9, 1.2, 1.5)
 
@@ -41,7 +42,8 @@ def main() -> None:
     env.set_cost_scale(args.cost_scale)
     steps, k = spec.train.rollout_steps, env.cpg_decimation
     high = PPO.from_spec(spec.policy.high, spec.policy.critic_hidden, spec.high_ppo(), args.envs, steps // k, 1, 1,
-                         args.device, output_bias=[spec.cpg.initial_period], seed=args.seed)  # fmt: skip
+                         args.device, output_bias=[spec.cpg.initial_period], seed=args.seed,
+                         action_bounds=period_bounds(spec))  # fmt: skip
     t, lin_vel = env.torch, env.world.torch.lin_vel_w
     probe = torch.tensor(PROBE, device=args.device).unsqueeze(1)
     start = time.time()

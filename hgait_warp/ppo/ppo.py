@@ -22,7 +22,7 @@ from .modules import ActorCritic
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae
 
-__all__ = ["PPO", "gae", "ppo_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads",
+__all__ = ["PPO", "gae", "ppo_loss", "bounds_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads",
            "union_batch_stats"]
 
 LR_MIN, LR_MAX = 1e-5, 1e-2
@@ -84,6 +84,12 @@ def ppo_loss(
     clip_fraction = masked_mean(((ratio - 1.0).abs() > clip).float(), w)
     loss = surrogate + value_coef * value - entropy_coef * entropy
     return {"loss": loss, "surrogate": surrogate, "value": value, "entropy": entropy, "clip_fraction": clip_fraction}
+
+
+def bounds_loss(mean: Tensor, low: Tensor, high: Tensor, weights: Tensor | None = None) -> Tensor:
+    """How far the action means lie outside [low, high]: the weighted mean over the batch of
+    sum_i (mean_i - clamp(mean_i, low_i, high_i))^2. Zero inside the range."""
+    return masked_mean((mean - torch.maximum(torch.minimum(mean, high), low)).square().sum(-1), weights)
 
 
 def gaussian_kl(mu_old: Tensor, sigma_old: Tensor, mu: Tensor, sigma: Tensor) -> Tensor:
@@ -157,7 +163,8 @@ class PPO:
     ``state_dict`` so that a resumed run continues exactly. ``noise_hold`` > 1 keeps one draw of the
     exploration noise for that many ``act`` calls: for an action whose effect builds up over many steps
     (the CPG period sets the speed over a stride, not in one 0.05 s window), white noise may average
-    out before the return can tell which way was better.
+    out before the return can tell which way was better. ``action_bounds`` (low, high): the range the
+    env clamps the actions to; with ``cfg.bounds_loss_coef`` > 0 the loss keeps the means inside it.
     """
 
     def __init__(
@@ -173,6 +180,7 @@ class PPO:
         grad_reducer: GradReducer | None = None,
         seed: int = 0,
         noise_hold: int = 1,
+        action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
     ):
         if noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1, got {noise_hold}")
@@ -192,6 +200,13 @@ class PPO:
         self.noise_hold = noise_hold
         self._noise = torch.zeros(num_envs, action_dim, device=self.device)  # the held draw
         self._acts = 0  # act() calls so far: a new draw every noise_hold of them
+        self.action_bounds = None  # (low, high) [action_dim] where the env clamps the actions
+        if action_bounds is not None:
+            low, high = (torch.as_tensor(b, dtype=torch.float32, device=self.device).reshape(action_dim)
+                         for b in action_bounds)  # fmt: skip
+            if not bool((low < high).all()):
+                raise ValueError(f"action_bounds: every low must lie below its high, got {action_bounds}")
+            self.action_bounds = (low, high)
 
     @classmethod
     def from_spec(
@@ -208,11 +223,12 @@ class PPO:
         normalize_obs: bool = True,
         grad_reducer: GradReducer | None = None,
         seed: int = 0,
+        action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
         return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed,
-                   noise_hold=net.noise_hold)  # fmt: skip
+                   noise_hold=net.noise_hold, action_bounds=action_bounds)  # fmt: skip
 
     # ------------------------------------------------------------------ rollout
     def normalize(self, obs: Tensor) -> Tensor:
@@ -284,7 +300,8 @@ class PPO:
         saved_lr = self.lr
 
         distributed = _distributed()
-        keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "kl", "grad_norm")
+        keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds", "kl", "grad_norm")
+        bounded = self.action_bounds is not None and cfg.bounds_loss_coef > 0
         sums = {k: torch.zeros((), device=self.device) for k in keys}
         steps = skipped = 0
         for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
@@ -302,6 +319,11 @@ class PPO:
                 clip=cfg.clip, value_coef=cfg.value_coef, entropy_coef=cfg.entropy_coef,
                 clipped_value_loss=cfg.clipped_value_loss, weights=batch.valid, advantage_stats=advantage_stats,
             )  # fmt: skip
+            if bounded:
+                losses["bounds"] = bounds_loss(mu, *self.action_bounds, weights=batch.valid)
+                losses["loss"] = losses["loss"] + cfg.bounds_loss_coef * losses["bounds"]
+            else:
+                losses["bounds"] = torch.zeros((), device=self.device)
             self.optimizer.zero_grad(set_to_none=False)
             (losses["loss"] if weight is None else losses["loss"] * weight).backward()
             with torch.no_grad():
@@ -318,7 +340,7 @@ class PPO:
             if finite:
                 self.optimizer.step()
                 steps += 1
-                for k in keys[:5]:
+                for k in keys[:6]:
                     sums[k] += losses[k].detach()
                 sums["kl"] += kl
                 sums["grad_norm"] += grad_norm.detach()
