@@ -62,15 +62,18 @@ policy:
     init_std: 1.0
     min_std: 0.2
     learn_std: true
+    noise_hold: 1
   high:
     hidden: [128]
     activation: leaky_relu
-    init_std: 0.1
-    min_std: 0.0
-    learn_std: false
+    init_std: 0.2
+    min_std: 0.05
+    learn_std: true
+    noise_hold: 20
   critic_hidden: null
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
   clipped_value_loss: true, obs_clip: 5.0}
+ppo_high: {}
 train: {num_envs: 8192, iterations: 100000, rollout_steps: 50, checkpoint_every: 50}
 seed: 1
