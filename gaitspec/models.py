@@ -217,6 +217,11 @@ class Costs(Strict):
     linear_kernel_sharpness: tuple[Positive, Positive] = Field(
         (1.0, 10.0), description="K_linear(x) = -sum_a 1/(e^{ax} + 2 + e^{-ax})"
     )
+    linear_velocity_error: Literal["full", "forward"] = Field(
+        "full",
+        description="c2's x: 'full' = |v - v^|_1 over the base's world x, y and z velocity (the paper's Eq. 13); "
+        "'forward' = |v_x - v_cmd| alone (the paper's public code), which does not count a bound's bounce",
+    )
     time_scale: Positive = Field(0.0025, description="every step's cost is multiplied by this (the paper's sim dt)")
     termination_penalty: NonNegative = Field(10.0, description="reward -penalty on a fall (non-foot ground contact)")
 
@@ -406,6 +411,8 @@ class GaitSpec(Strict):
             exclude["policy"] = held
         if self.ppo.bounds_loss_coef == 0.0:
             exclude["ppo"] = {"bounds_loss_coef"}
+        if self.costs.linear_velocity_error == "full":
+            exclude["costs"] = {"linear_velocity_error"}
         return exclude
 
 

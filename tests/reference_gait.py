@@ -295,7 +295,10 @@ def cost_terms(state, action, prev_action, G, g, v, k_c, spec) -> np.ndarray:
     e_z = np.array([0.0, 0.0, 1.0])
 
     c1 = K_angular(k_c * np.sum(w_w * w_w, axis=1), c.angular_kernel_sharpness)
-    c2 = K_linear(np.sum(np.abs(v_w - v_hat), axis=1), c.linear_kernel_sharpness)
+    velocity_error = np.abs(v_w - v_hat)
+    if c.linear_velocity_error == "forward":
+        velocity_error = velocity_error[:, :1]
+    c2 = K_linear(np.sum(velocity_error, axis=1), c.linear_kernel_sharpness)
     c3 = k_c * _norm(_f64(state["tau"]))
     c4 = k_c * np.sum(_f64(state["qd"]) ** 2, axis=1)
     c5 = k_c * np.sum(fv[:, :, 2] ** 2, axis=1)

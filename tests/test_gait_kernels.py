@@ -100,9 +100,13 @@ def check_cpg(spec: GaitSpec, rng) -> None:
     targets_w = wp.zeros((N, k.nj), dtype=wp.float32, device=DEVICE)
     launch(kn.joint_targets, arr(action), arr(n, wp.int32), arr(B), arr(psi), arr(d), theta_w, stance_w, targets_w)
     theta_ref = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
+    if k.hierarchical:
+        # θ = B·t + ψ + d reaches hundreds of rad in a long episode, where a float32 ulp is ~1e-5 rad
+        tolerance = 1e-5 + 4 * np.finfo(np.float32).eps * np.abs(theta_ref)
+        assert (ref.angle_error(theta_w.numpy(), theta_ref) < tolerance).all()
+        theta_ref = theta_w.numpy().astype(np.float64)  # the targets' math, on the kernel's own θ
     np.testing.assert_allclose(targets_w.numpy(), ref.joint_targets(action, theta_ref, spec), rtol=RTOL, atol=ATOL)
     if k.hierarchical:
-        assert ref.angle_error(theta_w.numpy(), theta_ref).max() < 1e-5
         away = np.abs(np.cos(theta_ref)) > 1e-4  # the mask flips at cos θ = 0
         assert np.array_equal(stance_w.numpy()[away], ref.stance_mask(theta_ref)[away])
 
@@ -227,7 +231,8 @@ def valid_specs(draw) -> GaitSpec:
         "bands": bands,
         "transition": {"mode": draw(st.sampled_from(["jump", "smooth"])), "duration": draw(st.floats(0.05, 2.0))},
         "costs": {**weights, "foot_clearance": {"weight": draw(st.floats(0, 2e4)), "target_height": draw(st.floats(0.02, 0.15))},
-                  "contact_height": draw(st.floats(0.02, 0.06))},
+                  "contact_height": draw(st.floats(0.02, 0.06)),
+                  "linear_velocity_error": draw(st.sampled_from(["full", "forward"]))},
         "train": {"rollout_steps": round(cpg_dt / control_dt) * 4},
     })  # fmt: skip
 
@@ -322,3 +327,10 @@ def test_same_spec_compiles_once_and_a_weight_change_compiles_anew():
     other.costs.module.load(wp.get_device(DEVICE))
     first.costs.module.load(wp.get_device(DEVICE))
     assert other.costs.module.get_module_hash() != first.costs.module.get_module_hash()
+
+
+def test_costs_with_the_forward_velocity_error_match_reference():
+    # costs.linear_velocity_error = forward: c2 on |v_x - v_cmd| alone, as the paper's public code has it
+    spec = load_spec(SPECS[0])
+    spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"linear_velocity_error": "forward"})})
+    check_costs(spec, np.random.default_rng(7))

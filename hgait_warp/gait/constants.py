@@ -51,6 +51,7 @@ class GaitConstants:
     weights: tuple[float, ...]
     angular_sharpness: float
     linear_sharpness: tuple[float, float]
+    linear_forward_only: bool  # c2 on |v_x - v_cmd| alone, not the l1 norm over x, y, z
     clearance_height: float
     contact_height: float
     time_scale: float
@@ -114,6 +115,7 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         weights=tuple(float(w) for w in c.weights()),
         angular_sharpness=float(c.angular_kernel_sharpness),
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),
+        linear_forward_only=c.linear_velocity_error == "forward",
         clearance_height=float(c.foot_clearance.target_height),
         contact_height=float(c.contact_height),
         time_scale=float(c.time_scale),

@@ -38,6 +38,7 @@ def make_costs(k: GaitConstants):
     w = wp.constant(wp.types.vector(NUM_TERMS, wp.float32)(*k.weights))
     a_ang = k.angular_sharpness
     a_lin1, a_lin2 = k.linear_sharpness
+    forward_only = k.linear_forward_only
     h_clear, h_contact = k.clearance_height, k.contact_height
     time_scale, penalty = k.time_scale, k.termination_penalty
     hierarchical = k.hierarchical
@@ -66,8 +67,10 @@ def make_costs(k: GaitConstants):
         # c1: K_angular(k_c ||ω − ω̂||²), ω̂ = 0
         w2 = ang_vel_w[i, 0] * ang_vel_w[i, 0] + ang_vel_w[i, 1] * ang_vel_w[i, 1] + ang_vel_w[i, 2] * ang_vel_w[i, 2]
         c1 = -logistic_kernel(a_ang * kc * w2)
-        # c2: K_linear(|v − v̂|₁), v̂ = (v_cmd, 0, 0)
-        e1 = wp.abs(lin_vel_w[i, 0] - command[i]) + wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
+        # c2: K_linear(|v − v̂|₁), v̂ = (v_cmd, 0, 0); or of |v_x − v_cmd| alone (costs.linear_velocity_error)
+        e1 = wp.abs(lin_vel_w[i, 0] - command[i])
+        if not forward_only:
+            e1 += wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
         c2 = -logistic_kernel(a_lin1 * e1) - logistic_kernel(a_lin2 * e1)
         # c3, c4: ||τ||, Σ q̇²
         tau2 = float(0.0)
