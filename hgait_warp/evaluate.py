@@ -37,11 +37,14 @@ class Rollout:
 
     command: np.ndarray
     velocity: np.ndarray  # forward base velocity, world x, m/s
+    velocity_yz: np.ndarray  # |v_y| + |v_z| of the base, m/s: what c2's full error adds to the forward one
     power: np.ndarray  # Σ|τ·q̇| averaged over the control step, W
     period: np.ndarray  # CPG period, s (NaN for end-to-end)
     gait: np.ndarray
     contact: np.ndarray
     alive: np.ndarray  # False from the step an env fell on
+    reward: np.ndarray  # the low-level reward of the step, at the rollout's cost scale k_c
+    reward_terms: np.ndarray  # (T, N, 10): each cost term's share of it, −time_scale · w_m · c_m
     dt: float
     mass: float  # the simulated robot's, kg (for the cost of transport)
 
@@ -70,7 +73,7 @@ def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
 
 def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, seconds: float, device: str,
             command_schedule=None, perturb_seconds: float = 0.0, perturb_std: float = 0.3,
-            seed: int = 0, period: float | None = None) -> Rollout:  # fmt: skip
+            seed: int = 0, period: float | None = None, cost_scale: float | None = None) -> Rollout:  # fmt: skip
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
     by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
 
@@ -80,7 +83,8 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     would on a real robot — the spread of the measures over envs means something.
 
     ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
-    makes of a period it is given (a diagnostic of the hierarchy)."""
+    makes of a period it is given (a diagnostic of the hierarchy). ``cost_scale``: the curriculum's
+    k_c for the recorded reward (default: its start, ``curriculum.k_c0``)."""
     from hgait_warp.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
@@ -97,12 +101,18 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
         raise ValueError("--period: a fixed CPG period needs a hierarchical controller; this one is end_to_end")
     fixed_period = None if period is None else torch.full((n, 1), float(period), device=device)
     env.fix_command(commands)
+    if cost_scale is not None:
+        env.set_cost_scale(cost_scale)
     env.reset()
     t, w = env.torch, env.world.torch
-    rec = {name: torch.zeros((steps, n), device=device) for name in ("command", "velocity", "power", "period")}
+    term_scale = -env.constants.time_scale * torch.tensor(env.constants.weights, device=device)
+    rec = {name: torch.zeros((steps, n), device=device)
+           for name in ("command", "velocity", "velocity_yz", "power", "period")}  # fmt: skip
     rec["gait"] = torch.zeros((steps, n), dtype=torch.int32, device=device)
     rec["contact"] = torch.zeros((steps, n, 4), dtype=torch.bool, device=device)
     rec["alive"] = torch.zeros((steps, n), dtype=torch.bool, device=device)
+    rec["reward"] = torch.zeros((steps, n), device=device)
+    rec["reward_terms"] = torch.zeros((steps, n, term_scale.numel()), device=device)
     alive = torch.ones(n, dtype=torch.bool, device=device)
     perturb_steps = int(round(perturb_seconds / spec.timing.control_dt))
     gen = torch.Generator(device=device).manual_seed(seed)
@@ -123,11 +133,14 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
             alive &= ~(t.done.bool() & ~t.timeout.bool())
             rec["command"][step] = t.command
             rec["velocity"][step] = w.lin_vel_w[:, 0]
+            rec["velocity_yz"][step] = w.lin_vel_w[:, 1:].abs().sum(-1)
             rec["power"][step] = w.energy / spec.timing.control_dt
             rec["period"][step] = 2 * math.pi / t.freq if env.hierarchical else float("nan")
             rec["gait"][step] = t.gait if env.hierarchical else -1  # an end-to-end policy has no gait code
             rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
             rec["alive"][step] = alive
+            rec["reward"][step] = t.reward
+            rec["reward_terms"][step] = t.terms * term_scale
     host = {k: v.cpu().numpy() for k, v in rec.items()}
     return Rollout(dt=spec.timing.control_dt, mass=float(env.world.mjm.body_mass.sum()), **host)
 

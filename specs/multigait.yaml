@@ -15,11 +15,8 @@ transition:
 # rate (rsl_rl's rule) for the larger batches.
 train: {num_envs: 8192}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3}
-# Our design for the CPG policy (issue 5; tools/sweeps/high-level-c.txt, -e.txt): its exploration noise is
-# held for 1 s (20 steps) so that the speed a period gives can show in the return, and its std is learnt
-# from 0.2; the bounds loss keeps the period's mean inside cpg.period, where the env's clamp would
-# otherwise leave it stranded (without it, the mean for 0.6-1.5 m/s drifted below 0.1 s, even negative).
-# results/multigait was trained with all of this but the bounds loss (tested on the CPU, not yet on a GPU).
+# Our design for the CPG policy (issue 5, tools/sweeps/high-level-c.txt): its exploration noise is held
+# for 1 s (20 steps), so that the speed a period gives can show in the return, and its std is learnt
+# from 0.2 (the paper: white noise, std 0.1 fixed). This is what trained results/multigait.
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.05, learn_std: true, noise_hold: 20}
-ppo_high: {bounds_loss_coef: 10.0}

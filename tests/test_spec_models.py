@@ -267,3 +267,11 @@ def test_shipped_results_record_the_hash_of_their_spec():
     assert runs, "no shipped results"
     for run in runs:
         assert load_spec(run / "spec.yaml").hash() == json.loads((run / "provenance.json").read_text())["spec_hash"], run
+
+
+def test_shipped_results_were_trained_from_the_specs_of_the_same_name():
+    # `hgait train specs/NAME.yaml` runs the experiment of results/NAME (the training budget aside).
+    root = Path(__file__).resolve().parents[1]
+    for run in (p.parent for p in (root / "results").glob("*/spec.yaml")):
+        shipped = load_spec(run / "spec.yaml").compat_hash()
+        assert load_spec(root / "specs" / f"{run.name}.yaml").compat_hash() == shipped, run.name

@@ -1,5 +1,6 @@
-"""The diagnostics under tools/ keep working: tools/train_high_level.py trains a high level over a
-frozen low level and reports the period it picks per command."""
+"""The diagnostics under tools/ keep working: train_high_level.py trains a high level over a frozen low
+level and reports the period it picks per command; reward_vs_period.py scores held periods;
+profile_iteration.py times and profiles a training iteration."""
 
 from __future__ import annotations
 
@@ -13,22 +14,50 @@ from gaitspec.io import load_spec
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_train_high_level_over_a_frozen_low_level(tmp_path):
+def untrained_pace_controller(path: Path) -> Path:
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller
     from hgait_warp.runner import Runner
 
     spec = load_spec(ROOT / "specs" / "pace.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})
-    controller = export_controller(Runner(spec, GaitEnv(spec, 2, "cpu")), tmp_path / "controller.pt")
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "tools" / "train_high_level.py"), str(controller), "--iterations", "1",
-         "--envs", "2", "--set", "policy.high.noise_hold=4", "--set", "ppo_high.epochs=1"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    return export_controller(Runner(spec, GaitEnv(spec, 2, "cpu")), path / "controller.pt")
+
+
+def run_tool(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def test_train_high_level_over_a_frozen_low_level(tmp_path):
+    spec = load_spec(ROOT / "specs" / "pace.yaml")
+    controller = untrained_pace_controller(tmp_path)
+    proc = run_tool(str(ROOT / "tools" / "train_high_level.py"), str(controller), "--iterations", "1", "--envs", "2",
+                    "--set", "policy.high.noise_hold=4", "--set", "ppo_high.epochs=1",
+                    "--set", "ppo_high.bounds_loss_coef=10")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     line = json.loads(proc.stdout.strip().splitlines()[-1])
     assert line["iteration"] == 1
     assert set(line["period_at"]) == {"0.3", "0.6", "0.9", "1.2", "1.5"}
     lo, hi = spec.cpg.period
     assert all(0 < p < 2 * hi for p in line["period_at"].values())
+
+
+def test_reward_vs_period_scores_each_held_period(tmp_path):
+    controller = untrained_pace_controller(tmp_path)
+    proc = run_tool(str(ROOT / "tools" / "reward_vs_period.py"), str(controller), "--command", "0.6", "--periods",
+                    "0.2,0.5", "--envs", "2", "--seconds", "1", "--warmup", "0.5",
+                    "--set", "costs.linear_velocity_error=forward")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]  # after Warp's banner
+    assert [line["period"] for line in lines] == [0.2, 0.5]
+    for line in lines:
+        assert len(line["terms"]) == 10 and line["velocity_yz"] >= 0
+        # an untrained walker may fall (reward - penalty on that step); otherwise reward = sum of the shares
+        assert line["reward"] <= sum(line["terms"].values()) + 1e-3
+
+
+def test_profile_iteration_prints_the_split_and_the_tables():
+    proc = run_tool(str(ROOT / "tools" / "profile_iteration.py"), str(ROOT / "specs" / "pace.yaml"), "--device",
+                    "cpu", "--num-envs", "2", "--iterations", "1", "--top", "3", "--set", "train.rollout_steps=10")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "rollout" in proc.stdout and "updates" in proc.stdout and "Self CPU" in proc.stdout

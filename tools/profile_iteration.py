@@ -15,6 +15,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile
 
 from gaitspec import load_spec
+from gaitspec.overrides import apply_overrides
 from hgait_warp.bench import timed
 from hgait_warp.env import GaitEnv
 from hgait_warp.runner import Runner
@@ -27,9 +28,10 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=16384)
     parser.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")
     parser.add_argument("--top", type=int, default=20)
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 
-    spec = load_spec(args.spec)
+    spec = apply_overrides(load_spec(args.spec), args.overrides)
     runner = Runner(spec, GaitEnv(spec, args.num_envs, device=args.device))
     for _ in range(2):
         runner.step()
