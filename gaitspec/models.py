@@ -290,8 +290,9 @@ class Ppo(Strict):
     obs_clip: Positive = 5.0
     bounds_loss_coef: NonNegative = Field(
         0.0,
-        description="weight of sum((mu - clamp(mu, lo, hi))^2) in the loss, for a learner whose actions the env "
-        "clamps to [lo, hi] (the CPG period): outside the range every sample is clamped to the same action, "
+        description="weight of sum((mu - clamp(mu, lo, hi))^2) in the loss of a learner whose actions the env "
+        "clamps to [lo, hi]: the CPG policy (its period, to cpg.period; the low level's actions are not "
+        "clamped, so there it does nothing). Outside the range every sample is clamped to the same action, "
         "the surrogate has no gradient there, and a mean that drifted out stays out (rl_games' bounds loss)",
     )
 
