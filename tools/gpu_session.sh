@@ -58,7 +58,7 @@ case "$phase" in
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile.txt" 2>&1
-    head -n 3 "$OUT/profile.txt"
+    grep -E "steps per iteration|^profiled" "$OUT/profile.txt"
     ;;
   train)
     for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done | train_side_by_side "${1:-420}" "${2:-8192}"
