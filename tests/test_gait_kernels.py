@@ -100,13 +100,9 @@ def check_cpg(spec: GaitSpec, rng) -> None:
     targets_w = wp.zeros((N, k.nj), dtype=wp.float32, device=DEVICE)
     launch(kn.joint_targets, arr(action), arr(n, wp.int32), arr(B), arr(psi), arr(d), theta_w, stance_w, targets_w)
     theta_ref = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
-    if k.hierarchical:
-        # θ = B·t + ψ + d reaches hundreds of rad in a long episode, where a float32 ulp is ~1e-5 rad
-        tolerance = 1e-5 + 4 * np.finfo(np.float32).eps * np.abs(theta_ref)
-        assert (ref.angle_error(theta_w.numpy(), theta_ref) < tolerance).all()
-        theta_ref = theta_w.numpy().astype(np.float64)  # the targets' math, on the kernel's own θ
     np.testing.assert_allclose(targets_w.numpy(), ref.joint_targets(action, theta_ref, spec), rtol=RTOL, atol=ATOL)
     if k.hierarchical:
+        assert ref.angle_error(theta_w.numpy(), theta_ref).max() < 1e-5
         away = np.abs(np.cos(theta_ref)) > 1e-4  # the mask flips at cos θ = 0
         assert np.array_equal(stance_w.numpy()[away], ref.stance_mask(theta_ref)[away])
 
@@ -231,8 +227,7 @@ def valid_specs(draw) -> GaitSpec:
         "bands": bands,
         "transition": {"mode": draw(st.sampled_from(["jump", "smooth"])), "duration": draw(st.floats(0.05, 2.0))},
         "costs": {**weights, "foot_clearance": {"weight": draw(st.floats(0, 2e4)), "target_height": draw(st.floats(0.02, 0.15))},
-                  "contact_height": draw(st.floats(0.02, 0.06)),
-                  "linear_velocity_error": draw(st.sampled_from(["full", "forward"]))},
+                  "contact_height": draw(st.floats(0.02, 0.06))},
         "train": {"rollout_steps": round(cpg_dt / control_dt) * 4},
     })  # fmt: skip
 
