@@ -88,6 +88,16 @@ def timed(fn: Callable[[], None], device: str, repeats: int, warmup: int = 2) ->
     return (time.perf_counter() - start) / repeats
 
 
+def iteration_split(runner, device: str, iterations: int = 1) -> tuple[float, float]:
+    """Seconds of a training iteration's rollout and of its two PPO updates, synced at the boundary
+    (mean over ``iterations``; each rollout fills the storage that its update then empties)."""
+    rollout = update = 0.0
+    for _ in range(iterations):
+        rollout += timed(runner._rollout, device, 1, warmup=0)
+        update += timed(lambda: [learner.update() for learner in runner._learners()], device, 1, warmup=0)
+    return rollout / iterations, update / iterations
+
+
 def capture(fn: Callable[[], None], device: str) -> Callable[[], None]:
     """``fn`` replayed as a CUDA graph on a GPU; ``fn`` itself on the CPU."""
     if not wp.get_device(device).is_cuda:
@@ -190,9 +200,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         runner.step()
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
-    # Where an iteration's time goes: one more iteration split at the rollout/update boundary (synced).
-    t_rollout = timed(runner._rollout, device, 1, warmup=0)
-    t_update = timed(lambda: [learner.update() for learner in runner._learners()], device, 1, warmup=0)
+    t_rollout, t_update = iteration_split(runner, device)  # where one more iteration's time goes
 
     if cuda:  # what the allocators handed out (covers scratch the solver keeps)
         used = (wp.get_mempool_used_mem_current(device) - wp_before) + (

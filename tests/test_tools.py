@@ -58,6 +58,6 @@ def test_reward_vs_period_scores_each_held_period(tmp_path):
 
 def test_profile_iteration_prints_the_split_and_the_tables():
     proc = run_tool(str(ROOT / "tools" / "profile_iteration.py"), str(ROOT / "specs" / "pace.yaml"), "--device",
-                    "cpu", "--num-envs", "2", "--iterations", "1", "--top", "3", "--set", "train.rollout_steps=10")  # fmt: skip
+                    "cpu", "--num-envs", "2", "--iterations", "2", "--top", "3", "--set", "train.rollout_steps=10")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "rollout" in proc.stdout and "updates" in proc.stdout and "Self CPU" in proc.stdout

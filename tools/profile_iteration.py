@@ -16,7 +16,7 @@ from torch.profiler import ProfilerActivity, profile
 
 from gaitspec import load_spec
 from gaitspec.overrides import apply_overrides
-from hgait_warp.bench import timed
+from hgait_warp.bench import iteration_split, timed
 from hgait_warp.env import GaitEnv
 from hgait_warp.runner import Runner
 
@@ -35,8 +35,7 @@ def main() -> None:
     runner = Runner(spec, GaitEnv(spec, args.num_envs, device=args.device))
     for _ in range(2):
         runner.step()
-    rollout = timed(runner._rollout, args.device, args.iterations, warmup=0)
-    update = timed(lambda: [learner.update() for learner in runner._learners()], args.device, args.iterations, warmup=0)
+    rollout, update = iteration_split(runner, args.device, args.iterations)
     env_step = timed(runner.env.step, args.device, 20)
     steps = spec.train.rollout_steps
     print(f"{args.num_envs} envs, {steps} steps per iteration: rollout {rollout * 1e3:.1f} ms "
