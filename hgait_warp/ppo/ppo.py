@@ -300,8 +300,10 @@ class PPO:
         saved_lr = self.lr
 
         distributed = _distributed()
-        keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds", "kl", "grad_norm")
+        loss_keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds")
+        keys = (*loss_keys, "kl", "grad_norm")
         bounded = self.action_bounds is not None and cfg.bounds_loss_coef > 0
+        no_bounds_loss = torch.zeros((), device=self.device)
         sums = {k: torch.zeros((), device=self.device) for k in keys}
         steps = skipped = 0
         for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
@@ -323,7 +325,7 @@ class PPO:
                 losses["bounds"] = bounds_loss(mu, *self.action_bounds, weights=batch.valid)
                 losses["loss"] = losses["loss"] + cfg.bounds_loss_coef * losses["bounds"]
             else:
-                losses["bounds"] = torch.zeros((), device=self.device)
+                losses["bounds"] = no_bounds_loss
             self.optimizer.zero_grad(set_to_none=False)
             (losses["loss"] if weight is None else losses["loss"] * weight).backward()
             with torch.no_grad():
@@ -340,7 +342,7 @@ class PPO:
             if finite:
                 self.optimizer.step()
                 steps += 1
-                for k in keys[:6]:
+                for k in loss_keys:
                     sums[k] += losses[k].detach()
                 sums["kl"] += kl
                 sums["grad_norm"] += grad_norm.detach()
