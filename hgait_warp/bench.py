@@ -33,6 +33,7 @@ class BenchRow:
     train_vs_physics: float  # train env steps/s × decimation / physics steps/s
     rollout_ms: float  # one iteration's rollout: env steps + policy act + storage + logging
     rollout_env_ms: float  # of which the env steps (rollout steps × the env step time above)
+    rollout_eager_ms: float  # the same rollout op by op, without the rollout's CUDA graph (CPU: = rollout_ms)
     update_ms: float  # one iteration's PPO updates (both levels)
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
@@ -193,7 +194,8 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     t_kernels = timed(capture(gait_kernels, device), device, repeats)
     t_eager = timed(eager_gait_step(env), device, repeats)
 
-    runner.step()  # compile and warm up the update path
+    for _ in range(2):  # compile, warm up the update path, capture the rollout graph (CUDA)
+        runner.step()
     _sync(device)
     start = time.perf_counter()
     for _ in range(train_iterations):
@@ -201,6 +203,9 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
     t_rollout, t_update = iteration_split(runner, device)  # where one more iteration's time goes
+    graphed, runner.cuda_graph = runner.cuda_graph, False  # the rollout graph's gain, in the same run
+    t_rollout_eager, _ = iteration_split(runner, device)
+    runner.cuda_graph = graphed
 
     if cuda:  # what the allocators handed out (covers scratch the solver keeps)
         used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
@@ -224,6 +229,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         train_vs_physics=train_rate * dec / physics_rate,
         rollout_ms=t_rollout * 1e3,
         rollout_env_ms=t_env * spec.train.rollout_steps * 1e3,
+        rollout_eager_ms=t_rollout_eager * 1e3,
         update_ms=t_update * 1e3,
         bytes_per_env=bytes_per_env,
         max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,

@@ -1,11 +1,16 @@
-"""Devices: Warp and torch on one CUDA stream, so kernels and torch ops are ordered without syncs."""
+"""Devices: Warp and torch on one CUDA stream, so kernels and torch ops are ordered without syncs and one
+CUDA graph can hold both."""
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import torch
 import warp as wp
 
-_configured: dict[str, object] = {}
+_configured: dict[str, torch.cuda.Stream] = {}
+T = TypeVar("T")
 
 
 def use_shared_stream(device: str) -> None:
@@ -31,3 +36,26 @@ def resolve_device(name: str) -> str:
         raise ValueError(f"device {name!r} asked for, but Warp finds no CUDA device here (use --device cpu)")
     wp.get_device(name)  # raises for an unknown name
     return name
+
+
+def capture_graph(device: str, fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> tuple[object, T]:
+    """Capture ``fn``'s torch ops and Warp launches together into one torch CUDA graph, on the shared
+    stream of ``device`` (``use_shared_stream`` first). Returns (graph, what fn returned): ``graph.replay()``
+    reruns every op on the same memory, and fn's returned tensors hold each replay's results.
+
+    Warp is told of the capture (``external=True``) so that MuJoCo Warp's solver loop becomes a
+    conditional graph node instead of a host-synced loop. ``generators`` (torch generators fn draws from)
+    are registered with the graph: each replay draws new numbers, and the generators' states advance as
+    they would eagerly, so checkpoints taken between replays resume exactly.
+    """
+    stream = _configured[device]
+    graph = torch.cuda.CUDAGraph()
+    for generator in generators:
+        graph.register_generator_state(generator)
+    with torch.cuda.graph(graph, stream=stream):
+        wp.capture_begin(device=device, force_module_load=False, external=True)
+        try:
+            result = fn()
+        finally:
+            wp.capture_end(device=device)
+    return graph, result

@@ -120,8 +120,9 @@ class GaitEnv:
         self._observe()
 
     def _run(self, name: str, launches) -> None:
-        """Replay ``launches`` as a CUDA graph (captured on first use); call them directly on the CPU."""
-        if not self.use_graph:
+        """Replay ``launches`` as a CUDA graph (captured on first use); call them directly on the CPU, and
+        inside an outer capture (the runner's rollout graph), whose graph then holds them."""
+        if not self.use_graph or wp.get_device(self.device).is_capturing:
             launches()
             return
         graph = self._graphs.get(name)

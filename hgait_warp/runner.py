@@ -5,7 +5,10 @@ Every iteration collects ``rollout_steps`` low-level steps from all envs. The CP
 sub-steps; the local feedback policy acts every low-level step. Both update once per iteration, and
 the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (the paper's baseline)
 trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
-dones move between the Warp buffers and the torch storage without host copies or syncs.
+dones move between the Warp buffers and the torch storage without host copies or syncs. On CUDA the
+whole rollout (both policies' acts, every env step, the storage writes, GAE and the logged sums) is
+captured into one CUDA graph at the second iteration and replayed from then on: a rollout issues
+thousands of small torch ops, and their launch cost, not their arithmetic, bounded training speed.
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
@@ -24,6 +27,7 @@ from gaitspec import GaitSpec
 from gaitspec.io import dump_spec
 from hgait_warp import distributed as hd
 from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.device import capture_graph
 from hgait_warp.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.ppo import PPO, all_reduce_grads
@@ -72,10 +76,16 @@ def period_bounds(spec: GaitSpec) -> tuple[list[float], list[float]]:
 
 
 class Runner:
-    def __init__(self, spec: GaitSpec, env: GaitEnv):
+    """``cuda_graph``: capture the rollout into a CUDA graph on a CUDA env (see the module docstring);
+    False runs it op by op (what the CPU always does)."""
+
+    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True):
         self.spec = spec
         self.env = env
         self.device = env.device
+        self.cuda_graph = cuda_graph and env.use_graph
+        self._rollout_graph = None  # (graph, the logged sums it writes), captured at the second rollout
+        self._eager_rollouts = 0
         k = env.constants
         steps, n = spec.train.rollout_steps, env.num_envs
         critic = spec.policy.critic_hidden
@@ -108,6 +118,21 @@ class Runner:
 
     # ------------------------------------------------------------------ one iteration
     def _rollout(self) -> dict[str, torch.Tensor]:
+        """Collect one rollout into both learners' storages; returns the logged sums (device tensors)."""
+        if not self.cuda_graph:
+            return self._collect()
+        if self._rollout_graph is None:
+            if self._eager_rollouts == 0:  # the first runs eagerly: lazy inits (cuBLAS, Warp modules) stay out
+                self._eager_rollouts += 1
+                return self._collect()
+            self._rollout_graph = capture_graph(self.device, self._collect, [p.generator for p in self._learners()])
+        graph, acc = self._rollout_graph
+        graph.replay()
+        for learner in self._learners():
+            learner.storage.mark_written()
+        return dict(acc)  # the graph's own tensors, which the next replay overwrites
+
+    def _collect(self) -> dict[str, torch.Tensor]:
         env, t, low, high = self.env, self.env.torch, self.low, self.high
         dev = self.device
         acc = {

@@ -139,9 +139,10 @@ def _trim_metrics(path: Path, iteration: int) -> None:
 
 def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = False, force: bool = False,
           console: Console | None = None, tensorboard: bool = True, export: bool = True,
-          max_time: float | None = None) -> TrainResult:  # fmt: skip
+          max_time: float | None = None, cuda_graph: bool = True) -> TrainResult:  # fmt: skip
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
-    training, whichever comes first); a checkpoint and the exported controller end every run."""
+    training, whichever comes first); a checkpoint and the exported controller end every run.
+    ``cuda_graph``: replay the rollout as a CUDA graph on a GPU (see ``Runner``)."""
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller
@@ -154,7 +155,7 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
     spec, run_dir = hd.on_main(lambda: (prepare_run_dir(Path(run_dir), spec, resume, force), Path(run_dir)))
     torch.manual_seed(spec.seed)  # the same initial policies on every rank
     env = GaitEnv(spec, spec.train.num_envs, device=device, seed=spec.seed + hd.rank())
-    runner = Runner(spec, env)
+    runner = Runner(spec, env, cuda_graph=cuda_graph)
     latest = run_dir / "checkpoints" / "latest.pt"
     if resume:
         runner.load(latest)

@@ -1,5 +1,5 @@
-"""GPU-only checks (skipped without CUDA): the captured CUDA graph computes what the plain launches
-compute, and a training rollout never syncs with the host."""
+"""GPU-only checks (skipped without CUDA): the captured CUDA graphs (the env step's, the runner's
+rollout) compute what the plain launches and ops compute, and a training rollout never syncs with the host."""
 
 from __future__ import annotations
 
@@ -40,6 +40,43 @@ def test_graph_replay_equals_plain_launches():
 
 
 @cuda
+def test_rollout_graph_equals_the_rollout_op_by_op():
+    """Two runners of one seed, one replaying the rollout graph: the same storages, logged sums and
+    generator states (the graph draws the noise the eager ops draw), and each replay draws anew."""
+    from gaitspec.io import load_spec
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.runner import Runner
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 5})})
+    graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"))
+    eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=False)
+    fields = ("obs", "actions", "log_probs", "values", "rewards", "dones", "valid", "advantages", "returns")
+    previous = None
+    for rollout in range(3):  # eager warm-up, capture + replay, replay
+        sums = []
+        for runner in (graphed, eager):
+            runner.env.reset()  # from the nominal pose: the contact solver's float atomics stay out of it
+            sums.append(runner._rollout())
+        torch.cuda.synchronize()
+        assert (graphed._rollout_graph is not None) == (rollout > 0)
+        for a, b in zip(graphed._learners(), eager._learners()):
+            assert torch.equal(a.generator.get_state(), b.generator.get_state()), rollout
+            for name in fields:
+                x, y = getattr(a.storage, name), getattr(b.storage, name)
+                assert torch.allclose(x, y, atol=1e-4, rtol=1e-4), (rollout, name)
+        for key in sums[0]:
+            assert torch.allclose(sums[0][key], sums[1][key], atol=1e-3, rtol=1e-4), (rollout, key)
+        actions = graphed.low.storage.actions.clone()
+        if previous is not None:
+            assert not torch.allclose(actions, previous), "a replay reused the previous rollout's noise"
+        previous = actions
+        for runner in (graphed, eager):
+            for learner in runner._learners():
+                learner.storage.clear()
+
+
+@cuda
 def test_rollout_never_syncs_with_the_host():
     from gaitspec.io import load_spec
     from hgait_warp.env import GaitEnv
@@ -48,7 +85,9 @@ def test_rollout_never_syncs_with_the_host():
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 512, "rollout_steps": 20})})
     runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"))
-    runner.step()  # capture graphs, compile, warm the allocator
+    for _ in range(2):  # compile, warm the allocator, capture the rollout graph (at the second rollout)
+        runner.step()
+    assert runner._rollout_graph is not None
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:

@@ -190,7 +190,8 @@ class PPO:
         self.obs_normalizer = obs_normalizer.to(self.device) if obs_normalizer is not None else None
         self.grad_reducer = grad_reducer
         self.lr = float(cfg.learning_rate)
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.lr)
+        # fused: one kernel for all parameters on a GPU, where the update is launch-bound
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.lr, fused=self.device.type == "cuda")
         self.storage = RolloutStorage(num_envs, num_steps, obs_dim, action_dim, self.device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -199,7 +200,9 @@ class PPO:
         self._pending: tuple[Tensor, ...] | None = None
         self.noise_hold = noise_hold
         self._noise = torch.zeros(num_envs, action_dim, device=self.device)  # the held draw
-        self._acts = 0  # act() calls so far: a new draw every noise_hold of them
+        # act() calls so far (a new draw every noise_hold of them), on the device so that a captured
+        # rollout graph decides the redraw on each replay
+        self._acts = torch.zeros((), dtype=torch.long, device=self.device)
         self.action_bounds = None  # (low, high) [action_dim] where the env clamps the actions
         if action_bounds is not None:
             low, high = (torch.as_tensor(b, dtype=torch.float32, device=self.device).reshape(action_dim)
@@ -246,10 +249,10 @@ class PPO:
             obs = obs.clone()  # the env may overwrite its observation buffer in place
         noise = None
         if self.noise_hold > 1:
-            if self._acts % self.noise_hold == 0:
-                self._noise.normal_(generator=self.generator)
+            fresh = torch.randn(self._noise.shape, generator=self.generator, device=self.device)
+            self._noise.copy_(torch.where(self._acts % self.noise_hold == 0, fresh, self._noise))
+            self._acts += 1
             noise = self._noise
-        self._acts += 1
         actions, log_prob, value, mean, std = self.actor_critic.act(obs, generator=self.generator, noise=noise)
         self._pending = (obs, actions, log_prob, value, mean, std)
         return actions.clone()  # the caller may clamp/modify it in place; the stored copy stays exact
@@ -284,7 +287,7 @@ class PPO:
         tensors = list(self.actor_critic.state_dict().values())
         for state in self.optimizer.state.values():
             tensors += [v for v in state.values() if torch.is_tensor(v) and v.is_floating_point()]
-        return torch.stack([torch.isfinite(t).all().to(self.device) for t in tensors]).all()  # Adam keeps `step` on the CPU
+        return torch.stack([torch.isfinite(t).all().to(self.device) for t in tensors]).all()  # Adam keeps `step` on the CPU unless fused
 
     def update(self) -> dict[str, Tensor | float | int | bool]:
         """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage."""
@@ -385,14 +388,15 @@ class PPO:
     def noise_state(self) -> dict:
         """Where the learner's randomness stands: its generator and the held noise draw (part of
         ``state_dict``; multi-GPU checkpoints keep one per rank)."""
-        return {"generator": self.generator.get_state(), "noise": self._noise.to("cpu", copy=True), "acts": self._acts}
+        return {"generator": self.generator.get_state(), "noise": self._noise.to("cpu", copy=True),
+                "acts": int(self._acts)}  # fmt: skip
 
     def load_noise_state(self, state: dict) -> None:
         if "generator" in state:
             self.generator.set_state(state["generator"])
         if "noise" in state:
             self._noise.copy_(state["noise"])
-            self._acts = int(state["acts"])
+            self._acts.fill_(int(state["acts"]))
 
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["model"])

@@ -87,6 +87,12 @@ class RolloutStorage:
         self.returns_ready = False
         self.nonfinite.zero_()
 
+    def mark_written(self) -> None:
+        """A replayed CUDA graph of the rollout wrote every step and the returns (see Runner): set the
+        host-side counters as ``add`` and ``compute_returns`` would have."""
+        self.step = self.num_steps
+        self.returns_ready = True
+
     @property
     def full(self) -> bool:
         return self.step == self.num_steps
