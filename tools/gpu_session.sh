@@ -17,7 +17,8 @@ hg() { python3 -m cli "$@"; }
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
 # Train every "name spec [hgait train options]" line of stdin side by side (one process each, sharing
-# the GPU) for SECS seconds, evaluate each, and pack the runs into $OUT/runs.tar.gz.
+# the GPU) for SECS seconds, evaluate each, and pack the runs into $OUT/runs.tar.gz. $TRAIN_FLAGS go to
+# every run (e.g. TRAIN_FLAGS=--no-cuda-graph).
 train_side_by_side() {
   local secs=$1 envs=$2 names=() name spec opts
   while read -r name spec opts; do
@@ -25,7 +26,7 @@ train_side_by_side() {
     names+=("$name")
     # shellcheck disable=SC2086  # opts are the line's own --set words
     hg train "$spec" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
-      --checkpoint-every 50 --out "runs/$name" --force --no-tensorboard $opts < /dev/null > "runs-$name.log" 2>&1 &
+      --checkpoint-every 50 --out "runs/$name" --force --no-tensorboard $opts ${TRAIN_FLAGS:-} < /dev/null > "runs-$name.log" 2>&1 &
   done
   wait
   for name in "${names[@]}"; do echo "== $name"; tail -n 4 "runs-$name.log"; cp "runs-$name.log" "runs/$name/train.log" 2>/dev/null; done
