@@ -29,8 +29,8 @@ def train(
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
     gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
-    no_cuda_graph: Annotated[bool, typer.Option("--no-cuda-graph",
-        help="run the rollout op by op instead of replaying its CUDA graph (slower; to debug)")] = False,
+    cuda_graph: Annotated[bool, typer.Option("--cuda-graph",
+        help="GPU: replay the whole rollout as one captured CUDA graph (new; see BENCHMARKS.md)")] = False,
     overrides: Annotated[Optional[list[str]], typer.Option("--set", metavar="FIELD=VALUE",
         help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
 ) -> None:
@@ -50,7 +50,7 @@ def train(
         fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
     if gpus > 1 and not distributed.launched():
         _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
-                checkpoint_every, no_tensorboard, max_time, no_cuda_graph, overrides or [])  # fmt: skip
+                checkpoint_every, no_tensorboard, max_time, cuda_graph, overrides or [])  # fmt: skip
     budget = {}
     if dev == "cpu" and resume is None and (num_envs is None or iterations is None):
         budget = {"num_envs": num_envs or CPU_NUM_ENVS, "iterations": iterations or CPU_ITERATIONS}
@@ -80,7 +80,7 @@ def train(
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
-                              tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=not no_cuda_graph)  # fmt: skip
+                              tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=cuda_graph)  # fmt: skip
     except (RunDirExists, CheckpointError) as exc:
         fail(str(exc))
     except Interrupted as exc:
@@ -100,7 +100,7 @@ def train(
 
 
 def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out, resume, force, checkpoint_every,
-            no_tensorboard, max_time, no_cuda_graph, overrides) -> None:  # fmt: skip
+            no_tensorboard, max_time, cuda_graph, overrides) -> None:  # fmt: skip
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
     from hgait_warp import distributed
@@ -119,7 +119,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
                         ("--checkpoint-every", checkpoint_every), ("--max-time", max_time)):  # fmt: skip
         if value is not None:
             args += [flag, str(value)]
-    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * no_cuda_graph
+    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--cuda-graph"] * cuda_graph
     for override in overrides:
         args += ["--set", override]
     err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")

@@ -176,7 +176,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
     env = GaitEnv(spec, num_envs, device=device)
-    runner = Runner(spec, env)
+    runner = Runner(spec, env, cuda_graph=True)  # the op-by-op rollout is timed beside it (rollout_eager_ms)
     world = env.world
     dec = spec.timing.decimation
 

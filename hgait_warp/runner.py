@@ -5,10 +5,11 @@ Every iteration collects ``rollout_steps`` low-level steps from all envs. The CP
 sub-steps; the local feedback policy acts every low-level step. Both update once per iteration, and
 the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (the paper's baseline)
 trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
-dones move between the Warp buffers and the torch storage without host copies or syncs. On CUDA the
-whole rollout (both policies' acts, every env step, the storage writes, GAE and the logged sums) is
-captured into one CUDA graph at the second iteration and replayed from then on: a rollout issues
-thousands of small torch ops, and their launch cost, not their arithmetic, bounded training speed.
+dones move between the Warp buffers and the torch storage without host copies or syncs. With
+``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
+and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on:
+a rollout issues thousands of small torch ops, and their launch cost, not their arithmetic, bounded
+training speed. (Opt-in until it has run on a GPU: tests/test_gpu.py checks it against the op-by-op rollout.)
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
@@ -79,7 +80,7 @@ class Runner:
     """``cuda_graph``: capture the rollout into a CUDA graph on a CUDA env (see the module docstring);
     False runs it op by op (what the CPU always does)."""
 
-    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True):
+    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = False):
         self.spec = spec
         self.env = env
         self.device = env.device
@@ -125,7 +126,11 @@ class Runner:
             if self._eager_rollouts == 0:  # the first runs eagerly: lazy inits (cuBLAS, Warp modules) stay out
                 self._eager_rollouts += 1
                 return self._collect()
-            self._rollout_graph = capture_graph(self.device, self._collect, [p.generator for p in self._learners()])
+            try:
+                self._rollout_graph = capture_graph(self.device, self._collect, [p.generator for p in self._learners()])
+            except RuntimeError as exc:
+                raise RuntimeError(f"capturing the rollout into a CUDA graph failed ({exc}); "
+                                   "train without --cuda-graph") from exc  # fmt: skip
         graph, acc = self._rollout_graph
         graph.replay()
         for learner in self._learners():

@@ -49,8 +49,8 @@ def test_rollout_graph_equals_the_rollout_op_by_op():
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 5})})
-    graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"))
-    eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=False)
+    graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=True)
+    eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"))
     fields = ("obs", "actions", "log_probs", "values", "rewards", "dones", "valid", "advantages", "returns")
     previous = None
     for rollout in range(3):  # eager warm-up, capture + replay, replay
@@ -84,7 +84,7 @@ def test_rollout_never_syncs_with_the_host():
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 512, "rollout_steps": 20})})
-    runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"))
+    runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"), cuda_graph=True)
     for _ in range(2):  # compile, warm the allocator, capture the rollout graph (at the second rollout)
         runner.step()
     assert runner._rollout_graph is not None

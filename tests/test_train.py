@@ -294,3 +294,22 @@ def test_the_high_level_learns_with_its_own_ppo_settings():
     r = Runner(spec, GaitEnv(spec, 2, "cpu"))
     assert (r.high.cfg.gamma, r.high.cfg.epochs) == (0.9, 2)
     assert (r.low.cfg.gamma, r.low.cfg.epochs) == (spec.ppo.gamma, spec.ppo.epochs)
+
+
+def test_the_rollout_graph_is_off_on_the_cpu_and_a_failed_capture_names_the_flag(monkeypatch):
+    """The rollout graph itself needs a GPU (tests/test_gpu.py); here: the CPU never tries it, and on a
+    GPU a capture that fails stops the run with a message that says how to train without it."""
+    import hgait_warp.runner as runner_module
+
+    spec = make_spec("multigait", train={"num_envs": 2, "rollout_steps": 10})
+    r = Runner(spec, GaitEnv(spec, 2, "cpu"), cuda_graph=True)
+    assert r.cuda_graph is False
+    r.cuda_graph = True  # as on a GPU
+
+    def failing_capture(device, fn, generators):
+        raise RuntimeError("operation not permitted when stream is capturing")
+
+    monkeypatch.setattr(runner_module, "capture_graph", failing_capture)
+    r.step()  # the first rollout runs op by op
+    with pytest.raises(RuntimeError, match="not permitted.*train without --cuda-graph"):
+        r.step()

@@ -18,7 +18,7 @@ CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"
 
 # Train every "name spec [hgait train options]" line of stdin side by side (one process each, sharing
 # the GPU) for SECS seconds, evaluate each, and pack the runs into $OUT/runs.tar.gz. $TRAIN_FLAGS go to
-# every run (e.g. TRAIN_FLAGS=--no-cuda-graph).
+# every run (e.g. TRAIN_FLAGS=--cuda-graph).
 train_side_by_side() {
   local secs=$1 envs=$2 names=() name spec opts
   while read -r name spec opts; do
@@ -59,7 +59,9 @@ case "$phase" in
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile.txt" 2>&1
-    grep -E "steps per iteration|^profiled" "$OUT/profile.txt"
+    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --cuda-graph \
+      > "$OUT/profile-graph.txt" 2>&1
+    grep -E "steps per iteration|^profiled" "$OUT/profile.txt" "$OUT/profile-graph.txt"
     ;;
   train)
     for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done | train_side_by_side "${1:-420}" "${2:-8192}"

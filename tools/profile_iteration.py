@@ -28,11 +28,12 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=16384)
     parser.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")
     parser.add_argument("--top", type=int, default=20)
+    parser.add_argument("--cuda-graph", action="store_true", help="replay the rollout as a CUDA graph (GPU)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 
     spec = apply_overrides(load_spec(args.spec), args.overrides)
-    runner = Runner(spec, GaitEnv(spec, args.num_envs, device=args.device))
+    runner = Runner(spec, GaitEnv(spec, args.num_envs, device=args.device), cuda_graph=args.cuda_graph)
     for _ in range(2):
         runner.step()
     rollout, update = iteration_split(runner, args.device, args.iterations)
