@@ -86,7 +86,7 @@ class Runner:
         self.device = env.device
         self.cuda_graph = cuda_graph and env.use_graph
         self._rollout_graph = None  # (graph, the logged sums it writes), captured at the second rollout
-        self._eager_rollouts = 0
+        self._warmed_up = False  # a first rollout ran op by op: lazy inits (cuBLAS, Warp modules) stay out of the graph
         k = env.constants
         steps, n = spec.train.rollout_steps, env.num_envs
         critic = spec.policy.critic_hidden
@@ -123,8 +123,8 @@ class Runner:
         if not self.cuda_graph:
             return self._collect()
         if self._rollout_graph is None:
-            if self._eager_rollouts == 0:  # the first runs eagerly: lazy inits (cuBLAS, Warp modules) stay out
-                self._eager_rollouts += 1
+            if not self._warmed_up:
+                self._warmed_up = True
                 return self._collect()
             try:
                 self._rollout_graph = capture_graph(self.device, self._collect, [p.generator for p in self._learners()])
