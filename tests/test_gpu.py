@@ -77,17 +77,18 @@ def test_rollout_graph_equals_the_rollout_op_by_op():
 
 
 @cuda
-def test_rollout_never_syncs_with_the_host():
+@pytest.mark.parametrize("cuda_graph", [False, True], ids=["op-by-op", "rollout-graph"])
+def test_rollout_never_syncs_with_the_host(cuda_graph):
     from gaitspec.io import load_spec
     from hgait_warp.env import GaitEnv
     from hgait_warp.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 512, "rollout_steps": 20})})
-    runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"), cuda_graph=True)
+    runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"), cuda_graph=cuda_graph)
     for _ in range(2):  # compile, warm the allocator, capture the rollout graph (at the second rollout)
         runner.step()
-    assert runner._rollout_graph is not None
+    assert (runner._rollout_graph is not None) == cuda_graph
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:
