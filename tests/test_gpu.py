@@ -39,8 +39,27 @@ def test_graph_replay_equals_plain_launches():
         assert torch.allclose(a.float(), b.float(), atol=1e-3, rtol=1e-3), name
 
 
+@pytest.fixture
+def deterministic_physics(monkeypatch):
+    """Worlds without contacts and joint limits: no constraint rows, whose order (float atomics) varies
+    from run to run on the GPU and parts two runs within ~10 steps (see the test above), which would say
+    nothing about the graph."""
+    import mujoco
+
+    from hgait_warp import robot
+
+    build = robot.laikago_model
+
+    def without_constraints(spec, **solver_options):
+        mjm = build(spec, **solver_options)
+        mjm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
+        return mjm
+
+    monkeypatch.setattr(robot, "laikago_model", without_constraints)
+
+
 @cuda
-def test_rollout_graph_equals_the_rollout_op_by_op():
+def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
     """Two runners of one seed, one replaying the rollout graph: the same storages, logged sums and
     generator states (the graph draws the noise the eager ops draw), and each replay draws anew."""
     from gaitspec.io import load_spec
@@ -48,25 +67,28 @@ def test_rollout_graph_equals_the_rollout_op_by_op():
     from hgait_warp.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
-    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 5})})
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
+    torch.manual_seed(spec.seed)  # the initial policies, as hgait train seeds them
     graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=True)
+    torch.manual_seed(spec.seed)
     eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"))
+    assert int(graphed.env.world.d.nefc.numpy().max()) == 0
     fields = ("obs", "actions", "log_probs", "values", "rewards", "dones", "valid", "advantages", "returns")
     previous = None
     for rollout in range(3):  # eager warm-up, capture + replay, replay
         sums = []
         for runner in (graphed, eager):
-            runner.env.reset()  # from the nominal pose: the contact solver's float atomics stay out of it
+            runner.env.reset()
             sums.append(runner._rollout())
         torch.cuda.synchronize()
         assert (graphed._rollout_graph is not None) == (rollout > 0)
         for a, b in zip(graphed._learners(), eager._learners()):
             assert torch.equal(a.generator.get_state(), b.generator.get_state()), rollout
             for name in fields:
-                x, y = getattr(a.storage, name), getattr(b.storage, name)
-                assert torch.allclose(x, y, atol=1e-4, rtol=1e-4), (rollout, name)
+                x, y = getattr(a.storage, name).float(), getattr(b.storage, name).float()
+                assert torch.allclose(x, y, atol=1e-5, rtol=1e-5), (rollout, name, float((x - y).abs().max()))
         for key in sums[0]:
-            assert torch.allclose(sums[0][key], sums[1][key], atol=1e-3, rtol=1e-4), (rollout, key)
+            assert torch.allclose(sums[0][key], sums[1][key], atol=1e-4, rtol=1e-5), (rollout, key)
         actions = graphed.low.storage.actions.clone()
         if previous is not None:
             assert not torch.allclose(actions, previous), "a replay reused the previous rollout's noise"
