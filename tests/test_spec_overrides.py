@@ -84,5 +84,5 @@ def test_the_gpu_sweep_files_hold_valid_runs():
                 continue
             name, spec, *options = shlex.split(line)
             sets = [options[i + 1] for i, word in enumerate(options) if word == "--set"]
-            assert set(options[::2]) <= {"--set", "--num-envs"}, line
+            assert set(options[::2]) <= {"--set", "--num-envs", "--seed"}, line
             apply_overrides(load_spec(SPECS.parent / spec), sets)

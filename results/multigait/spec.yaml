@@ -52,6 +52,7 @@ costs:
   contact_height: 0.03
   angular_kernel_sharpness: 10.0
   linear_kernel_sharpness: [1.0, 10.0]
+  linear_velocity_error: forward
   time_scale: 0.0025
   termination_penalty: 10.0
 curriculum: {k_c0: 0.3, k_d: 0.999}
@@ -73,7 +74,7 @@ policy:
   critic_hidden: null
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
-  clipped_value_loss: true, obs_clip: 5.0}
+  clipped_value_loss: true, obs_clip: 5.0, bounds_loss_coef: 0.0}
 ppo_high: {}
 train: {num_envs: 8192, iterations: 100000, rollout_steps: 50, checkpoint_every: 50}
 seed: 1
