@@ -8,8 +8,8 @@ trains the low-level learner alone. The rollout is device-only: observations, ac
 dones move between the Warp buffers and the torch storage without host copies or syncs. With
 ``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
 and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on:
-a rollout issues thousands of small torch ops, and their launch cost, not their arithmetic, bounded
-training speed. (Opt-in until it has run on a GPU: tests/test_gpu.py checks it against the op-by-op rollout.)
+a rollout issues thousands of small torch ops. (Opt-in: on an H200 it saved 10 of 293 ms per rollout at
+16 384 envs, and tests/test_gpu.py's check against the op-by-op rollout has not passed yet.)
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
