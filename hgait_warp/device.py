@@ -9,6 +9,8 @@ from typing import TypeVar
 import torch
 import warp as wp
 
+from hgait_warp.ppo.graph import capture
+
 _configured: dict[str, torch.cuda.Stream] = {}
 T = TypeVar("T")
 
@@ -39,23 +41,16 @@ def resolve_device(name: str) -> str:
 
 
 def capture_graph(device: str, fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> tuple[object, T]:
-    """Capture ``fn``'s torch ops and Warp launches together into one torch CUDA graph, on the shared
-    stream of ``device`` (``use_shared_stream`` first). Returns (graph, what fn returned): ``graph.replay()``
-    reruns every op on the same memory, and fn's returned tensors hold each replay's results.
+    """``ppo.graph.capture`` of ``fn``'s torch ops and Warp launches together, on the shared stream of
+    ``device`` (``use_shared_stream`` first). Warp is told of the capture (``external=True``) so that
+    MuJoCo Warp's solver loop becomes a conditional graph node instead of a host-synced loop."""
 
-    Warp is told of the capture (``external=True``) so that MuJoCo Warp's solver loop becomes a
-    conditional graph node instead of a host-synced loop. ``generators`` (torch generators fn draws from)
-    are registered with the graph: each replay draws new numbers, and the generators' states advance as
-    they would eagerly, so checkpoints taken between replays resume exactly.
-    """
-    stream = _configured[device]
-    graph = torch.cuda.CUDAGraph()
-    for generator in generators:
-        graph.register_generator_state(generator)
-    with torch.cuda.graph(graph, stream=stream):
+    def fn_with_warp() -> T:
         wp.capture_begin(device=device, force_module_load=False, external=True)
         try:
-            result = fn()
+            return fn()
         finally:
             wp.capture_end(device=device)
-    return graph, result
+
+    with torch.cuda.stream(_configured[device]):
+        return capture(fn_with_warp, generators)

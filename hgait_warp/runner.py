@@ -7,9 +7,10 @@ the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (t
 trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
 dones move between the Warp buffers and the torch storage without host copies or syncs. With
 ``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
-and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on:
-a rollout issues thousands of small torch ops. (Opt-in: on an H200 it saved 10 of 293 ms per rollout at
-16 384 envs, and tests/test_gpu.py's check against the op-by-op rollout has not passed yet.)
+and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on,
+and so is each learner's update (ppo.py): both issue thousands of small torch ops. (Opt-in: on an H200
+the rollout graph saved 10 of 293 ms at 16 384 envs; the update graph, against a 271 ms update, has
+not run on a GPU, and tests/test_gpu.py's checks against the op-by-op code have not passed yet.)
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
@@ -32,6 +33,7 @@ from hgait_warp.device import capture_graph
 from hgait_warp.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.ppo import PPO, all_reduce_grads
+from hgait_warp.ppo.graph import GraphCaptureError, Graphed
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
 
@@ -85,8 +87,6 @@ class Runner:
         self.env = env
         self.device = env.device
         self.cuda_graph = cuda_graph and env.use_graph
-        self._rollout_graph = None  # (graph, the logged sums it writes), captured at the second rollout
-        self._warmed_up = False  # a first rollout ran op by op: lazy inits (cuBLAS, Warp modules) stay out of the graph
         k = env.constants
         steps, n = spec.train.rollout_steps, env.num_envs
         critic = spec.policy.critic_hidden
@@ -94,14 +94,18 @@ class Runner:
         self.rank, self.world_size = hd.rank(), hd.world_size()
         reducer = all_reduce_grads if self.world_size > 1 else None
         self.low = PPO.from_spec(spec.policy.low, critic, spec.ppo, n, steps, env.num_obs, env.num_actions,
-                                 env.device, grad_reducer=reducer, seed=self._learner_seed(0))  # fmt: skip
+                                 env.device, grad_reducer=reducer, seed=self._learner_seed(0),
+                                 cuda_graph=self.cuda_graph)  # fmt: skip
         self.high = None
         if env.hierarchical:
             # The CPG policy outputs the period itself; its output bias starts it at the initial period.
             self.high = PPO.from_spec(spec.policy.high, critic, spec.high_ppo(), n, steps // k.cpg_decimation, 1, 1,
                                       env.device, output_bias=[spec.cpg.initial_period], grad_reducer=reducer,
-                                      seed=self._learner_seed(1), action_bounds=period_bounds(spec))  # fmt: skip
+                                      seed=self._learner_seed(1), action_bounds=period_bounds(spec),
+                                      cuda_graph=self.cuda_graph)  # fmt: skip
         hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's
+        self._rollout_graph = Graphed("the rollout", self._collect, [p.generator for p in self._learners()],
+                                      lambda fn, generators: capture_graph(self.device, fn, generators))  # fmt: skip
         self.iteration = 0
         self.env_steps = 0
         self.cost_scale = spec.curriculum.k_c0
@@ -122,20 +126,10 @@ class Runner:
         """Collect one rollout into both learners' storages; returns the logged sums (device tensors)."""
         if not self.cuda_graph:
             return self._collect()
-        if self._rollout_graph is None:
-            if not self._warmed_up:
-                self._warmed_up = True
-                return self._collect()
-            try:
-                self._rollout_graph = capture_graph(self.device, self._collect, [p.generator for p in self._learners()])
-            except RuntimeError as exc:
-                raise RuntimeError(f"capturing the rollout into a CUDA graph failed ({exc}); "
-                                   "train without --cuda-graph") from exc  # fmt: skip
-        graph, acc = self._rollout_graph
-        graph.replay()
+        acc = self._rollout_graph()
         for learner in self._learners():
             learner.storage.mark_written()
-        return dict(acc)  # the graph's own tensors, which the next replay overwrites
+        return dict(acc)  # after a replay, the graph's own tensors, which the next replay overwrites
 
     def _collect(self) -> dict[str, torch.Tensor]:
         env, t, low, high = self.env, self.env.torch, self.low, self.high
@@ -189,12 +183,15 @@ class Runner:
 
     def step(self) -> IterationStats:
         start = time.perf_counter()
-        acc = self._rollout()
-        for learner in self._learners():  # multi-GPU: merge every rank's new samples (collective)
-            if learner.obs_normalizer is not None and self.world_size > 1:
-                learner.obs_normalizer.all_reduce_stats()
-        low_stats = self.low.update()
-        high_stats = self.high.update() if self.high is not None else {}
+        try:
+            acc = self._rollout()
+            for learner in self._learners():  # multi-GPU: merge every rank's new samples (collective)
+                if learner.obs_normalizer is not None and self.world_size > 1:
+                    learner.obs_normalizer.all_reduce_stats()
+            low_stats = self.low.update()
+            high_stats = self.high.update() if self.high is not None else {}
+        except GraphCaptureError as exc:
+            raise RuntimeError(f"{exc}; train without --cuda-graph") from exc
         k_d = self.spec.curriculum.k_d
         self.cost_scale = self.cost_scale**k_d
         self.env.set_cost_scale(self.cost_scale)

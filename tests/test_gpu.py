@@ -1,5 +1,6 @@
 """GPU-only checks (skipped without CUDA): the captured CUDA graphs (the env step's, the runner's
-rollout) compute what the plain launches and ops compute, and a training rollout never syncs with the host."""
+rollout, the learners' updates) compute what the plain launches and ops compute, and neither a training
+rollout nor an update's steps sync with the host."""
 
 from __future__ import annotations
 
@@ -81,7 +82,7 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
             runner.env.reset()
             sums.append(runner._rollout())
         torch.cuda.synchronize()
-        assert (graphed._rollout_graph is not None) == (rollout > 0)
+        assert (graphed._rollout_graph.graph is not None) == (rollout > 0)
         for a, b in zip(graphed._learners(), eager._learners()):
             assert torch.equal(a.generator.get_state(), b.generator.get_state()), rollout
             for name in fields:
@@ -99,6 +100,97 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
 
 
 @cuda
+def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
+    """Whole iterations (rollout and both updates) with and without the graphs: the same parameters,
+    learning rates, generator states and logged numbers."""
+    from gaitspec.io import load_spec
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.runner import Runner
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
+    runners = []
+    for cuda_graph in (True, False):
+        torch.manual_seed(spec.seed)
+        runners.append(Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=cuda_graph))
+    graphed, eager = runners
+    for iteration in range(4):  # op by op, capture + replay, replay, replay
+        stats = [runner.step() for runner in runners]
+        assert (graphed.low._optimise_graph.graph is not None) == (iteration > 0)
+        for a, b in zip(graphed._learners(), eager._learners()):
+            assert torch.equal(a.generator.get_state(), b.generator.get_state()), iteration
+            for x, y in zip(a._update_state(), b._update_state()):
+                assert torch.allclose(x, y, atol=1e-5, rtol=1e-5), (iteration, float((x - y).abs().max()))
+        for level in ("low", "high"):
+            for key, value in getattr(stats[1], level).items():
+                assert getattr(stats[0], level)[key] == pytest.approx(value, rel=1e-4, abs=1e-6), (iteration, level, key)
+        assert stats[0].reward == pytest.approx(stats[1].reward, rel=1e-5)
+
+
+def _bandit_learner(cuda_graph: bool):
+    from gaitspec.models import PolicyNet, Ppo
+    from hgait_warp.ppo import PPO
+
+    torch.manual_seed(0)
+    net = PolicyNet(hidden=[32, 32], init_std=1.0, min_std=0.05)
+    cfg = Ppo(schedule="adaptive", desired_kl=0.002)  # small: the learning rate moves every update
+    return PPO.from_spec(net, None, cfg, 512, 16, 6, 3, "cuda:0", seed=0, cuda_graph=cuda_graph)
+
+
+def _bandit_rollout(ppo, gen: torch.Generator, poison: bool = False) -> None:
+    """obs ~ U(-1, 1)^6, reward = -|a - obs[:3]|^2, every step ends its episode."""
+    n, dev = ppo.storage.num_envs, "cuda:0"
+    ones, zeros = torch.ones(n, device=dev), torch.zeros(n, device=dev)
+    for _ in range(ppo.storage.num_steps):
+        obs = torch.rand(n, 6, generator=gen, device=dev) * 2 - 1
+        actions = ppo.act(obs)
+        ppo.process_env_step(-((actions - obs[:, :3]) ** 2).sum(-1), ones, zeros, ones)
+    ppo.compute_returns(obs)
+    if poison:  # a NaN past the storage's checks: the one minibatch per epoch holding it is skipped
+        ppo.storage.returns[0, 0] = float("nan")
+
+
+@cuda
+def test_update_graph_equals_the_update_op_by_op():
+    """One learner replays its update as a CUDA graph: the same parameters, Adam state, learning rate
+    (adaptive, on the device) and statistics as op by op, the NaN guard's skips included."""
+    learners = [_bandit_learner(True), _bandit_learner(False)]
+    gens = [torch.Generator(device="cuda:0").manual_seed(1) for _ in learners]
+    for update in range(4):  # op by op, capture + replay, replay (with a poisoned sample), replay
+        stats = []
+        for ppo, gen in zip(learners, gens):
+            _bandit_rollout(ppo, gen, poison=update == 2)
+            stats.append(ppo.update())
+        graphed, eager = learners
+        assert (graphed._optimise_graph.graph is not None) == (update > 0)
+        for x, y in zip(graphed._update_state(), eager._update_state()):
+            assert torch.allclose(x, y, atol=1e-6, rtol=1e-5), (update, float((x - y).abs().max()))
+        assert torch.equal(graphed.generator.get_state(), eager.generator.get_state())
+        assert stats[0]["lr"] == pytest.approx(stats[1]["lr"], rel=1e-6)
+        assert stats[0]["skipped_steps"] == stats[1]["skipped_steps"] == (graphed.cfg.epochs if update == 2 else 0)
+        for key in ("loss", "surrogate", "value", "kl", "grad_norm"):
+            assert torch.allclose(stats[0][key], stats[1][key], rtol=1e-5, atol=1e-7), (update, key)
+    assert stats[0]["lr"] != graphed.cfg.learning_rate  # the schedule did move it
+
+
+@cuda
+@pytest.mark.parametrize("cuda_graph", [False, True], ids=["op-by-op", "graph"])
+def test_update_steps_never_sync_with_the_host(cuda_graph):
+    ppo = _bandit_learner(cuda_graph)
+    gen = torch.Generator(device="cuda:0").manual_seed(1)
+    for _ in range(2):  # warm up; capture at the second update
+        _bandit_rollout(ppo, gen)
+        ppo.update()
+    _bandit_rollout(ppo, gen)
+    torch.cuda.synchronize()
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        ppo._optimise_graph() if cuda_graph else ppo._optimise()
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+
+
+@cuda
 @pytest.mark.parametrize("cuda_graph", [False, True], ids=["op-by-op", "rollout-graph"])
 def test_rollout_never_syncs_with_the_host(cuda_graph):
     from gaitspec.io import load_spec
@@ -110,7 +202,7 @@ def test_rollout_never_syncs_with_the_host(cuda_graph):
     runner = Runner(spec, GaitEnv(spec, 512, device="cuda:0"), cuda_graph=cuda_graph)
     for _ in range(2):  # compile, warm the allocator, capture the rollout graph (at the second rollout)
         runner.step()
-    assert (runner._rollout_graph is not None) == cuda_graph
+    assert (runner._rollout_graph.graph is not None) == cuda_graph
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:

@@ -24,6 +24,7 @@ from hgait_warp.ppo import (
     gaussian_kl,
     ppo_loss,
 )
+from hgait_warp.ppo.graph import GraphCaptureError, Graphed
 from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
 
 
@@ -412,16 +413,24 @@ def test_nan_loss_skips_the_step_and_nan_parameters_are_restored():
 
 
 def test_adaptive_learning_rate_rule():
-    assert adaptive_lr(1e-3, 0.05, 0.01) == pytest.approx(1e-3 / 1.5)  # KL > 2 desired
-    assert adaptive_lr(1e-3, 0.001, 0.01) == pytest.approx(1.5e-3)  # KL < desired / 2
-    assert adaptive_lr(1e-3, 0.01, 0.01) == 1e-3  # in between: unchanged
-    assert adaptive_lr(1e-3, 0.0, 0.01) == 1e-3  # exactly zero KL: unchanged (rsl_rl)
-    assert adaptive_lr(1.1e-5, 1.0, 0.01) == 1e-5  # bounded below
-    assert adaptive_lr(9e-3, 1e-6, 0.01) == 1e-2  # bounded above
-    assert adaptive_lr(1e-3, float("nan"), 0.01) == 1e-3
+    def rule(lr: float, kl: float, desired: float) -> float:  # rsl_rl's, on the host
+        if not math.isfinite(kl):
+            return lr
+        if kl > 2.0 * desired:
+            return max(1e-5, lr / 1.5)
+        if 0.0 < kl < desired / 2.0:
+            return min(1e-2, lr * 1.5)
+        return lr  # in between, or exactly zero: unchanged
+
+    cases = [(1e-3, 0.05), (1e-3, 0.001), (1e-3, 0.01), (1e-3, 0.0), (1.1e-5, 1.0), (9e-3, 1e-6),
+             (1e-3, float("nan")), (1e-3, float("inf")), (1e-3, 0.02), (1e-3, 0.005)]  # fmt: skip
+    for lr, kl in cases:
+        got = adaptive_lr(torch.tensor(lr, dtype=torch.float64), torch.tensor(kl, dtype=torch.float64), 0.01)
+        assert float(got) == pytest.approx(rule(lr, kl, 0.01), rel=1e-12), (lr, kl)
     ppo = make_ppo(schedule="adaptive", learning_rate=1e-3, desired_kl=1e-6)  # any real step exceeds this KL
     _, stats = bandit_iteration(ppo, torch.Generator().manual_seed(0), 8)
-    assert 1e-5 <= stats["lr"] < 1e-3 and ppo.optimizer.param_groups[0]["lr"] == stats["lr"]
+    # the learning rate lives on the device in float32, so its floor is float32(1e-5)
+    assert float(torch.tensor(1e-5)) <= stats["lr"] < 1e-3 and float(ppo.optimizer.param_groups[0]["lr"]) == stats["lr"]
 
 
 def test_grad_reducer_hook_is_called_before_clipping():
@@ -575,3 +584,34 @@ def test_misuse_is_reported():
 if __name__ == "__main__":  # pragma: no cover
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     raise SystemExit(pytest.main([__file__, "-q"]))
+
+
+def test_graphed_runs_op_by_op_once_then_captures_once_and_replays():
+    """The call pattern of every CUDA graph here (the rollout's, the updates'), with a stand-in capture;
+    tests/test_gpu.py checks real graphs against the ops."""
+    calls = []
+
+    def fn():
+        calls.append("fn")
+        return "eager result"
+
+    class Graph:
+        def replay(self):
+            calls.append("replay")
+
+    def fake_capture(f, generators):
+        calls.append("capture")
+        return Graph(), "the graph's tensors"
+
+    graphed = Graphed("the thing", fn, [], fake_capture)
+    assert graphed() == "eager result" and graphed.graph is None  # lazy inits stay out of the graph
+    assert graphed() == "the graph's tensors" and calls == ["fn", "capture", "replay"]
+    assert graphed() == "the graph's tensors" and calls == ["fn", "capture", "replay", "replay"]
+
+    def failing_capture(f, generators):
+        raise RuntimeError("operation not permitted when stream is capturing")
+
+    graphed = Graphed("the thing", fn, [], failing_capture)
+    graphed()
+    with pytest.raises(GraphCaptureError, match=r"capturing the thing into a CUDA graph failed \(operation not"):
+        graphed()

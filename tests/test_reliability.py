@@ -297,7 +297,8 @@ def test_a_nan_parameter_undoes_the_update_and_is_reported(runner, monkeypatch):
 
     def poisoned_step(*args, **kwargs):
         out = real_step(*args, **kwargs)
-        count[0] += 1
+        if not learner.optimizer.found_inf:  # a step taken (fused Adam skips where found_inf is set)
+            count[0] += 1
         if count[0] == 3:
             with torch.no_grad():
                 learner.actor_critic.std_param.fill_(float("nan"))

@@ -3,15 +3,14 @@
 Rollout (hot loop, no host syncs):   actions = ppo.act(obs); env.step(actions); ppo.process_env_step(...)
 Then:                                ppo.compute_returns(last_obs); stats = ppo.update()
 
-update() synchronises with the host once per minibatch (for the skip-this-step decision of the NaN guard
-and the adaptive learning rate) and once at the end (the parameter check). The statistics it returns are
-0-dim device tensors, except ``lr``, ``skipped_steps`` and ``nan_restored`` which are already on the host.
+update() synchronises with the host once, at the end (the NaN guard's check and the step counts): the
+skip-this-step decision of the NaN guard and the adaptive learning rate are taken on the device, so the
+epochs x minibatches of steps can be one CUDA graph (``cuda_graph``). The statistics it returns are 0-dim
+device tensors, except ``lr``, ``skipped_steps`` and ``nan_restored`` which are already on the host.
 """
 
 from __future__ import annotations
 
-import copy
-import math
 from collections.abc import Callable, Iterable, Sequence
 
 import torch
@@ -19,6 +18,7 @@ import torch.distributed as dist
 from torch import Tensor
 
 from .modules import ActorCritic
+from .graph import Graphed, capture
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae
 
@@ -99,15 +99,13 @@ def gaussian_kl(mu_old: Tensor, sigma_old: Tensor, mu: Tensor, sigma: Tensor) ->
     ).sum(-1)
 
 
-def adaptive_lr(lr: float, kl: float, desired_kl: float, lr_min: float = LR_MIN, lr_max: float = LR_MAX) -> float:
-    """rsl_rl's schedule: KL > 2 desired -> lr / 1.5; 0 < KL < desired / 2 -> lr * 1.5; within [lr_min, lr_max]."""
-    if not math.isfinite(kl):
-        return lr
-    if kl > 2.0 * desired_kl:
-        return max(lr_min, lr / 1.5)
-    if 0.0 < kl < desired_kl / 2.0:
-        return min(lr_max, lr * 1.5)
-    return lr
+def adaptive_lr(lr: Tensor, kl: Tensor, desired_kl: float, lr_min: float = LR_MIN, lr_max: float = LR_MAX) -> Tensor:
+    """rsl_rl's schedule: KL > 2 desired -> lr / 1.5; 0 < KL < desired / 2 -> lr * 1.5; within [lr_min, lr_max].
+    On the device (no host sync); a non-finite KL leaves lr as it is."""
+    lower = (lr / 1.5).clamp_min(lr_min)
+    higher = (lr * 1.5).clamp_max(lr_max)
+    new = torch.where(kl > 2.0 * desired_kl, lower, torch.where((kl > 0.0) & (kl < desired_kl / 2.0), higher, lr))
+    return torch.where(torch.isfinite(kl), new, lr)
 
 
 def _distributed() -> bool:
@@ -165,6 +163,7 @@ class PPO:
     (the CPG period sets the speed over a stride, not in one 0.05 s window), white noise may average
     out before the return can tell which way was better. ``action_bounds`` (low, high): the range the
     env clamps the actions to; with ``cfg.bounds_loss_coef`` > 0 the loss keeps the means inside it.
+    ``cuda_graph`` (one GPU): the update's steps run as one CUDA graph from the second update on.
     """
 
     def __init__(
@@ -181,6 +180,7 @@ class PPO:
         seed: int = 0,
         noise_hold: int = 1,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
+        cuda_graph: bool = False,
     ):
         if noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1, got {noise_hold}")
@@ -189,9 +189,13 @@ class PPO:
         self.actor_critic = actor_critic.to(self.device)
         self.obs_normalizer = obs_normalizer.to(self.device) if obs_normalizer is not None else None
         self.grad_reducer = grad_reducer
-        self.lr = float(cfg.learning_rate)
-        # fused: one kernel for all parameters on a GPU, where the update is launch-bound
-        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.lr, fused=self.device.type == "cuda")
+        # A tensor, which the adaptive schedule updates in place on the device. Fused Adam (one kernel for
+        # all parameters) reads it there, and skips a step where ``found_inf`` is set (its AMP hook): the
+        # NaN guard's skip needs no host sync either.
+        self.lr = torch.tensor(float(cfg.learning_rate), device=self.device)
+        self.optimizer = torch.optim.Adam(self.actor_critic.parameters(), lr=self.lr, fused=True)
+        self.optimizer.found_inf = torch.zeros((), device=self.device)
+        self._init_optimizer_state()
         self.storage = RolloutStorage(num_envs, num_steps, obs_dim, action_dim, self.device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -210,6 +214,9 @@ class PPO:
             if not bool((low < high).all()):
                 raise ValueError(f"action_bounds: every low must lie below its high, got {action_bounds}")
             self.action_bounds = (low, high)
+        # The update's steps as one CUDA graph (one GPU only: the multi-GPU update all-reduces).
+        self.cuda_graph = cuda_graph and self.device.type == "cuda" and grad_reducer is None
+        self._optimise_graph = Graphed("the update", self._optimise, [self.generator], self._capture_optimise)
 
     @classmethod
     def from_spec(
@@ -227,11 +234,12 @@ class PPO:
         grad_reducer: GradReducer | None = None,
         seed: int = 0,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
+        cuda_graph: bool = False,
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
         return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed,
-                   noise_hold=net.noise_hold, action_bounds=action_bounds)  # fmt: skip
+                   noise_hold=net.noise_hold, action_bounds=action_bounds, cuda_graph=cuda_graph)  # fmt: skip
 
     # ------------------------------------------------------------------ rollout
     def normalize(self, obs: Tensor) -> Tensor:
@@ -278,37 +286,72 @@ class PPO:
         self.storage.compute_returns(last_values, self.cfg.gamma, self.cfg.lam)
 
     # ------------------------------------------------------------------ update
-    def _set_lr(self, lr: float) -> None:
-        self.lr = lr
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
+    def _init_optimizer_state(self) -> None:
+        """Adam's state as its first step would create it (fused: the step count on the device), made now:
+        update() snapshots and restores a fixed list of tensors in place."""
+        for p in self.actor_critic.parameters():
+            if p.requires_grad and not self.optimizer.state[p]:
+                self.optimizer.state[p] = {"step": torch.zeros((), dtype=torch.float32, device=self.device),
+                                           "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}  # fmt: skip
 
-    def _all_finite(self) -> Tensor:
+    def _update_state(self) -> list[Tensor]:
+        """What an update changes, as tensors it changes in place: parameters, Adam's moments and step
+        counts, the learning rate (in place, so that a captured update graph keeps its memory)."""
         tensors = list(self.actor_critic.state_dict().values())
         for state in self.optimizer.state.values():
-            tensors += [v for v in state.values() if torch.is_tensor(v) and v.is_floating_point()]
-        return torch.stack([torch.isfinite(t).all().to(self.device) for t in tensors]).all()  # Adam keeps `step` on the CPU unless fused
+            tensors += [v for v in state.values() if torch.is_tensor(v)]
+        return tensors + [self.lr]
 
     def update(self) -> dict[str, Tensor | float | int | bool]:
-        """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage."""
+        """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage.
+        A NaN guard: a step with a non-finite loss or gradient is skipped, and an update that leaves any
+        parameter or optimiser state non-finite is undone."""
         if not self.storage.full:
             raise RuntimeError(f"update() needs a full rollout: {self.storage.step}/{self.storage.num_steps} steps")
         if not self.storage.returns_ready:
             raise RuntimeError("update() needs compute_returns(last_obs) first")
+        saved = [t.detach().clone() for t in self._update_state()]  # the last good state
+        sums, steps = self._optimise_graph() if self.cuda_graph else self._optimise()
+        finite = torch.stack([torch.isfinite(t).all() for t in self._update_state()]).all()
+        all_finite, taken, lr = torch.stack([finite.to(self.lr.dtype), steps, self.lr]).tolist()  # the one sync
+        nan_restored = not all_finite
+        if nan_restored:
+            with torch.no_grad():
+                for t, good in zip(self._update_state(), saved):
+                    t.copy_(good)
+            lr = float(saved[-1])
+            self.nan_restores += 1
+        skipped = self.cfg.epochs * self.cfg.minibatches - int(taken)
+        self.skipped_steps += skipped
+
+        stats: dict[str, Tensor | float | int | bool] = {k: v / max(taken, 1.0) for k, v in sums.items()}
+        stats.update(
+            std=self.actor_critic.std.detach().mean(),
+            valid_fraction=self.storage.valid.mean(),
+            nonfinite_samples=self.storage.nonfinite.clone(),
+            lr=lr,
+            skipped_steps=skipped,
+            nan_restored=nan_restored,
+        )
+        self.storage.clear()
+        return stats
+
+    def _capture_optimise(self, fn, generators):
+        for group in self.optimizer.param_groups:  # fused Adam: only the capture check reads the flag
+            group["capturable"] = True
+        return capture(fn, generators)
+
+    def _optimise(self) -> tuple[dict[str, Tensor], Tensor]:
+        """The PPO steps of one update, without a host sync (so that they can be one CUDA graph). Returns
+        the sums of the logged terms over the steps taken, and how many were taken."""
         cfg, ac = self.cfg, self.actor_critic
         params = [p for p in ac.parameters() if p.requires_grad]
-        # The last good state, restored if the update leaves anything non-finite.
-        saved_model = {k: v.detach().clone() for k, v in ac.state_dict().items()}
-        saved_optimizer = copy.deepcopy(self.optimizer.state_dict())
-        saved_lr = self.lr
-
         distributed = _distributed()
         loss_keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds")
-        keys = (*loss_keys, "kl", "grad_norm")
         bounded = self.action_bounds is not None and cfg.bounds_loss_coef > 0
-        no_bounds_loss = torch.zeros((), device=self.device)
-        sums = {k: torch.zeros((), device=self.device) for k in keys}
-        steps = skipped = 0
+        zero = torch.zeros((), device=self.device)
+        sums = {k: torch.zeros((), device=self.device) for k in (*loss_keys, "kl", "grad_norm")}
+        steps = torch.zeros((), device=self.device)
         for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
             log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
             advantage_stats, weight = None, None
@@ -328,7 +371,7 @@ class PPO:
                 losses["bounds"] = bounds_loss(mu, *self.action_bounds, weights=batch.valid)
                 losses["loss"] = losses["loss"] + cfg.bounds_loss_coef * losses["bounds"]
             else:
-                losses["bounds"] = no_bounds_loss
+                losses["bounds"] = zero
             self.optimizer.zero_grad(set_to_none=False)
             (losses["loss"] if weight is None else losses["loss"] * weight).backward()
             with torch.no_grad():
@@ -338,40 +381,19 @@ class PPO:
             if self.grad_reducer is not None:
                 self.grad_reducer(params)
             grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-
-            kl_host, finite = torch.stack([kl, torch.isfinite(grad_norm).to(kl.dtype)]).tolist()  # the one sync
-            if cfg.schedule == "adaptive":
-                self._set_lr(adaptive_lr(self.lr, kl_host, cfg.desired_kl))
-            if finite:
+            with torch.no_grad():
+                finite = torch.isfinite(grad_norm)
+                if cfg.schedule == "adaptive":
+                    self.lr.copy_(adaptive_lr(self.lr, kl, cfg.desired_kl))
+                self.optimizer.found_inf.copy_(~finite)  # fused Adam skips the step where it is set
                 self.optimizer.step()
-                steps += 1
+                steps += finite
                 for k in loss_keys:
-                    sums[k] += losses[k].detach()
-                sums["kl"] += kl
-                sums["grad_norm"] += grad_norm.detach()
-            else:
-                skipped += 1
-        self.optimizer.zero_grad(set_to_none=True)
-
-        nan_restored = not bool(self._all_finite())  # sync: decide whether to undo the update
-        if nan_restored:
-            ac.load_state_dict(saved_model)
-            self.optimizer.load_state_dict(saved_optimizer)
-            self._set_lr(saved_lr)
-            self.nan_restores += 1
-        self.skipped_steps += skipped
-
-        stats: dict[str, Tensor | float | int | bool] = {k: sums[k] / max(steps, 1) for k in keys}
-        stats.update(
-            std=ac.std.detach().mean(),
-            valid_fraction=self.storage.valid.mean(),
-            nonfinite_samples=self.storage.nonfinite.clone(),
-            lr=self.lr,
-            skipped_steps=skipped,
-            nan_restored=nan_restored,
-        )
-        self.storage.clear()
-        return stats
+                    sums[k] += torch.where(finite, losses[k].detach(), 0.0)
+                sums["kl"] += torch.where(finite, kl, 0.0)
+                sums["grad_norm"] += torch.where(finite, grad_norm, 0.0)
+        self.optimizer.zero_grad(set_to_none=False)  # the gradients keep their memory (a graph holds it)
+        return sums, steps
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
@@ -379,7 +401,7 @@ class PPO:
             "model": self.actor_critic.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "normalizer": self.obs_normalizer.state_dict() if self.obs_normalizer is not None else None,
-            "lr": self.lr,
+            "lr": float(self.lr),
             **self.noise_state(),
             "nan_restores": self.nan_restores,
             "skipped_steps": self.skipped_steps,
@@ -401,11 +423,16 @@ class PPO:
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:  # the saved groups replace ours: keep the device-side lr
+            group.update(lr=self.lr, fused=True, capturable=False)
+        for opt_state in self.optimizer.state.values():  # fused Adam counts steps on the parameters' device
+            opt_state["step"] = opt_state["step"].to(self.device, torch.float32)
+        self._init_optimizer_state()
         if self.obs_normalizer is not None:
             if state.get("normalizer") is None:
                 raise ValueError("checkpoint has no observation normaliser but this learner uses one")
             self.obs_normalizer.load_state_dict(state["normalizer"])
-        self._set_lr(float(state["lr"]))
+        self.lr.fill_(float(state["lr"]))
         self.load_noise_state(state)
         self.nan_restores = int(state.get("nan_restores", 0))
         self.skipped_steps = int(state.get("skipped_steps", 0))
