@@ -57,7 +57,7 @@ def bench(
                   f"({r.env_vs_physics:.2f} of ceiling) · kernels {r.gait_kernels_ms:.3f} ms vs eager "
                   f"{r.eager_torch_ms:.3f} ms · train {r.train_env_steps_per_s:,.0f}/s ({r.train_vs_physics:.2f}) · "
                   f"iteration: rollout {r.rollout_ms:.0f} ms (env {r.rollout_env_ms:.0f}; op by op "
-                  f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms")
+                  f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms (op by op {r.update_eager_ms:.0f})")
 
     try:
         result = lib.run_bench(spec, counts, dev, repeats=repeats, train_iterations=train_iterations, on_row=show)

@@ -35,6 +35,7 @@ class BenchRow:
     rollout_env_ms: float  # of which the env steps (rollout steps × the env step time above)
     rollout_eager_ms: float  # the same rollout op by op, without the rollout's CUDA graph (CPU: = rollout_ms)
     update_ms: float  # one iteration's PPO updates (both levels)
+    update_eager_ms: float  # the same updates op by op, without their CUDA graphs (CPU: = update_ms)
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
 
@@ -176,7 +177,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
     env = GaitEnv(spec, num_envs, device=device)
-    runner = Runner(spec, env, cuda_graph=True)  # the op-by-op rollout is timed beside it (rollout_eager_ms)
+    runner = Runner(spec, env, cuda_graph=True)  # op by op timed beside it (rollout_eager_ms, update_eager_ms)
     world = env.world
     dec = spec.timing.decimation
 
@@ -203,9 +204,13 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
     t_rollout, t_update = iteration_split(runner, device)  # where one more iteration's time goes
-    graphed, runner.cuda_graph = runner.cuda_graph, False  # the rollout graph's gain, in the same run
-    t_rollout_eager, _ = iteration_split(runner, device)
-    runner.cuda_graph = graphed
+    graph_users = [runner, *runner._learners()]  # the graphs' gain, in the same run: one iteration op by op
+    graphed = [user.cuda_graph for user in graph_users]
+    for user in graph_users:
+        user.cuda_graph = False
+    t_rollout_eager, t_update_eager = iteration_split(runner, device)
+    for user, on in zip(graph_users, graphed):
+        user.cuda_graph = on
 
     if cuda:  # what the allocators handed out (covers scratch the solver keeps)
         used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
@@ -231,6 +236,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         rollout_env_ms=t_env * spec.train.rollout_steps * 1e3,
         rollout_eager_ms=t_rollout_eager * 1e3,
         update_ms=t_update * 1e3,
+        update_eager_ms=t_update_eager * 1e3,
         bytes_per_env=bytes_per_env,
         max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,
     )

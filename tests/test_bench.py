@@ -15,7 +15,8 @@ from gaitspec.io import load_spec
 ROW_FIELDS = {
     "num_envs", "physics_steps_per_s", "env_steps_per_s", "env_vs_physics", "gait_kernels_ms",
     "eager_torch_ms", "kernels_speedup", "kernels_share_of_step", "train_env_steps_per_s",
-    "train_vs_physics", "rollout_ms", "rollout_env_ms", "rollout_eager_ms", "update_ms", "bytes_per_env", "max_envs_estimate",
+    "train_vs_physics", "rollout_ms", "rollout_env_ms", "rollout_eager_ms", "update_ms",
+    "update_eager_ms", "bytes_per_env", "max_envs_estimate",
 }  # fmt: skip
 
 
