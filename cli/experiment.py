@@ -10,14 +10,13 @@ end-to-end baseline. Each controller is trained, evaluated, and the report is wr
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.side_by_side import hgait_command, run_side_by_side
 from cli.train import CPU_ITERATIONS, CPU_NUM_ENVS
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
@@ -87,18 +86,13 @@ def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | N
 
 def _train_side_by_side(names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> list[Path]:
     """One ``hgait train`` process per controller, all at once; each one's output goes to OUT/NAME.log."""
-    out.mkdir(parents=True, exist_ok=True)
     flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force
     flags += [f"--{k.replace('_', '-')}={v}" for k, v in budget.items()]
     flags += [f"--max-time={max_time}"] if max_time is not None else []
-    procs = {}
     for name in names:
-        log = out / f"{name}.log"
-        err.print(f"[bold]training {name}[/] → {out / name} (log: {log})")
-        cmd = [sys.executable, "-m", "cli", "train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags]
-        with log.open("w") as f:
-            procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
-    failed = [name for name, proc in procs.items() if proc.wait() != 0]  # Ctrl-C reaches them too: they save
+        err.print(f"[bold]training {name}[/] → {out / name} (log: {out / f'{name}.log'})")
+    commands = {name: hgait_command("train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags) for name in names}
+    failed = run_side_by_side(commands, {name: out / f"{name}.log" for name in names})
     if failed:
         fail(f"training {', '.join(failed)} failed; see {', '.join(str(out / f'{n}.log') for n in failed)}", FAILURE)
     return [out / name / "controller.pt" for name in names]

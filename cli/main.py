@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import bench, eval, experiment, render, report, train, validate
+from cli import bench, eval, experiment, render, report, sweep, train, validate
 
 app = typer.Typer(
     name="hgait",
@@ -21,6 +21,7 @@ app.command("bench")(bench.bench)
 app.command("eval")(eval.evaluate)
 app.command("report")(report.report)
 app.command("experiment")(experiment.experiment)
+app.command("sweep")(sweep.sweep)
 app.command("render")(render.render)
 
 

@@ -74,15 +74,9 @@ def test_train_records_the_overridden_spec_beside_the_run(tmp_path):
 
 def test_the_gpu_sweep_files_hold_valid_runs():
     # GPU time is scarce: a typo in a sweep line must fail here, not on the device.
-    import shlex
+    from cli.side_by_side import read_sweep_file
 
     sweeps = sorted((SPECS.parent / "tools" / "sweeps").glob("*.txt"))
     assert sweeps
     for sweep in sweeps:
-        for line in sweep.read_text().splitlines():
-            if not line.strip() or line.lstrip().startswith("#"):
-                continue
-            name, spec, *options = shlex.split(line)
-            sets = [options[i + 1] for i, word in enumerate(options) if word == "--set"]
-            assert set(options[::2]) <= {"--set", "--num-envs", "--seed"}, line
-            apply_overrides(load_spec(SPECS.parent / spec), sets)
+        assert read_sweep_file(sweep, root=SPECS.parent)  # raises SweepFileError naming the line

@@ -16,27 +16,16 @@ mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
-# Train every "name spec [hgait train options]" line of stdin side by side (one process each, sharing
-# the GPU) for SECS seconds, evaluate each, and pack the runs into $OUT/runs.tar.gz. $TRAIN_FLAGS go to
-# every run (e.g. TRAIN_FLAGS=--cuda-graph).
-train_side_by_side() {
-  local secs=$1 envs=$2 names=() name spec opts
-  while read -r name spec opts; do
-    [ -z "$name" ] || [ "${name:0:1}" = "#" ] && continue
-    names+=("$name")
-    # shellcheck disable=SC2086  # opts are the line's own --set words
-    hg train "$spec" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" \
-      --checkpoint-every 50 --out "runs/$name" --force --no-tensorboard $opts ${TRAIN_FLAGS:-} < /dev/null > "runs-$name.log" 2>&1 &
-  done
-  wait
-  for name in "${names[@]}"; do echo "== $name"; tail -n 4 "runs-$name.log"; cp "runs-$name.log" "runs/$name/train.log" 2>/dev/null; done
-  for name in "${names[@]}"; do
-    hg eval "runs/$name" --device "$DEVICE" --envs 128 --seconds 6 --sweep 10 --out "runs/$name/eval.json" \
-      > "runs/$name/eval.txt" 2>&1 &
-  done
-  wait
-  for name in "${names[@]}"; do echo "== $name"; tail -n 12 "runs/$name/eval.txt"; done
-  tar czf "$OUT/runs.tar.gz" runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
+# Train the runs of a sweep file side by side (hgait sweep: one process each, sharing the GPU) for SECS
+# seconds each, evaluate each, and pack them into $OUT/runs.tar.gz. $TRAIN_FLAGS go to hgait sweep
+# (e.g. TRAIN_FLAGS=--cuda-graph).
+sweep_runs() {
+  local secs=$1 envs=$2 file=$3
+  rm -rf runs  # what an earlier call on this machine left: already returned
+  # shellcheck disable=SC2086  # TRAIN_FLAGS are flags
+  hg sweep "$file" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" --out runs \
+    --eval-envs 128 --eval-seconds 6 --sweep 10 ${TRAIN_FLAGS:-} < /dev/null
+  tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
     runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
   ls -la "$OUT"
 }
@@ -64,10 +53,11 @@ case "$phase" in
     grep -E "steps per iteration|^profiled" "$OUT/profile.txt" "$OUT/profile-graph.txt"
     ;;
   train)
-    for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done | train_side_by_side "${1:-420}" "${2:-8192}"
+    for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done > /tmp/controllers.txt
+    sweep_runs "${1:-420}" "${2:-8192}" /tmp/controllers.txt
     ;;
   sweep)
-    train_side_by_side "${1:-420}" "${2:-8192}" < "${3:?sweep FILE}"
+    sweep_runs "${1:-420}" "${2:-8192}" "${3:?sweep FILE}"
     ;;
   *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | all TOTAL ENVS" >&2; exit 2 ;;
 esac

@@ -1,0 +1,93 @@
+"""``hgait sweep FILE``: train the runs of a sweep file side by side on one device, evaluate each, and
+compare them in one table (how tools/sweeps/ and results/ were made on the GPU machine)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cli.common import FAILURE, err, fail, resolve_device_or_exit
+from cli.side_by_side import SweepFileError, hgait_command, read_sweep_file, run_side_by_side
+
+
+def sweep(
+    file: Annotated[Path, typer.Argument(help="sweep file: NAME SPEC [--set F=V] [--seed N] [--num-envs N] per line")],
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    out: Annotated[Optional[Path], typer.Option(help="folder for the runs (default: sweeps/<file name>)")] = None,
+    num_envs: Annotated[Optional[int], typer.Option(min=1, help="envs per run (default: the spec's; a line's own wins)")] = None,
+    iterations: Annotated[Optional[int], typer.Option(min=1, help="iterations per run (default: the spec's)")] = None,
+    max_time: Annotated[Optional[float], typer.Option(min=1, help="seconds of training per run")] = None,
+    cuda_graph: Annotated[bool, typer.Option("--cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")] = False,
+    eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
+    eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
+    sweep_seconds: Annotated[float, typer.Option("--sweep", min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
+    force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
+) -> None:
+    """Train a sweep file's runs side by side, evaluate each, and print their tracking errors."""
+    try:
+        runs = read_sweep_file(file)
+    except SweepFileError as exc:
+        fail(str(exc))
+    dev = resolve_device_or_exit(device)
+    out = Path("sweeps") / file.stem if out is None else out
+    existing = [str(out / run.name) for run in runs if (out / run.name).exists()]
+    if existing and not force:
+        fail(f"{', '.join(existing)} already exist; pass --force to overwrite")
+    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--cuda-graph"] * cuda_graph
+    flags += [f"--{k}={v}" for k, v in (("num-envs", num_envs), ("iterations", iterations), ("max-time", max_time))
+              if v is not None]  # fmt: skip
+    err.print(f"[bold]training {len(runs)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
+    logs = {run.name: out / f"{run.name}.train.log" for run in runs}
+    # a line's own options come last, and so win over the common ones
+    commands = {run.name: hgait_command("train", str(run.spec), f"--out={out / run.name}", *flags, *run.options)
+                for run in runs}  # fmt: skip
+    failed = run_side_by_side(commands, logs)
+    for run in runs:  # the log beside the run it belongs to, once hgait train has made the folder
+        if (out / run.name).is_dir():
+            shutil.move(logs[run.name], out / run.name / "train.log")
+    trained = [run.name for run in runs if (out / run.name / "controller.pt").exists()]
+
+    err.print(f"[bold]evaluating {len(trained)} runs side by side[/] (each: {out}/NAME/eval.txt)")
+    envs = [f"--envs={eval_envs}"] if eval_envs is not None else []
+    timing = [f"--seconds={eval_seconds}", f"--warmup={min(2.0, eval_seconds / 2)}", f"--sweep={sweep_seconds}"]
+    commands = {name: hgait_command("eval", str(out / name), f"--device={dev}", *envs, *timing,
+                                    f"--out={out / name / 'eval.json'}")
+                for name in trained}  # fmt: skip
+    failed += run_side_by_side(commands, {name: out / name / "eval.txt" for name in trained})
+    summary = _summary(out, [run for run in runs if (out / run.name / "eval.json").exists()])
+    (out / "sweep.json").write_text(json.dumps(summary, indent=1) + "\n")
+    if summary:
+        Console(width=max(Console().width, 120)).print(_table(summary))
+    if failed:
+        fail(f"{', '.join(sorted(set(failed)))} failed; see their train.log / eval.txt in {out}", FAILURE)
+
+
+def _summary(out: Path, runs) -> dict[str, dict]:
+    summary = {}
+    for run in runs:
+        ev = json.loads((out / run.name / "eval.json").read_text())
+        summary[run.name] = {
+            "spec": str(run.spec), "options": run.options,
+            "tracking_error": {f"{c['command']:g}": c["tracking_error"] for c in ev["per_command"]},
+            "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
+            "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
+        }  # fmt: skip
+    return summary
+
+
+def _table(summary: dict[str, dict]) -> Table:
+    commands = list(next(iter(summary.values()))["tracking_error"])
+    table = Table(title="hgait sweep · mean |v − v_cmd| (m/s) per command")
+    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls"):
+        table.add_column(column, justify="left" if column == "run" else "right")
+    for name, row in summary.items():
+        errors = [f"{row['tracking_error'].get(c, float('nan')):.3f}" for c in commands]
+        sweep = row["sweep_tracking_error"]
+        table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}")
+    return table

@@ -1,0 +1,79 @@
+"""``hgait sweep FILE``: the runs of a sweep file trained side by side with their own options, each
+evaluated, compared in one table; a bad line is named before anything trains."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from cli.main import app
+from cli.side_by_side import SweepFileError, read_sweep_file
+from gaitspec.io import load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--device", "cpu", "--num-envs", "2", "--iterations", "1", "--eval-envs", "1", "--eval-seconds", "1",
+        "--sweep", "0"]  # fmt: skip
+
+
+def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_path):
+    sweep_file = tmp_path / "variants.txt"
+    sweep_file.write_text(f"# two variants\nplain {ROOT}/specs/trot.yaml\n"
+                          f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 --num-envs 3\n")  # fmt: skip
+    out = tmp_path / "sweep"
+    result = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    trot = load_spec(ROOT / "specs" / "trot.yaml")
+    for name, epochs, seed, envs in (("plain", trot.ppo.epochs, trot.seed, 2), ("one-epoch", 1, 3, 3)):
+        run = out / name
+        spec = yaml.safe_load((run / "spec.yaml").read_text())
+        assert (spec["ppo"]["epochs"], spec["seed"]) == (epochs, seed), name  # the line's options, not the other's
+        assert json.loads((run / "provenance.json").read_text())["num_envs"] == envs  # a line's own wins
+        assert (run / "train.log").read_text() and (run / "eval.txt").read_text()
+        assert json.loads((run / "eval.json").read_text())["evaluation"]["envs_per_command"] == 1
+    summary = json.loads((out / "sweep.json").read_text())
+    assert list(summary) == ["plain", "one-epoch"]
+    assert set(summary["plain"]["tracking_error"]) == {"0.3", "0.6", "0.9", "1.2", "1.5"}
+    assert "one-epoch" in result.output and "1.5 m/s" in result.output  # the comparison table
+
+
+def test_a_sweep_keeps_existing_runs_unless_forced(tmp_path):
+    sweep_file = tmp_path / "s.txt"
+    sweep_file.write_text(f"plain {ROOT}/specs/trot.yaml\n")
+    (tmp_path / "out" / "plain").mkdir(parents=True)
+    result = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(tmp_path / "out")])
+    assert result.exit_code == 2 and "already exist" in result.output and "--force" in result.output
+
+
+@pytest.mark.parametrize("line, needle", [
+    ("plain specs/trot.yaml --epochs 3", "options must be pairs"),
+    ("plain specs/trot.yaml --set", "options must be pairs"),
+    ("plain specs/trot.yaml --seed -1", "--seed -1: expected a whole number >= 0"),
+    ("plain specs/trot.yaml --num-envs 0", "--num-envs 0: expected a whole number >= 1"),
+    ("plain specs/trot.yaml --set ppo.epoch=3", "ppo.epoch"),
+    ("plain specs/nonexistent.yaml", "nonexistent.yaml"),
+    ("pl/ain specs/trot.yaml", "may hold only"),
+    ("plain", "expected NAME SPEC"),
+    ("plain 'specs/trot.yaml", "expected NAME SPEC"),
+])  # fmt: skip
+def test_a_bad_sweep_line_is_named_with_its_file_and_line(tmp_path, line, needle):
+    path = tmp_path / "s.txt"
+    path.write_text(f"# a comment\nfirst specs/trot.yaml\n{line}\n")
+    with pytest.raises(SweepFileError) as exc:
+        read_sweep_file(path, root=ROOT)
+    assert str(exc.value).startswith(f"{path}:3: ") and needle in str(exc.value)
+
+
+def test_a_sweep_file_needs_runs_and_distinct_names(tmp_path):
+    path = tmp_path / "s.txt"
+    path.write_text("# nothing\n\n")
+    with pytest.raises(SweepFileError, match="no runs in it"):
+        read_sweep_file(path, root=ROOT)
+    path.write_text("a specs/trot.yaml\na specs/pace.yaml\n")
+    with pytest.raises(SweepFileError, match=r":2: run name 'a' is used twice"):
+        read_sweep_file(path, root=ROOT)
+    result = CliRunner().invoke(app, ["sweep", str(tmp_path / "missing.txt"), "--device", "cpu"])
+    assert result.exit_code == 2 and "cannot read it" in result.output
