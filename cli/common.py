@@ -10,6 +10,7 @@ from rich.console import Console
 
 USAGE = 2  # a bad flag, a missing file, an invalid spec or checkpoint
 FAILURE = 1  # the run itself failed
+INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 
 err = Console(stderr=True, highlight=False)
 

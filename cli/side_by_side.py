@@ -14,6 +14,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cli.common import INTERRUPTED, fail
+
 LINE_OPTIONS = {"--set", "--seed", "--num-envs"}  # hgait train options a line may carry, each with a value
 NAME = re.compile(r"[A-Za-z0-9._-]+")
 
@@ -84,4 +86,10 @@ def run_side_by_side(commands: dict[str, list[str]], logs: dict[str, Path]) -> l
         logs[name].parent.mkdir(parents=True, exist_ok=True)
         with logs[name].open("w") as log:
             procs[name] = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-    return [name for name, proc in procs.items() if proc.wait() != 0]
+    try:
+        return [name for name, proc in procs.items() if proc.wait() != 0]
+    except KeyboardInterrupt:
+        for proc in procs.values():  # they had the Ctrl-C too: let them save and end
+            proc.wait()
+        fail(f"interrupted; {', '.join(procs)} saved what they had (logs: {', '.join(map(str, logs.values()))})",
+             INTERRUPTED)  # fmt: skip

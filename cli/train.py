@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.common import FAILURE, INTERRUPTED, err, fail, load_spec_or_exit, resolve_device_or_exit
 from gaitspec.overrides import OverrideError, apply_overrides
 
 # On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
@@ -88,7 +88,7 @@ def train(
         raise typer.Exit(128 + exc.signum) from None
     except KeyboardInterrupt:  # Ctrl-C before the first iteration (while building the env): nothing to save
         err.print("[yellow]interrupted before training started; nothing was saved[/]")
-        raise typer.Exit(130) from None
+        raise typer.Exit(INTERRUPTED) from None
     except (RuntimeError, OSError) as exc:  # a contact buffer overflow (with the size to set), a full disk
         fail(f"training failed: {exc}", FAILURE)
     finally:

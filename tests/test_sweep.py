@@ -77,3 +77,29 @@ def test_a_sweep_file_needs_runs_and_distinct_names(tmp_path):
         read_sweep_file(path, root=ROOT)
     result = CliRunner().invoke(app, ["sweep", str(tmp_path / "missing.txt"), "--device", "cpu"])
     assert result.exit_code == 2 and "cannot read it" in result.output
+
+
+def test_ctrl_c_waits_for_the_runs_to_save_and_exits_130(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    import typer
+
+    from cli import side_by_side
+
+    real_wait, waits = subprocess.Popen.wait, []
+
+    def wait_interrupted_once(proc, *args, **kwargs):
+        waits.append(proc)
+        if len(waits) == 1:
+            raise KeyboardInterrupt  # Ctrl-C while the parent waits (the children have it too)
+        return real_wait(proc, *args, **kwargs)
+
+    monkeypatch.setattr(subprocess.Popen, "wait", wait_interrupted_once)
+    command = [sys.executable, "-c", "print('saved')"]
+    logs = {name: tmp_path / f"{name}.log" for name in ("a", "b")}
+    with pytest.raises(typer.Exit) as exc:
+        side_by_side.run_side_by_side({"a": command, "b": command}, logs)
+    assert exc.value.exit_code == 130
+    assert len(waits) == 3  # after the Ctrl-C every child was waited for
+    assert all(log.read_text().strip() == "saved" for log in logs.values())
