@@ -1,0 +1,84 @@
+"""Time the learners' PPO updates of a spec at its sizes, op by op and as CUDA graphs (ppo.py's
+``cuda_graph``), on synthetic rollouts: the update alone, without Warp or MuJoCo, on any torch device.
+
+    python tools/bench_update.py specs/multigait.yaml --device cuda --num-envs 16384 --repeats 5
+
+Prints one JSON line per learner: milliseconds per update op by op and graphed (the mean of ``repeats``
+updates after two warm-up ones, the second of which captures the graph), and the graph's speedup.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+from gaitspec.io import load_spec
+from hgait_warp.gait.constants import gait_constants
+from hgait_warp.ppo import PPO
+
+
+def learners(spec, num_envs: int, device: str, cuda_graph: bool) -> dict[str, PPO]:
+    """The runner's learners (same nets, PPO settings and storage sizes), without an env."""
+    k, steps = gait_constants(spec), spec.train.rollout_steps
+    torch.manual_seed(spec.seed)
+    out = {"low": PPO.from_spec(spec.policy.low, spec.policy.critic_hidden, spec.ppo, num_envs, steps,
+                                k.num_obs_low, k.num_actions, device, seed=spec.seed, cuda_graph=cuda_graph)}  # fmt: skip
+    if k.hierarchical:
+        out["high"] = PPO.from_spec(spec.policy.high, spec.policy.critic_hidden, spec.high_ppo(), num_envs,
+                                    steps // k.cpg_decimation, 1, 1, device, output_bias=[spec.cpg.initial_period],
+                                    seed=spec.seed + 1, cuda_graph=cuda_graph)  # fmt: skip
+    return out
+
+
+def fill(ppo: PPO, gen: torch.Generator) -> None:
+    """A rollout of random observations and rewards through the learner's own act()."""
+    storage, dev = ppo.storage, ppo.device
+    n, obs_dim = storage.num_envs, storage.obs_dim
+    ones = torch.ones(n, device=dev)
+    with torch.inference_mode():
+        for _ in range(storage.num_steps):
+            obs = torch.randn(n, obs_dim, generator=gen, device=dev)
+            ppo.act(obs)
+            ppo.process_env_step(torch.randn(n, generator=gen, device=dev), ones * 0, ones * 0, ones)
+        ppo.compute_returns(obs)
+
+
+def time_updates(ppo: PPO, repeats: int) -> float:
+    gen = torch.Generator(device=ppo.device).manual_seed(0)
+    total = 0.0
+    for i in range(2 + repeats):  # op by op, then (graphed) the capture
+        fill(ppo, gen)
+        if ppo.device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        ppo.update()
+        if ppo.device.type == "cuda":
+            torch.cuda.synchronize()
+        total += (time.perf_counter() - start) * (i >= 2)
+    return total / repeats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("spec")
+    parser.add_argument("--device", default="cuda")
+    parser.add_argument("--num-envs", type=int, default=None, help="default: the spec's")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    spec = load_spec(args.spec)
+    n = args.num_envs or spec.train.num_envs
+    eager = learners(spec, n, args.device, cuda_graph=False)
+    graphed = learners(spec, n, args.device, cuda_graph=True)
+    for level in eager:
+        t_eager, t_graph = time_updates(eager[level], args.repeats), time_updates(graphed[level], args.repeats)
+        print(json.dumps({"learner": level, "num_envs": n, "samples": eager[level].storage.num_steps * n,
+                          "update_ms": round(t_eager * 1e3, 2), "update_graph_ms": round(t_graph * 1e3, 2),
+                          "speedup": round(t_eager / t_graph, 2), "device": str(torch.cuda.get_device_name())
+                          if args.device.startswith("cuda") else "cpu"}), flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
