@@ -25,7 +25,8 @@ def capture(fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> 
     graph = torch.cuda.CUDAGraph()
     for generator in generators:
         graph.register_generator_state(generator)
-    with torch.cuda.graph(graph, stream=torch.cuda.current_stream()):
+    stream = torch.cuda.current_stream()  # the caller's, unless the default one (which cannot capture)
+    with torch.cuda.graph(graph, stream=None if stream == torch.cuda.default_stream() else stream):
         result = fn()
     return graph, result
 
