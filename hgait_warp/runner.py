@@ -9,8 +9,9 @@ dones move between the Warp buffers and the torch storage without host copies or
 ``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
 and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on,
 and so is each learner's update (ppo.py): both issue thousands of small torch ops. (Opt-in: on an H200
-the rollout graph saved 10 of 293 ms at 16 384 envs; the update graph, against a 271 ms update, has
-not run on a GPU, and tests/test_gpu.py's checks against the op-by-op code have not passed yet.)
+the rollout graph saved 10 of 293 ms at 16 384 envs; on an H100 the update graph took both updates
+from 208 to 81 ms, standalone, and passed its GPU checks; the rollout graph's check and whole
+iterations with both graphs have not run on a GPU yet. BENCHMARKS.md.)
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
