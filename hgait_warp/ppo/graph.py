@@ -18,14 +18,15 @@ class GraphCaptureError(RuntimeError):
 
 
 def capture(fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> tuple[torch.cuda.CUDAGraph, T]:
-    """Capture ``fn``'s torch ops on the current stream. Returns (graph, what fn returned): ``replay()``
+    """Capture ``fn``'s torch ops on the current stream (on a side stream if that is the default one, which
+    cannot capture). Returns (graph, what fn returned): ``replay()``
     reruns every op on the same memory, and fn's returned tensors hold each replay's results.
     ``generators`` (torch generators fn draws from) are registered with the graph: each replay draws new
     numbers, and their states advance as they would op by op, so checkpoints resume exactly."""
     graph = torch.cuda.CUDAGraph()
     for generator in generators:
         graph.register_generator_state(generator)
-    stream = torch.cuda.current_stream()  # the caller's, unless the default one (which cannot capture)
+    stream = torch.cuda.current_stream()
     with torch.cuda.graph(graph, stream=None if stream == torch.cuda.default_stream() else stream):
         result = fn()
     return graph, result
