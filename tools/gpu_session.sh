@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # What we ran on the GPU machine to produce BENCHMARKS.md and results/.
 # On the device, after the wheels are installed into /tmp/site (see shared/device/README.md):
-#   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs + a profile
+#   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs + the updates + a profile
 #   bash tools/gpu_session.sh train SECS ENVS  # the shipped controllers ($CONTROLLERS) side by side, then eval
 #   bash tools/gpu_session.sh sweep SECS ENVS FILE  # the variants of FILE (name spec [--set ...] per line)
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
@@ -46,6 +46,8 @@ case "$phase" in
     python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 15
     hg bench --device "$DEVICE" --num-envs "${1:-4096,16384,65536}" --repeats 20 --train-iterations 2 \
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
+    # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
+    python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile.txt" 2>&1
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --cuda-graph \
