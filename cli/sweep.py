@@ -76,6 +76,8 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "spec": str(run.spec), "options": run.options,
             "tracking_error": {f"{c['command']:g}": c["tracking_error"] for c in ev["per_command"]},
             "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
+            # footfall fidelity (cycles; target <= 0.1): the worst leg at each command
+            "fidelity_error": {f"{c['command']:g}": c.get("fidelity_error_max") for c in ev["per_command"]},
             "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
         }  # fmt: skip
     return summary
@@ -83,11 +85,13 @@ def _summary(out: Path, runs) -> dict[str, dict]:
 
 def _table(summary: dict[str, dict]) -> Table:
     commands = list(next(iter(summary.values()))["tracking_error"])
-    table = Table(title="hgait sweep · mean |v − v_cmd| (m/s) per command")
-    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls"):
+    table = Table(title="hgait sweep · mean |v − v_cmd| (m/s) per command; footfall fidelity error (cycles)")
+    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls", "worst fidelity"):
         table.add_column(column, justify="left" if column == "run" else "right")
     for name, row in summary.items():
         errors = [f"{row['tracking_error'].get(c, float('nan')):.3f}" for c in commands]
         sweep = row["sweep_tracking_error"]
-        table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}")
+        fidelity = [f for f in row["fidelity_error"].values() if f is not None]
+        table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}",
+                      f"{max(fidelity):.2f}" if fidelity else "–")  # fmt: skip
     return table

@@ -36,7 +36,7 @@ def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_pa
         assert json.loads((run / "eval.json").read_text())["evaluation"]["envs_per_command"] == 1
     summary = json.loads((out / "sweep.json").read_text())
     assert list(summary) == ["plain", "one-epoch"]
-    assert set(summary["plain"]["tracking_error"]) == {"0.3", "0.6", "0.9", "1.2", "1.5"}
+    assert set(summary["plain"]["tracking_error"]) == set(summary["plain"]["fidelity_error"]) == {"0.3", "0.6", "0.9", "1.2", "1.5"}
     assert "one-epoch" in result.output and "1.5 m/s" in result.output  # the comparison table
 
 
