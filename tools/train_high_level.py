@@ -18,10 +18,31 @@ import torch
 from gaitspec.overrides import apply_overrides
 from hgait_warp.env import GaitEnv
 from hgait_warp.evaluate import load
-from hgait_warp.ppo import PPO
-from hgait_warp.runner import period_bounds
+from hgait_warp.runner import Runner
 
 PROBE = (0.3, 0.6, 0.9, 1.2, 1.5)
+
+
+class FrozenLowLevel:
+    """A trained controller's low level in the runner's place of the low-level learner: it acts
+    deterministically and learns nothing."""
+
+    obs_normalizer = None
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.controller.act_low(obs)
+
+    def process_env_step(self, *transition) -> None:
+        pass
+
+    def compute_returns(self, last_obs: torch.Tensor) -> None:
+        pass
+
+    def update(self) -> dict:
+        return {}
 
 
 def main() -> None:
@@ -36,34 +57,21 @@ def main() -> None:
     args = parser.parse_args()
 
     controller, spec = load(args.controller, args.device)
-    spec = apply_overrides(spec, args.overrides)
-    torch.manual_seed(args.seed)  # the high level's initial weights
-    env = GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4)
-    env.set_cost_scale(args.cost_scale)
-    steps, k = spec.train.rollout_steps, env.cpg_decimation
-    high = PPO.from_spec(spec.policy.high, spec.policy.critic_hidden, spec.high_ppo(), args.envs, steps // k, 1, 1,
-                         args.device, output_bias=[spec.cpg.initial_period], seed=args.seed,
-                         action_bounds=period_bounds(spec))  # fmt: skip
-    t, lin_vel = env.torch, env.world.torch.lin_vel_w
+    spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": args.envs})})
+    torch.manual_seed(args.seed)  # the high level's initial weights, as hgait train seeds them
+    runner = Runner(spec, GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4))
+    runner.low = FrozenLowLevel(controller)
     probe = torch.tensor(PROBE, device=args.device).unsqueeze(1)
     start = time.time()
     for it in range(1, args.iterations + 1):
-        track = torch.zeros((), device=args.device)
-        with torch.inference_mode():
-            for _ in range(steps // k):
-                env.step_high(high.act(t.obs_high))
-                valid = torch.ones(args.envs, dtype=torch.bool, device=args.device)
-                for _ in range(k):
-                    env.step(controller.act_low(t.obs))
-                    valid &= t.valid.bool()
-                    track += (lin_vel[:, 0] - t.command).abs().mean()
-                high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), valid)
-            high.compute_returns(t.obs_high)
-        stats = high.update()
+        runner.cost_scale = args.cost_scale  # held: the runner's curriculum would advance it
+        runner.env.set_cost_scale(args.cost_scale)
+        stats = runner.step()
         if it % 10 == 0 or it == args.iterations:
-            periods = high.act_inference(probe).squeeze(1).tolist()
-            print(json.dumps({"iteration": it, "tracking_error": round(float(track) / steps, 3),
-                              "kl": round(float(stats["kl"]), 5), "lr": stats["lr"],
+            periods = runner.high.act_inference(probe).squeeze(1).tolist()
+            print(json.dumps({"iteration": it, "tracking_error": round(stats.tracking_error, 3),
+                              "kl": round(stats.high["kl"], 5), "lr": stats.high["lr"],
                               "period_at": dict(zip(map(str, PROBE), (round(p, 3) for p in periods))),
                               "seconds": round(time.time() - start)}), flush=True)  # fmt: skip
 
