@@ -30,7 +30,7 @@ def train(
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
     gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
     cuda_graph: Annotated[bool, typer.Option("--cuda-graph",
-        help="GPU: replay the whole rollout as one captured CUDA graph (opt-in; see BENCHMARKS.md)")] = False,
+        help="GPU: replay the rollout and each learner's update as captured CUDA graphs (opt-in; see BENCHMARKS.md)")] = False,
     overrides: Annotated[Optional[list[str]], typer.Option("--set", metavar="FIELD=VALUE",
         help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
 ) -> None:

@@ -80,8 +80,8 @@ def period_bounds(spec: GaitSpec) -> tuple[list[float], list[float]]:
 
 
 class Runner:
-    """``cuda_graph``: capture the rollout into a CUDA graph on a CUDA env (see the module docstring);
-    False runs it op by op (what the CPU always does)."""
+    """``cuda_graph``: capture the rollout and each learner's update into CUDA graphs on a CUDA env (see
+    the module docstring); False runs them op by op (what the CPU always does)."""
 
     def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = False):
         self.spec = spec

@@ -142,7 +142,7 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
           max_time: float | None = None, cuda_graph: bool = False) -> TrainResult:  # fmt: skip
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
-    ``cuda_graph``: replay the rollout as a CUDA graph on a GPU (see ``Runner``)."""
+    ``cuda_graph``: replay the rollout and the updates as CUDA graphs on a GPU (see ``Runner``)."""
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller

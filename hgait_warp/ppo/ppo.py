@@ -310,14 +310,15 @@ class PPO:
             raise RuntimeError(f"update() needs a full rollout: {self.storage.step}/{self.storage.num_steps} steps")
         if not self.storage.returns_ready:
             raise RuntimeError("update() needs compute_returns(last_obs) first")
-        saved = [t.detach().clone() for t in self._update_state()]  # the last good state
+        state = self._update_state()
+        saved = [t.detach().clone() for t in state]  # the last good state
         sums, steps = self._optimise_graph() if self.cuda_graph else self._optimise()
-        finite = torch.stack([torch.isfinite(t).all() for t in self._update_state()]).all()
+        finite = torch.stack([torch.isfinite(t).all() for t in state]).all()
         all_finite, taken, lr = torch.stack([finite.to(self.lr.dtype), steps, self.lr]).tolist()  # the one sync
         nan_restored = not all_finite
         if nan_restored:
             with torch.no_grad():
-                for t, good in zip(self._update_state(), saved):
+                for t, good in zip(state, saved):
                     t.copy_(good)
             lr = float(saved[-1])
             self.nan_restores += 1
