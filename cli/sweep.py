@@ -23,7 +23,7 @@ def sweep(
     num_envs: Annotated[Optional[int], typer.Option(min=1, help="envs per run (default: the spec's; a line's own wins)")] = None,
     iterations: Annotated[Optional[int], typer.Option(min=1, help="iterations per run (default: the spec's)")] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="seconds of training per run")] = None,
-    cuda_graph: Annotated[bool, typer.Option("--cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")] = False,
+    cuda_graph: Annotated[bool, typer.Option("--cuda-graph/--no-cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")] = True,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
     sweep_seconds: Annotated[float, typer.Option("--sweep", min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
@@ -39,7 +39,7 @@ def sweep(
     existing = [str(out / run.name) for run in runs if (out / run.name).exists()]
     if existing and not force:
         fail(f"{', '.join(existing)} already exist; pass --force to overwrite")
-    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--cuda-graph"] * cuda_graph
+    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--no-cuda-graph"] * (not cuda_graph)
     flags += [f"--{k}={v}" for k, v in (("num-envs", num_envs), ("iterations", iterations), ("max-time", max_time))
               if v is not None]  # fmt: skip
     err.print(f"[bold]training {len(runs)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")

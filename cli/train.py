@@ -29,8 +29,8 @@ def train(
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
     gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
-    cuda_graph: Annotated[bool, typer.Option("--cuda-graph",
-        help="GPU: replay the rollout and each learner's update as captured CUDA graphs (opt-in; see BENCHMARKS.md)")] = False,
+    cuda_graph: Annotated[bool, typer.Option("--cuda-graph/--no-cuda-graph",
+        help="GPU: replay the rollout and each learner's update as captured CUDA graphs (--no-cuda-graph: op by op)")] = True,
     overrides: Annotated[Optional[list[str]], typer.Option("--set", metavar="FIELD=VALUE",
         help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
 ) -> None:
@@ -119,7 +119,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
                         ("--checkpoint-every", checkpoint_every), ("--max-time", max_time)):  # fmt: skip
         if value is not None:
             args += [flag, str(value)]
-    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--cuda-graph"] * cuda_graph
+    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)
     for override in overrides:
         args += ["--set", override]
     err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")

@@ -17,6 +17,7 @@ import torch
 import warp as wp
 
 from gaitspec import GaitSpec
+from hgait_warp.device import replayed
 
 
 @dataclass
@@ -100,17 +101,6 @@ def iteration_split(runner, device: str, iterations: int = 1) -> tuple[float, fl
     return rollout / iterations, update / iterations
 
 
-def capture(fn: Callable[[], None], device: str) -> Callable[[], None]:
-    """``fn`` replayed as a CUDA graph on a GPU; ``fn`` itself on the CPU."""
-    if not wp.get_device(device).is_cuda:
-        return fn
-    fn()  # load modules before capture
-    with wp.ScopedCapture(device=device) as cap:
-        fn()
-    graph = cap.graph
-    return lambda: wp.capture_launch(graph)
-
-
 def eager_gait_step(env) -> Callable[[], None]:
     """The gait math of one low-level step — targets, costs c1–c10, reward, observation — as plain
     eager torch ops on the env's own tensors: the baseline the compiled kernels are measured against
@@ -192,7 +182,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
                     b.prev_action, world.fell, b.terms, b.reward)  # fmt: skip
         env._observe()
 
-    t_kernels = timed(capture(gait_kernels, device), device, repeats)
+    t_kernels = timed(replayed(gait_kernels, device), device, repeats)
     t_eager = timed(eager_gait_step(env), device, repeats)
 
     for _ in range(2):  # compile, warm up the update path, capture the rollout graph (CUDA)

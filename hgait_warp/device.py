@@ -9,7 +9,7 @@ from typing import TypeVar
 import torch
 import warp as wp
 
-from hgait_warp.ppo.graph import capture
+from hgait_warp.ppo.graph import capture, collector_held
 
 _configured: dict[str, torch.cuda.Stream] = {}
 T = TypeVar("T")
@@ -54,3 +54,20 @@ def capture_graph(device: str, fn: Callable[[], T], generators: Sequence[torch.G
 
     with torch.cuda.stream(_configured[device]):
         return capture(fn_with_warp, generators)
+
+
+def capture_launches(device: str, launches: Callable[[], None]) -> wp.Graph:
+    """Warp's launches in ``launches()`` captured as one graph on ``device`` (``wp.capture_launch`` replays it)."""
+    with collector_held(), wp.ScopedCapture(device=device) as capture:
+        launches()
+    return capture.graph
+
+
+def replayed(fn: Callable[[], None], device: str) -> Callable[[], None]:
+    """``fn`` replayed as a CUDA graph on a GPU (captured after one call that loads its modules); ``fn``
+    itself on the CPU."""
+    if not wp.get_device(device).is_cuda:
+        return fn
+    fn()
+    graph = capture_launches(device, fn)
+    return lambda: wp.capture_launch(graph)

@@ -16,7 +16,7 @@ import torch
 import warp as wp
 
 from gaitspec import GaitSpec
-from hgait_warp.device import use_shared_stream
+from hgait_warp.device import capture_launches, use_shared_stream
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
@@ -125,12 +125,9 @@ class GaitEnv:
         if not self.use_graph or wp.get_device(self.device).is_capturing:
             launches()
             return
-        graph = self._graphs.get(name)
-        if graph is None:
-            with wp.ScopedCapture(device=self.device) as capture:
-                launches()
-            graph = self._graphs[name] = capture.graph
-        wp.capture_launch(graph)
+        if name not in self._graphs:
+            self._graphs[name] = capture_launches(self.device, launches)
+        wp.capture_launch(self._graphs[name])
 
     # ------------------------------------------------------------------ public API
     def reset(self) -> None:

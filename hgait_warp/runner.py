@@ -8,10 +8,8 @@ trains the low-level learner alone. The rollout is device-only: observations, ac
 dones move between the Warp buffers and the torch storage without host copies or syncs. With
 ``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
 and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on,
-and so is each learner's update (ppo.py): both issue thousands of small torch ops. (Opt-in: on an H200
-the rollout graph saved 10 of 293 ms at 16 384 envs; on an H100 the update graph took both updates
-from 208 to 81 ms, standalone, and passed its GPU checks; the rollout graph's check and whole
-iterations with both graphs have not run on a GPU yet. BENCHMARKS.md.)
+and so is each learner's update (ppo.py): both issue thousands of small torch ops. (The default: on an
+H100 at 16 384 envs the updates take 84 ms instead of 335, the rollout 295 instead of 306; BENCHMARKS.md.)
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
@@ -83,7 +81,7 @@ class Runner:
     """``cuda_graph``: capture the rollout and each learner's update into CUDA graphs on a CUDA env (see
     the module docstring); False runs them op by op (what the CPU always does)."""
 
-    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = False):
+    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True):
         self.spec = spec
         self.env = env
         self.device = env.device
@@ -192,7 +190,7 @@ class Runner:
             low_stats = self.low.update()
             high_stats = self.high.update() if self.high is not None else {}
         except GraphCaptureError as exc:
-            raise RuntimeError(f"{exc}; train without --cuda-graph") from exc
+            raise RuntimeError(f"{exc}; train with --no-cuda-graph") from exc
         k_d = self.spec.curriculum.k_d
         self.cost_scale = self.cost_scale**k_d
         self.env.set_cost_scale(self.cost_scale)

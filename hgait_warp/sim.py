@@ -34,6 +34,7 @@ import warp as wp
 
 from gaitspec.models import GaitSpec
 from hgait_warp import robot as laikago
+from hgait_warp.device import replayed
 
 NUM_FEET = wp.constant(4)
 
@@ -639,14 +640,7 @@ def _timed(fn, calls: int, calls_per_chunk: int, reset, device: str) -> float:
     and replayed; on the CPU it is called directly."""
     dev = wp.get_device(device)
     with wp.ScopedDevice(dev):
-        if dev.is_cuda:
-            fn()
-            with wp.ScopedCapture(device=dev) as capture:
-                fn()
-            graph = capture.graph
-            run = lambda: wp.capture_launch(graph)  # noqa: E731
-        else:
-            run = fn
+        run = replayed(fn, device)
         run()
         elapsed, done = 0.0, 0
         while done < calls:

@@ -139,7 +139,7 @@ def _trim_metrics(path: Path, iteration: int) -> None:
 
 def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = False, force: bool = False,
           console: Console | None = None, tensorboard: bool = True, export: bool = True,
-          max_time: float | None = None, cuda_graph: bool = False) -> TrainResult:  # fmt: skip
+          max_time: float | None = None, cuda_graph: bool = True) -> TrainResult:  # fmt: skip
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
     ``cuda_graph``: replay the rollout and the updates as CUDA graphs on a GPU (see ``Runner``)."""

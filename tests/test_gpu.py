@@ -40,6 +40,41 @@ def test_graph_replay_equals_plain_launches():
         assert torch.allclose(a.float(), b.float(), atol=1e-3, rtol=1e-3), name
 
 
+@cuda
+def test_a_graph_freed_by_the_collector_does_not_break_a_capture():
+    """Learners and runners hold their CUDA graphs in reference cycles, so the cyclic collector frees them
+    at some later allocation; inside another capture that broke it ("operation failed due to a previous
+    error during capture", seen when a test's env captured its step after a learner test)."""
+    import gc
+
+    import warp as wp
+
+    from hgait_warp.device import capture_launches
+    from hgait_warp.ppo.graph import Graphed
+
+    class Learner:  # a graph in a reference cycle, as PPO and Runner hold theirs
+        def __init__(self):
+            self.x = torch.zeros(1, device="cuda:0")
+            self.graphed = Graphed("a step", self.step)
+
+        def step(self):
+            self.x.add_(1.0)
+
+    learner = Learner()
+    for _ in range(3):  # op by op, capture, replay
+        learner.graphed()
+    del learner
+    y = wp.zeros(4, dtype=float, device="cuda:0")
+    threshold = gc.get_threshold()
+    gc.set_threshold(1, 1, 1)  # without the guard, the collector would run within the capture
+    try:
+        graph = capture_launches("cuda:0", lambda: y.fill_(2.0))
+    finally:
+        gc.set_threshold(*threshold)
+    wp.capture_launch(graph)
+    assert y.numpy().tolist() == [2.0] * 4
+
+
 @pytest.fixture
 def deterministic_physics(monkeypatch):
     """Worlds without contacts and joint limits: no constraint rows, whose order (float atomics) varies
@@ -72,7 +107,7 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
     torch.manual_seed(spec.seed)  # the initial policies, as hgait train seeds them
     graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=True)
     torch.manual_seed(spec.seed)
-    eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"))
+    eager = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=False)
     assert int(graphed.env.world.d.nefc.numpy().max()) == 0
     fields = ("obs", "actions", "log_probs", "values", "rewards", "dones", "valid", "advantages", "returns")
     previous = None

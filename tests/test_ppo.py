@@ -24,7 +24,7 @@ from hgait_warp.ppo import (
     gaussian_kl,
     ppo_loss,
 )
-from hgait_warp.ppo.graph import GraphCaptureError, Graphed
+from hgait_warp.ppo.graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
 
 
@@ -615,3 +615,29 @@ def test_graphed_runs_op_by_op_once_then_captures_once_and_replays():
     graphed()
     with pytest.raises(GraphCaptureError, match=r"capturing the thing into a CUDA graph failed \(operation not"):
         graphed()
+
+
+def test_collector_held_collects_first_and_holds_the_collector_off():
+    """The guard every capture runs under (tests/test_gpu.py has the failure it prevents)."""
+    import gc
+    import weakref
+
+    class Cycle:
+        pass
+
+    garbage = Cycle()
+    garbage.me = garbage
+    alive = weakref.ref(garbage)
+    del garbage
+    assert gc.isenabled()
+    with collector_held():
+        assert alive() is None  # collected before the block
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with collector_held():
+            pass
+        assert not gc.isenabled()  # a collector held off outside stays off
+    finally:
+        gc.enable()

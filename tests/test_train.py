@@ -311,5 +311,5 @@ def test_the_rollout_graph_is_off_on_the_cpu_and_a_failed_capture_names_the_flag
 
     monkeypatch.setattr(runner_module, "capture_graph", failing_capture)
     r.step()  # the first rollout runs op by op
-    with pytest.raises(RuntimeError, match="not permitted.*train without --cuda-graph"):
+    with pytest.raises(RuntimeError, match="not permitted.*train with --no-cuda-graph"):
         r.step()

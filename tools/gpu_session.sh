@@ -18,7 +18,7 @@ CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"
 
 # Train the runs of a sweep file side by side (hgait sweep: one process each, sharing the GPU) for SECS
 # seconds each, evaluate each, and pack them into $OUT/runs.tar.gz. $TRAIN_FLAGS go to hgait sweep
-# (e.g. TRAIN_FLAGS=--cuda-graph).
+# (e.g. TRAIN_FLAGS=--no-cuda-graph).
 sweep_runs() {
   local secs=$1 envs=$2 file=$3
   rm -rf runs  # what an earlier call on this machine left: already returned
@@ -49,9 +49,9 @@ case "$phase" in
     # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
-    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile.txt" 2>&1
-    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --cuda-graph \
-      > "$OUT/profile-graph.txt" 2>&1
+    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --no-cuda-graph \
+      > "$OUT/profile.txt" 2>&1
+    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile-graph.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile.txt" "$OUT/profile-graph.txt"
     ;;
   train)

@@ -28,7 +28,8 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=16384)
     parser.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")
     parser.add_argument("--top", type=int, default=20)
-    parser.add_argument("--cuda-graph", action="store_true", help="replay the rollout as a CUDA graph (GPU)")
+    parser.add_argument("--cuda-graph", action=argparse.BooleanOptionalAction, default=True,
+                        help="replay the rollout and the updates as CUDA graphs (GPU; the default)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 

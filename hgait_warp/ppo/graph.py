@@ -3,7 +3,9 @@ replay the capture from then on — one launch instead of thousands of small one
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+import gc
+from collections.abc import Callable, Iterator, Sequence
 from typing import Generic, TypeVar
 
 import torch
@@ -17,6 +19,21 @@ class GraphCaptureError(RuntimeError):
     cannot be captured)."""
 
 
+@contextlib.contextmanager
+def collector_held() -> Iterator[None]:
+    """Collect garbage now and hold the collector off until the block ends. A capture breaks if a CUDA graph
+    that has become garbage (a learner's or runner's: they sit in reference cycles) is freed inside it, and
+    the cyclic collector may run at any allocation; torch's own ``torch.cuda.graph`` collects first too."""
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def capture(fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> tuple[torch.cuda.CUDAGraph, T]:
     """Capture ``fn``'s torch ops on the current stream (on a side stream if that is the default one, which
     cannot capture). Returns (graph, what fn returned): ``replay()``
@@ -27,7 +44,7 @@ def capture(fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> 
     for generator in generators:
         graph.register_generator_state(generator)
     stream = torch.cuda.current_stream()
-    with torch.cuda.graph(graph, stream=None if stream == torch.cuda.default_stream() else stream):
+    with collector_held(), torch.cuda.graph(graph, stream=None if stream == torch.cuda.default_stream() else stream):
         result = fn()
     return graph, result
 
