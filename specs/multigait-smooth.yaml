@@ -14,5 +14,7 @@ transition:
   duration: 0.5   # seconds to move a phase offset by pi
 # Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
 # rate (rsl_rl's rule) for the larger batches; everything else is the paper's.
-train: {num_envs: 8192}
+# iterations: about what trained results/multigait-smooth (its provenance.json); the cost curriculum's k_c
+# depends on it (k_c after n iterations: 0.3^(0.999^n)).
+train: {num_envs: 8192, iterations: 510}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3}

@@ -13,7 +13,9 @@ transition:
   mode: jump
 # Our design for one GPU: thousands of envs instead of the paper's 100, and a KL-adaptive learning
 # rate (rsl_rl's rule) for the larger batches.
-train: {num_envs: 8192}
+# iterations: about what trained results/multigait (its provenance.json); the cost curriculum's k_c
+# depends on it (k_c after n iterations: 0.3^(0.999^n)).
+train: {num_envs: 8192, iterations: 470}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3}
 # Our design for the CPG policy (issue 5, tools/sweeps/high-level-c.txt): its exploration noise is held
 # for 1 s (20 steps), so that the speed a period gives can show in the return, and its std is learnt
