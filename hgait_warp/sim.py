@@ -7,7 +7,7 @@ zero-copy torch tensor under ``world.torch``.
 
 The hot-loop methods ``simulate``, ``update_state`` and ``reset_worlds`` are pure Warp launches and
 MuJoCo Warp calls: no host syncs, no NumPy, no Python branching on device values. On CUDA a caller
-captures them in one graph (``wp.ScopedCapture``); on the CPU it calls them directly.
+captures them in one graph (``device.capture_launches``); on the CPU it calls them directly.
 
 State semantics (see ``docs/equations.md``):
 - ``update_state`` reports the state *after* the last physics step: MuJoCo leaves body poses and
