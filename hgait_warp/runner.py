@@ -31,6 +31,7 @@ from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpo
 from hgait_warp.device import capture_graph
 from hgait_warp.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
+from hgait_warp.learners import learner_seed, make_learners
 from hgait_warp.ppo import PPO, all_reduce_grads
 from hgait_warp.ppo.graph import GraphCaptureError, Graphed
 
@@ -72,11 +73,6 @@ class IterationStats:
         return out
 
 
-def period_bounds(spec: GaitSpec) -> tuple[list[float], list[float]]:
-    """The CPG policy's action bounds: the period range the env clamps its output to."""
-    return [spec.cpg.period[0]], [spec.cpg.period[1]]
-
-
 class Runner:
     """``cuda_graph``: capture the rollout and each learner's update into CUDA graphs on a CUDA env (see
     the module docstring); False runs them op by op (what the CPU always does)."""
@@ -86,22 +82,10 @@ class Runner:
         self.env = env
         self.device = env.device
         self.cuda_graph = cuda_graph and env.use_graph
-        k = env.constants
-        steps, n = spec.train.rollout_steps, env.num_envs
-        critic = spec.policy.critic_hidden
-        # Multi-GPU: rank r's generators are seeded seed + 2r and seed + 2r + 1 (rank 0: a one-GPU run).
+        n = env.num_envs
         self.rank, self.world_size = hd.rank(), hd.world_size()
         reducer = all_reduce_grads if self.world_size > 1 else None
-        self.low = PPO.from_spec(spec.policy.low, critic, spec.ppo, n, steps, env.num_obs, env.num_actions,
-                                 env.device, grad_reducer=reducer, seed=self._learner_seed(0),
-                                 cuda_graph=self.cuda_graph)  # fmt: skip
-        self.high = None
-        if env.hierarchical:
-            # The CPG policy outputs the period itself; its output bias starts it at the initial period.
-            self.high = PPO.from_spec(spec.policy.high, critic, spec.high_ppo(), n, steps // k.cpg_decimation, 1, 1,
-                                      env.device, output_bias=[spec.cpg.initial_period], grad_reducer=reducer,
-                                      seed=self._learner_seed(1), action_bounds=period_bounds(spec),
-                                      cuda_graph=self.cuda_graph)  # fmt: skip
+        self.low, self.high = make_learners(spec, n, env.device, self.rank, reducer, self.cuda_graph)
         hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's
         self._rollout_graph = Graphed("the rollout", self._collect, [p.generator for p in self._learners()],
                                       lambda fn, generators: capture_graph(self.device, fn, generators))  # fmt: skip
@@ -116,9 +100,6 @@ class Runner:
 
     def _learners(self) -> list[PPO]:
         return [self.low] + ([self.high] if self.high is not None else [])
-
-    def _learner_seed(self, level: int) -> int:
-        return self.spec.seed + 2 * self.rank + level
 
     # ------------------------------------------------------------------ one iteration
     def _rollout(self) -> dict[str, torch.Tensor]:
@@ -296,7 +277,7 @@ class Runner:
         if payload.get("world_size", 1) != self.world_size:
             if self.rank > 0:
                 for level, ppo in enumerate(self._learners()):
-                    ppo.generator.manual_seed(self._learner_seed(level))
+                    ppo.generator.manual_seed(learner_seed(self.spec, self.rank, level))
             return
         own = payload if self.rank == 0 else payload["rank_states"][self.rank - 1]
         if self.rank > 0:

@@ -296,6 +296,25 @@ def test_the_high_level_learns_with_its_own_ppo_settings():
     assert (r.low.cfg.gamma, r.low.cfg.epochs) == (spec.ppo.gamma, spec.ppo.epochs)
 
 
+@pytest.mark.parametrize("name", ["multigait", "baseline"])
+def test_the_learners_fit_the_env_they_are_built_without(name):
+    """make_learners sizes the learners from the spec alone (tools/bench_update.py builds them without an
+    env): the same sizes as the env's observations, actions and CPG rate."""
+    from hgait_warp.learners import make_learners
+
+    spec = make_spec(name, train={"num_envs": 2, "rollout_steps": 20})
+    env = GaitEnv(spec, 2, "cpu")
+    low, high = make_learners(spec, 2, "cpu")
+    assert (low.storage.num_envs, low.storage.num_steps) == (2, 20)
+    assert (low.storage.obs_dim, low.storage.action_dim) == (env.num_obs, env.num_actions)
+    if name == "baseline":
+        assert high is None
+        return
+    assert (high.storage.num_steps, high.storage.obs_dim) == (20 // env.cpg_decimation, env.torch.obs_high.shape[1])
+    assert [b.item() for b in high.action_bounds] == pytest.approx(list(spec.cpg.period))  # float32
+    assert high.actor_critic.act_inference(torch.zeros(1, 1)).item() == pytest.approx(spec.cpg.initial_period)
+
+
 def test_the_rollout_graph_is_off_on_the_cpu_and_a_failed_capture_names_the_flag(monkeypatch):
     """The rollout graph itself needs a GPU (tests/test_gpu.py); here: the CPU never tries it, and on a
     GPU a capture that fails stops the run with a message that says how to train without it."""

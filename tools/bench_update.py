@@ -16,21 +16,15 @@ import time
 import torch
 
 from gaitspec.io import load_spec
-from hgait_warp.gait.constants import gait_constants
+from hgait_warp.learners import make_learners
 from hgait_warp.ppo import PPO
 
 
 def learners(spec, num_envs: int, device: str, cuda_graph: bool) -> dict[str, PPO]:
-    """The runner's learners (same nets, PPO settings and storage sizes), without an env."""
-    k, steps = gait_constants(spec), spec.train.rollout_steps
+    """The runner's learners, without an env."""
     torch.manual_seed(spec.seed)
-    out = {"low": PPO.from_spec(spec.policy.low, spec.policy.critic_hidden, spec.ppo, num_envs, steps,
-                                k.num_obs_low, k.num_actions, device, seed=spec.seed, cuda_graph=cuda_graph)}  # fmt: skip
-    if k.hierarchical:
-        out["high"] = PPO.from_spec(spec.policy.high, spec.policy.critic_hidden, spec.high_ppo(), num_envs,
-                                    steps // k.cpg_decimation, 1, 1, device, output_bias=[spec.cpg.initial_period],
-                                    seed=spec.seed + 1, cuda_graph=cuda_graph)  # fmt: skip
-    return out
+    low, high = make_learners(spec, num_envs, device, cuda_graph=cuda_graph)
+    return {"low": low} | ({"high": high} if high is not None else {})
 
 
 def fill(ppo: PPO, gen: torch.Generator) -> None:
