@@ -465,6 +465,21 @@ def test_checkpoint_resume_continues_exactly():
     _assert_same_learner(a, b)
 
 
+def test_a_checkpoint_loads_into_the_optimiser_tensors_a_graph_holds():
+    """A captured update graph reads and writes Adam's state tensors by address: loading a checkpoint
+    must fill those tensors, not replace them."""
+    trained = make_ppo(seed=5)
+    bandit_iteration(trained, torch.Generator().manual_seed(9), 8)
+    ppo = make_ppo(seed=123)
+    held = [t for state in ppo.optimizer.state.values() for t in state.values()]
+    ppo.load_state_dict(trained.state_dict())
+    loaded = [t for state in ppo.optimizer.state.values() for t in state.values()]
+    assert all(a is b for a, b in zip(held, loaded, strict=True))
+    expected = [t for state in trained.optimizer.state.values() for t in state.values()]
+    assert all(torch.equal(a, b) for a, b in zip(loaded, expected, strict=True))
+    assert all(t.dtype == torch.float32 for state in ppo.optimizer.state.values() for t in [state["step"]])
+
+
 def _assert_same_learner(a: PPO, b: PPO) -> None:
     for p, q in zip(a.actor_critic.state_dict().values(), b.actor_critic.state_dict().values()):
         assert torch.equal(p, q)

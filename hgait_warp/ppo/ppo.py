@@ -423,12 +423,22 @@ class PPO:
 
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["model"])
+        # Adam's state loads into the tensors it has (a captured update graph holds them), its step counts
+        # as float32 on the parameters' device (fused Adam's); the saved groups replace ours, so the
+        # device-side lr and the flags are set again.
+        held = {p: dict(opt_state) for p, opt_state in self.optimizer.state.items()}
+        capturable = self.optimizer.param_groups[0].get("capturable", False)
         self.optimizer.load_state_dict(state["optimizer"])
-        for group in self.optimizer.param_groups:  # the saved groups replace ours: keep the device-side lr
-            group.update(lr=self.lr, fused=True, capturable=False)
-        for opt_state in self.optimizer.state.values():  # fused Adam counts steps on the parameters' device
-            opt_state["step"] = opt_state["step"].to(self.device, torch.float32)
-        self._init_optimizer_state()
+        for group in self.optimizer.param_groups:
+            group.update(lr=self.lr, fused=True, capturable=capturable)
+        for p, tensors in held.items():
+            loaded = self.optimizer.state.get(p, {})  # none for a parameter never stepped
+            for key, tensor in tensors.items():
+                if key in loaded:
+                    tensor.copy_(loaded[key])
+                else:
+                    tensor.zero_()
+            self.optimizer.state[p] = tensors
         if self.obs_normalizer is not None:
             if state.get("normalizer") is None:
                 raise ValueError("checkpoint has no observation normaliser but this learner uses one")
