@@ -596,11 +596,6 @@ def test_misuse_is_reported():
     assert not ppo.update()["nan_restored"]
 
 
-if __name__ == "__main__":  # pragma: no cover
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    raise SystemExit(pytest.main([__file__, "-q"]))
-
-
 def test_graphed_runs_op_by_op_once_then_captures_once_and_replays():
     """The call pattern of every CUDA graph here (the rollout's, the updates'), with a stand-in capture;
     tests/test_gpu.py checks real graphs against the ops."""
@@ -656,3 +651,8 @@ def test_collector_held_collects_first_and_holds_the_collector_off():
         assert not gc.isenabled()  # a collector held off outside stays off
     finally:
         gc.enable()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    raise SystemExit(pytest.main([__file__, "-q"]))
