@@ -60,7 +60,8 @@ def main() -> None:
     spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": args.envs})})
     torch.manual_seed(args.seed)  # the high level's initial weights, as hgait train seeds them
-    runner = Runner(spec, GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4))
+    # op by op: a captured rollout would hold the replaced low learner's generator and storage
+    runner = Runner(spec, GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4), cuda_graph=False)
     runner.low = FrozenLowLevel(controller)
     probe = torch.tensor(PROBE, device=args.device).unsqueeze(1)
     start = time.time()
