@@ -29,6 +29,34 @@ class Run:
     name: str
     spec: Path
     options: list[str] = field(default_factory=list)  # hgait train options of this run alone
+    variant: str = ""  # the sweep line a run of several seeds came from (default: its name)
+
+    def __post_init__(self) -> None:
+        self.variant = self.variant or self.name
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``1,2,3`` or ``1-5`` (or both, ``1-3,7``) as a list of distinct seeds."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            span = range(int(lo), int(hi) + 1) if dash else [int(lo)]
+        except ValueError:
+            raise SweepFileError(f"--seeds {text!r}: expected seeds like 1,2,3 or 1-5") from None
+        if not span or min(span) < 0:
+            raise SweepFileError(f"--seeds {text!r}: {part.strip()!r} names no seed >= 0")
+        seeds += [s for s in span if s not in seeds]
+    return seeds
+
+
+def expand_seeds(runs: list[Run], seeds: list[int]) -> list[Run]:
+    """Each run once per seed, named ``NAME-sN``; a line that sets its own --seed is an error."""
+    for run in runs:
+        if "--seed" in run.options[::2]:
+            raise SweepFileError(f"run {run.name!r} sets its own --seed; drop it or --seeds")
+    return [Run(f"{run.name}-s{seed}", run.spec, [*run.options, "--seed", str(seed)], run.name)
+            for run in runs for seed in seeds]  # fmt: skip
 
 
 def read_sweep_file(path: Path, root: Path | None = None) -> list[Run]:

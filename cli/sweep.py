@@ -13,7 +13,15 @@ from rich.console import Console
 from rich.table import Table
 
 from cli.common import FAILURE, err, fail, resolve_device_or_exit
-from cli.side_by_side import SweepFileError, hgait_command, read_sweep_file, run_side_by_side
+from cli.side_by_side import (
+    SweepFileError,
+    expand_seeds,
+    hgait_command,
+    parse_seeds,
+    read_sweep_file,
+    run_side_by_side,
+)
+from hgait_warp.seeds import Spread, spread
 
 
 def sweep(
@@ -27,11 +35,15 @@ def sweep(
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
     sweep_seconds: Annotated[float, typer.Option("--sweep", min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
+    seeds: Annotated[Optional[str], typer.Option(help="train each line once per seed, e.g. 1,2,3 or 1-5 (runs NAME-sN)")] = None,
     force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
 ) -> None:
-    """Train a sweep file's runs side by side, evaluate each, and print their tracking errors."""
+    """Train a sweep file's runs side by side, evaluate each, and print their tracking errors (over seeds:
+    the median and range of each line's runs)."""
     try:
         runs = read_sweep_file(file)
+        if seeds is not None:
+            runs = expand_seeds(runs, parse_seeds(seeds))
     except SweepFileError as exc:
         fail(str(exc))
     dev = resolve_device_or_exit(device)
@@ -61,9 +73,13 @@ def sweep(
                 for name in trained}  # fmt: skip
     failed += run_side_by_side(commands, {name: out / name / "eval.txt" for name in trained})
     summary = _summary(out, [run for run in runs if (out / run.name / "eval.json").exists()])
-    (out / "sweep.json").write_text(json.dumps(summary, indent=1) + "\n")
+    variants = _variants(summary)
+    (out / "sweep.json").write_text(json.dumps({**summary, **({"variants": variants} if variants else {})}, indent=1) + "\n")
     if summary:
-        Console(width=max(Console().width, 120)).print(_table(summary))
+        console = Console(width=max(Console().width, 120))
+        console.print(_table(summary))
+        if variants:
+            console.print(_variant_table(variants))
     if failed:
         fail(f"{', '.join(sorted(set(failed)))} failed; see their train.log / eval.txt in {out}", FAILURE)
 
@@ -73,7 +89,7 @@ def _summary(out: Path, runs) -> dict[str, dict]:
     for run in runs:
         ev = json.loads((out / run.name / "eval.json").read_text())
         summary[run.name] = {
-            "spec": str(run.spec), "options": run.options,
+            "spec": str(run.spec), "options": run.options, "variant": run.variant,
             "tracking_error": {f"{c['command']:g}": c["tracking_error"] for c in ev["per_command"]},
             "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
             # footfall fidelity (cycles; target <= 0.1): the worst leg at each command
@@ -94,4 +110,35 @@ def _table(summary: dict[str, dict]) -> Table:
         fidelity = [f for f in row["fidelity_error"].values() if f is not None]
         table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}",
                       f"{max(fidelity):.2f}" if fidelity else "–")  # fmt: skip
+    return table
+
+
+def _variants(summary: dict[str, dict]) -> dict[str, dict]:
+    """Each variant run over several seeds: per command the median and range of its runs' errors."""
+    groups: dict[str, list[dict]] = {}
+    for row in summary.values():
+        groups.setdefault(row["variant"], []).append(row)
+    out = {}
+    for variant, rows in groups.items():
+        if len(rows) < 2:
+            continue
+        commands = rows[0]["tracking_error"]
+        out[variant] = {
+            "runs": len(rows),
+            "tracking_error": {c: spread([r["tracking_error"][c] for r in rows if c in r["tracking_error"]]) for c in commands},
+            "sweep_tracking_error": spread([r["sweep_tracking_error"] for r in rows if r["sweep_tracking_error"] is not None]),
+            "fall_rate": max(r["fall_rate"] for r in rows),
+        }  # fmt: skip
+    return out
+
+
+def _variant_table(variants: dict[str, dict]) -> Table:
+    commands = list(next(iter(variants.values()))["tracking_error"])
+    table = Table(title="over seeds · median [min–max] of mean |v − v_cmd| (m/s)")
+    for column in ("variant", "seeds", *(f"{c} m/s" for c in commands), "sweep", "falls"):
+        table.add_column(column, justify="left" if column == "variant" else "right")
+    for name, row in variants.items():
+        cells = [Spread(**row["tracking_error"][c]).text() for c in commands]
+        sweep = Spread(**row["sweep_tracking_error"]).text()
+        table.add_row(name, str(row["runs"]), *cells, sweep, f"{row['fall_rate']:.0%}")
     return table

@@ -244,8 +244,28 @@ class Costs(Strict):
 
 
 class Curriculum(Strict):
+    """The cost curriculum: k_c <- k_c ** rate once per iteration, so k_c(n) = k_c0 ** (rate ** n)."""
+
     k_c0: UnitOpen = Field(0.3, description="initial cost scale k_c")
-    k_d: UnitOpen = Field(0.999, description="k_c <- k_c ** k_d once per iteration")
+    k_d: UnitOpen = Field(0.999, description="schedule 'iteration': k_c <- k_c ** k_d once per iteration")
+    schedule: Literal["iteration", "budget"] = Field(
+        "iteration",
+        description="'iteration': the paper's fixed k_d, which needs its 10 000 iterations to bring k_c near 1; "
+        "'budget': the rate is chosen so that k_c reaches k_c_final at the end of train.iterations",
+    )
+    k_c_final: UnitOpen = Field(0.97, description="schedule 'budget': k_c after train.iterations iterations")
+
+    @model_validator(mode="after")
+    def _final_above_start(self) -> Curriculum:
+        if self.schedule == "budget" and not self.k_c_final > self.k_c0:
+            raise ValueError(f"k_c_final ({self.k_c_final}) must exceed k_c0 ({self.k_c0}) for the budget schedule")
+        return self
+
+    def rate(self, iterations: int) -> float:
+        """The per-iteration exponent of a run of ``iterations`` iterations."""
+        if self.schedule == "iteration":
+            return self.k_d
+        return (math.log(self.k_c_final) / math.log(self.k_c0)) ** (1.0 / iterations)
 
 
 # --------------------------------------------------------------------------- learning
@@ -414,6 +434,8 @@ class GaitSpec(Strict):
             exclude["ppo"] = {"bounds_loss_coef"}
         if self.costs.linear_velocity_error == "full":
             exclude["costs"] = {"linear_velocity_error"}
+        if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
+            exclude["curriculum"] = {"schedule", "k_c_final"}
         return exclude
 
 

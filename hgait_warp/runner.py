@@ -172,8 +172,7 @@ class Runner:
             high_stats = self.high.update() if self.high is not None else {}
         except GraphCaptureError as exc:
             raise RuntimeError(f"{exc}; train with --no-cuda-graph") from exc
-        k_d = self.spec.curriculum.k_d
-        self.cost_scale = self.cost_scale**k_d
+        self.cost_scale = self.cost_scale ** self.spec.curriculum.rate(self.spec.train.iterations)
         self.env.set_cost_scale(self.cost_scale)
         diverged = self.env.take_diverged_count()  # the one host sync of the iteration
         if self.iteration % 10 == 0:

@@ -275,3 +275,29 @@ def test_shipped_results_were_trained_from_the_specs_of_the_same_name():
     for run in (p.parent for p in (root / "results").glob("*/spec.yaml")):
         shipped = load_spec(run / "spec.yaml").compat_hash()
         assert load_spec(root / "specs" / f"{run.name}.yaml").compat_hash() == shipped, run.name
+
+
+# --------------------------------------------------------------------------- the cost curriculum's schedules
+def test_the_budget_schedule_reaches_k_c_final_at_the_end_of_the_budget():
+    # k_c(n) = k_c0 ** (rate ** n): the budget's rate puts k_c at k_c_final after train.iterations, whatever
+    # their number (float64 reference: repeated powering, as the runner does it)
+    for iterations in (1, 7, 470, 10_000):
+        c = gaitspec.Curriculum(schedule="budget", k_c0=0.3, k_c_final=0.95)
+        rate, k_c = c.rate(iterations), 0.3
+        for _ in range(iterations):
+            k_c = k_c**rate
+        assert k_c == pytest.approx(0.95, rel=1e-9), iterations
+        assert 0.3 ** (rate ** (iterations // 2)) < 0.95  # and rises to it, never past it before the end
+    # the paper's schedule keeps its fixed exponent whatever the budget
+    assert gaitspec.Curriculum(k_d=0.999).rate(470) == 0.999
+    assert 0.3 ** (0.999**470) == pytest.approx(0.472, abs=1e-3)  # where the 470-iteration runs ended
+
+
+def test_the_budget_schedule_is_validated_and_hashed():
+    with pytest.raises(ValueError, match="k_c_final .* must exceed k_c0"):
+        gaitspec.Curriculum(schedule="budget", k_c0=0.5, k_c_final=0.4)
+    spec = load_spec(ROOT / "specs" / "multigait.yaml")
+    budget = spec.model_copy(update={"curriculum": gaitspec.Curriculum(schedule="budget")})
+    assert budget.hash() != spec.hash() and budget.compat_hash() != spec.compat_hash()
+    # the paper's schedule stays out of the hash at its defaults: shipped provenance keeps matching
+    assert "schedule" not in json.dumps(spec.model_dump(mode="json", exclude=spec._unset_since_v1())["curriculum"])

@@ -103,3 +103,37 @@ def test_ctrl_c_waits_for_the_runs_to_save_and_exits_130(tmp_path, monkeypatch):
     assert exc.value.exit_code == 130
     assert len(waits) == 3  # after the Ctrl-C every child was waited for
     assert all(log.read_text().strip() == "saved" for log in logs.values())
+
+
+def test_seeds_expand_each_line_into_one_run_per_seed(tmp_path):
+    from cli.side_by_side import expand_seeds, parse_seeds
+
+    assert parse_seeds("1-3,7,2") == [1, 2, 3, 7]
+    for bad in ("a", "3-1", "1,,2", "-2"):
+        with pytest.raises(SweepFileError, match="--seeds"):
+            parse_seeds(bad)
+    path = tmp_path / "s.txt"
+    path.write_text("fast specs/trot.yaml --set ppo.epochs=1\n")
+    runs = expand_seeds(read_sweep_file(path, root=ROOT), [1, 5])
+    assert [(r.name, r.variant, r.options) for r in runs] == [
+        ("fast-s1", "fast", ["--set", "ppo.epochs=1", "--seed", "1"]),
+        ("fast-s5", "fast", ["--set", "ppo.epochs=1", "--seed", "5"]),
+    ]
+    path.write_text("own specs/trot.yaml --seed 2\n")
+    with pytest.raises(SweepFileError, match="sets its own --seed"):
+        expand_seeds(read_sweep_file(path, root=ROOT), [1])
+
+
+def test_a_variant_over_seeds_is_its_median_and_range():
+    from cli.sweep import _variants
+
+    def row(variant, e03, sweep):
+        return {"variant": variant, "tracking_error": {"0.3": e03}, "sweep_tracking_error": sweep, "fall_rate": 0.0}
+
+    summary = {"a-s1": row("a", 0.04, 0.1), "a-s2": row("a", 0.01, None), "a-s3": row("a", 0.03, 0.3),
+               "b": row("b", 0.5, 0.5)}  # fmt: skip
+    variants = _variants(summary)
+    assert list(variants) == ["a"]  # one run alone has no spread
+    assert variants["a"]["runs"] == 3
+    assert variants["a"]["tracking_error"]["0.3"] == {"n": 3, "median": 0.03, "min": 0.01, "max": 0.04}
+    assert variants["a"]["sweep_tracking_error"] == {"n": 2, "median": pytest.approx(0.2), "min": 0.1, "max": 0.3}
