@@ -134,7 +134,7 @@ def _variants(summary: dict[str, dict]) -> dict[str, dict]:
 
 def _variant_table(variants: dict[str, dict]) -> Table:
     commands = list(next(iter(variants.values()))["tracking_error"])
-    table = Table(title="over seeds · median [min–max] of mean |v − v_cmd| (m/s)")
+    table = Table(title="over seeds · median \\[min–max] of mean |v − v_cmd| (m/s)")
     for column in ("variant", "seeds", *(f"{c} m/s" for c in commands), "sweep", "falls"):
         table.add_column(column, justify="left" if column == "variant" else "right")
     for name, row in variants.items():

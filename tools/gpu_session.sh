@@ -4,6 +4,8 @@
 #   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs + the updates + a profile
 #   bash tools/gpu_session.sh train SECS ENVS  # the shipped controllers ($CONTROLLERS) side by side, then eval
 #   bash tools/gpu_session.sh sweep SECS ENVS FILE  # the variants of FILE (name spec [--set ...] per line)
+#   bash tools/gpu_session.sh budget CAP FILE [SEEDS]  # FILE's runs at their specs' own budgets (iterations, envs;
+#                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
@@ -25,6 +27,19 @@ sweep_runs() {
   # shellcheck disable=SC2086  # TRAIN_FLAGS are flags
   hg sweep "$file" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" --out runs \
     --eval-envs 128 --eval-seconds 6 --sweep 10 ${TRAIN_FLAGS:-} < /dev/null
+  tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
+    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
+  ls -la "$OUT"
+}
+
+# The runs of a sweep file at their specs' own iterations and env counts, capped at CAP s each, over
+# SEEDS (hgait sweep --seeds) if given; packed into $OUT/runs.tar.gz like sweep_runs.
+budget_runs() {
+  local cap=$1 file=$2 seeds=${3:-}
+  rm -rf runs
+  # shellcheck disable=SC2086
+  hg sweep "$file" --device "$DEVICE" --max-time "$cap" --out runs --eval-envs 128 --eval-seconds 6 --sweep 10 \
+    ${seeds:+--seeds "$seeds"} ${TRAIN_FLAGS:-} < /dev/null
   tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
     runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
   ls -la "$OUT"
@@ -61,5 +76,8 @@ case "$phase" in
   sweep)
     sweep_runs "${1:-420}" "${2:-8192}" "${3:?sweep FILE}"
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | all TOTAL ENVS" >&2; exit 2 ;;
+  budget)
+    budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
+    ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
