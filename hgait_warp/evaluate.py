@@ -166,6 +166,7 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         "spec": spec.name,
         "controller_kind": spec.controller,
         "transition": spec.transition.mode,
+        "seed": spec.seed,
         "per_command": per_command,
         "speed_power": metrics.speed_power_pairs(traj, warmup_steps),
         "gaits": phases or {},

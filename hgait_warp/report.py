@@ -12,8 +12,9 @@ controller. NaN is written as ``null``. Keys (``T`` = steps of a trace, legs [FR
     tables, and picks the paper's numbers (``results/paper.json`` ``tracking_error[controller]``,
     else ``[spec]``). Results with the same name are told apart by transition, then spec.
 ``spec`` (str), ``controller_kind`` (``"hierarchical"`` / ``"end_to_end"``), ``transition``
-    (``"jump"`` / ``"smooth"``)
-    Shown in the tables; ``transition`` pairs multigait results for the smooth-vs-jump rows.
+    (``"jump"`` / ``"smooth"``), ``seed`` (int, optional)
+    Shown in the tables; ``transition`` pairs multigait results for the smooth-vs-jump rows; results
+    alike in all three but ``seed`` are one controller's seeds, summarised as median [min–max].
 ``per_command`` (list, required, non-empty)
     One object per command velocity: ``summary_to_jsonable(summarize_by_command(traj, ...))``
     from :mod:`hgait_warp.metrics`. Keys (all but ``command`` and ``tracking_error`` optional):
@@ -66,6 +67,7 @@ from hgait_warp.metrics import (
     footfall_phases,
     sweep_tracking_error,
 )
+from hgait_warp.seeds import seeds_markdown
 
 DEFAULT_PAPER = Path(__file__).resolve().parents[1] / "results" / "paper.json"
 MAX_CONTACT_SECONDS = 3.0
@@ -527,6 +529,7 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
     lines += ["## Tracking error (m/s): ours vs the paper", ""]
     lines += _md_table(header, rows)
     lines.append("")
+    lines += seeds_markdown(evals, [paper_tracking(paper, paper_key(ev, paper)) for ev in evals])
 
     for ev, label in zip(evals, labels):
         key = paper_key(ev, paper)

@@ -194,3 +194,21 @@ def test_cli_writes_the_report_from_folders(evals, tmp_path):
     printed = result.output.strip().splitlines()
     assert str(out / "summary.md") in printed and str(out / "tracking_error.png") in printed
     assert "0.811" in (out / "summary.md").read_text()  # default paper.json found
+
+
+def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_path):
+    # three seeds of one multigait, whose 0.3 m/s errors are set by hand: 0.02, 0.06, 0.04 (the paper: 0.054)
+    evals = []
+    for seed, e03 in ((1, 0.02), (2, 0.06), (3, 0.04)):
+        ev = synthetic_eval("multigait", PHASES, seed=seed)
+        ev["seed"] = seed
+        for row in ev["per_command"]:
+            if row["command"] == 0.3:
+                row["tracking_error"], row["power"] = e03, 100.0 * seed
+        evals.append(ev)
+    evals.append(synthetic_eval("trot", {"trot": PHASES["trot"]}, seed=9))  # alone: no spread
+    make_report(evals, tmp_path, paper)
+    text = (tmp_path / "summary.md").read_text()
+    assert "## multigait over 3 seeds (1, 2, 3)" in text and "trot over" not in text
+    row = next(line for line in text.splitlines() if line.startswith("| 0.3 | 0.040 [0.020–0.060]"))
+    assert row.rstrip(" |").split(" | ")[2:5] == ["0.054", "2/3", "200.0 [100.0–300.0]"]
