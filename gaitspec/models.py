@@ -222,6 +222,11 @@ class Costs(Strict):
         description="c2's x: 'full' = |v - v^|_1 over the base's world x, y and z velocity (the paper's Eq. 13); "
         "'forward' = |v_x - v_cmd| alone (the paper's public code), which does not count a bound's bounce",
     )
+    joint_speed_norm: Literal["squared", "abs"] = Field(
+        "squared",
+        description="c4's sum over the joints: 'squared' = sum qd^2 (the paper's Eq. 15); 'abs' = sum |qd| (the paper's "
+        "public code, whose weight 0.02/clip(2.5v - 4, 0.1, 1) is 0.2 over the whole command range)",
+    )
     time_scale: Positive = Field(0.0025, description="every step's cost is multiplied by this (the paper's sim dt)")
     termination_penalty: NonNegative = Field(10.0, description="reward -penalty on a fall (non-foot ground contact)")
 
@@ -432,8 +437,10 @@ class GaitSpec(Strict):
             exclude["policy"] = held
         if self.ppo.bounds_loss_coef == 0.0:
             exclude["ppo"] = {"bounds_loss_coef"}
-        if self.costs.linear_velocity_error == "full":
-            exclude["costs"] = {"linear_velocity_error"}
+        unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"))
+                       if getattr(self.costs, name) == old}  # fmt: skip
+        if unset_costs:
+            exclude["costs"] = unset_costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
             exclude["curriculum"] = {"schedule", "k_c_final"}
         return exclude

@@ -300,7 +300,8 @@ def cost_terms(state, action, prev_action, G, g, v, k_c, spec) -> np.ndarray:
         velocity_error = velocity_error[:, :1]
     c2 = K_linear(np.sum(velocity_error, axis=1), c.linear_kernel_sharpness)
     c3 = k_c * _norm(_f64(state["tau"]))
-    c4 = k_c * np.sum(_f64(state["qd"]) ** 2, axis=1)
+    qd = _f64(state["qd"])
+    c4 = k_c * np.sum(np.abs(qd) if c.joint_speed_norm == "abs" else qd**2, axis=1)
     c5 = k_c * np.sum(fv[:, :, 2] ** 2, axis=1)
     c6 = k_c * np.sum(swing * np.maximum(0.0, c.foot_clearance.target_height - fp[:, :, 2]) ** 2 * v_xy, axis=1)
     c7 = k_c * np.sum(g * v_xy, axis=1)

@@ -329,3 +329,10 @@ def test_costs_with_the_forward_velocity_error_match_reference():
     spec = load_spec(SPECS[0])
     spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"linear_velocity_error": "forward"})})
     check_costs(spec, np.random.default_rng(7))
+
+
+def test_costs_with_the_codes_joint_speed_norm_match_reference():
+    # costs.joint_speed_norm = abs: c4 on sum |qd|, as the paper's public code has it
+    spec = load_spec(SPECS[0])
+    spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"joint_speed_norm": "abs"})})
+    check_costs(spec, np.random.default_rng(11))

@@ -52,6 +52,7 @@ class GaitConstants:
     angular_sharpness: float
     linear_sharpness: tuple[float, float]
     linear_forward_only: bool  # c2 on |v_x - v_cmd| alone, not the l1 norm over x, y, z
+    joint_speed_abs: bool  # c4 = sum |qd| (the paper's code), not sum qd^2
     clearance_height: float
     contact_height: float
     time_scale: float
@@ -116,6 +117,7 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         angular_sharpness=float(c.angular_kernel_sharpness),
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),
         linear_forward_only=c.linear_velocity_error == "forward",
+        joint_speed_abs=c.joint_speed_norm == "abs",
         clearance_height=float(c.foot_clearance.target_height),
         contact_height=float(c.contact_height),
         time_scale=float(c.time_scale),
