@@ -94,6 +94,8 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
             # footfall fidelity (cycles; target <= 0.1): the worst leg at each command
             "fidelity_error": {f"{c['command']:g}": c.get("fidelity_error_max") for c in ev["per_command"]},
+            "power": {f"{c['command']:g}": c.get("power") for c in ev["per_command"]},  # W, sum |tau qd|
+            "period": {f"{c['command']:g}": c.get("period") for c in ev["per_command"]},  # s, the CPG's mean
             "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
         }  # fmt: skip
     return summary
@@ -102,14 +104,15 @@ def _summary(out: Path, runs) -> dict[str, dict]:
 def _table(summary: dict[str, dict]) -> Table:
     commands = list(next(iter(summary.values()))["tracking_error"])
     table = Table(title="hgait sweep · mean |v − v_cmd| (m/s) per command; footfall fidelity error (cycles)")
-    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls", "worst fidelity"):
+    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls", "worst fidelity", "power (W)"):
         table.add_column(column, justify="left" if column == "run" else "right")
     for name, row in summary.items():
         errors = [f"{row['tracking_error'].get(c, float('nan')):.3f}" for c in commands]
         sweep = row["sweep_tracking_error"]
         fidelity = [f for f in row["fidelity_error"].values() if f is not None]
+        power = [f"{p:.0f}" for p in row.get("power", {}).values() if p is not None]
         table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}",
-                      f"{max(fidelity):.2f}" if fidelity else "–")  # fmt: skip
+                      f"{max(fidelity):.2f}" if fidelity else "–", "/".join(power) or "–")  # fmt: skip
     return table
 
 
@@ -127,6 +130,7 @@ def _variants(summary: dict[str, dict]) -> dict[str, dict]:
             "runs": len(rows),
             "tracking_error": {c: spread([r["tracking_error"][c] for r in rows if c in r["tracking_error"]]) for c in commands},
             "sweep_tracking_error": spread([r["sweep_tracking_error"] for r in rows if r["sweep_tracking_error"] is not None]),
+            "power": {c: spread([r["power"][c] for r in rows if r.get("power", {}).get(c) is not None]) for c in commands},
             "fall_rate": max(r["fall_rate"] for r in rows),
         }  # fmt: skip
     return out
