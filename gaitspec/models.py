@@ -26,6 +26,7 @@ from pydantic import (
 )
 
 from gaitspec.phase import format_phase, parse_phase
+from gaitspec.randomization import Randomization
 
 LEGS = ("FR", "FL", "RR", "RL")
 RATIO_TOL = 1e-6
@@ -357,6 +358,9 @@ class GaitSpec(Strict):
     )
     train: Train = Train()
     seed: Annotated[int, Field(ge=0, lt=2**31)] = 1
+    randomization: Randomization = Field(
+        default_factory=Randomization, description="domain randomisation and perturbations (all off: the paper's)"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -391,6 +395,16 @@ class GaitSpec(Strict):
             if self.controller != "hierarchical":
                 raise ValueError("ppo_high: an end_to_end controller has no high level to give settings to")
             self.high_ppo()  # raises, naming the field
+        return self
+
+    @model_validator(mode="after")
+    def _pushes_on_control_steps(self) -> GaitSpec:
+        pushes = self.randomization.pushes
+        if pushes is not None and Timing.ratio(pushes.interval, self.timing.control_dt) is None:
+            raise ValueError(
+                f"randomization.pushes.interval ({pushes.interval}) must be an integer multiple of "
+                f"timing.control_dt ({self.timing.control_dt})"
+            )
         return self
 
     def high_ppo(self) -> Ppo:
@@ -443,6 +457,8 @@ class GaitSpec(Strict):
             exclude["costs"] = unset_costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
             exclude["curriculum"] = {"schedule", "k_c_final"}
+        if not self.randomization.active:
+            exclude["randomization"] = True
         return exclude
 
 

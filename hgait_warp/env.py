@@ -20,6 +20,7 @@ from hgait_warp.device import capture_launches, use_shared_stream
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
+from hgait_warp.randomization import NOISE_SALT, salted_seed
 from hgait_warp.sim import LaikagoWorld
 
 
@@ -71,7 +72,9 @@ class GaitEnv:
             diverged_count=z(1, wp.int32),
             cost_scale=wp.array([spec.curriculum.k_c0], dtype=wp.float32, device=device),
             all_envs=wp.ones(n, dtype=wp.int32, device=device),
+            noise_draws=z(n, wp.int32),
         )
+        self._noise_seed = salted_seed(self.seed, NOISE_SALT)
         # Zero-copy torch views of every buffer (same memory; write in place, never rebind).
         self.torch = SimpleNamespace(**{name: wp.to_torch(arr) for name, arr in vars(self.buf).items()})
         self.reset()
@@ -93,9 +96,12 @@ class GaitEnv:
         self._launch(
             self.kernels.observe_low, w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait, b.obs
         )
+        if self.kernels.observation_noise is not None:
+            self._launch(self.kernels.observation_noise, self._noise_seed, b.noise_draws, b.obs)
 
     def _low_step(self) -> None:
         b, kn, w = self.buf, self.kernels, self.world
+        w.domain.push(b.step, w.qvel, self.spec.timing.control_dt)
         self._launch(kn.joint_targets, b.action, b.step, b.freq, b.psi, b.offset, b.theta, b.stance, w.targets)
         w.simulate()
         w.update_state()
@@ -175,12 +181,19 @@ class GaitEnv:
         state = {f"gait.{name}": arr.numpy().copy() for name, arr in vars(self.buf).items()}
         for name in self._WORLD_STATE:
             state[f"world.{name}"] = getattr(self.world.d, name).numpy().copy()
+        for name, arr in self.world.domain.state_arrays().items():
+            state[f"domain.{name}"] = arr.numpy().copy()
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         for key, value in state.items():
             scope, name = key.split(".", 1)
-            arr = getattr(self.buf, name) if scope == "gait" else getattr(self.world.d, name)
+            if scope == "domain":
+                arr = self.world.domain.state_arrays().get(name)
+                if arr is None:
+                    raise ValueError(f"env state {key}: this env's spec does not randomise it")
+            else:
+                arr = getattr(self.buf, name) if scope == "gait" else getattr(self.world.d, name)
             expected = arr.numpy().shape  # numpy's shape also counts vector components
             if expected != value.shape:
                 raise ValueError(f"env state {key}: shape {value.shape} does not match {expected}")

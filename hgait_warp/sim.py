@@ -35,6 +35,7 @@ import warp as wp
 from gaitspec.models import GaitSpec
 from hgait_warp import robot as laikago
 from hgait_warp.device import replayed
+from hgait_warp.randomization import DomainRandomization
 
 NUM_FEET = wp.constant(4)
 
@@ -84,26 +85,44 @@ def joint_pd_torque(
     torque_limit: wp.array(dtype=float),
     kp: float,
     kd: float,
+    kp_scale: wp.array(dtype=float),
+    kd_scale: wp.array(dtype=float),
+    strength: wp.array(dtype=float),
+    latency: wp.array(dtype=int),
     sim_dt: float,
     first_substep: int,
+    ring: wp.array3d(dtype=float),
+    ring_head: wp.array(dtype=int),
     ctrl: wp.array2d(dtype=float),
     tau: wp.array2d(dtype=float),
     energy: wp.array(dtype=float),
     contacts_stale: wp.array(dtype=int),
 ):
-    """tau = clip(kp (target - q) - kd qd, +-limit) into ctrl (gear-1 motors, same order), and
-    energy += sum |tau qd| dt; the first physics step of a control step restarts the energy sum."""
+    """tau = clip(s (kp' (target - q) - kd' qd), +-s limit) into ctrl (gear-1 motors, same order), and
+    energy += sum |tau qd| dt; the first physics step of a control step restarts the energy sum.
+
+    Per world (randomization, all 1 / 0 when off): kp' = kp kp_scale, kd' = kd kd_scale, motor strength
+    s, and the target is the one of ``latency`` physics steps ago, from the world's ring of the last
+    targets (written here each physics step)."""
     w = wp.tid()
     e = float(0.0)
+    slots = ring.shape[1]
+    head = ring_head[w]
+    late = (head - latency[w] + slots) % slots
+    kp_w = kp * kp_scale[w]
+    kd_w = kd * kd_scale[w]
+    s = strength[w]
     for j in range(targets.shape[1]):
         q = qpos[w, qpos_adr[j]]
         qd = qvel[w, dof_adr[j]]
-        lim = torque_limit[j]
-        t = wp.clamp(kp * (targets[w, j] - q) - kd * qd, -lim, lim)
+        lim = s * torque_limit[j]
+        ring[w, head, j] = targets[w, j]
+        t = wp.clamp(s * (kp_w * (ring[w, late, j] - q) - kd_w * qd), -lim, lim)
         t = _finite_or_zero(t)  # a NaN world (or NaN target) applies no torque instead of NaN
         ctrl[w, j] = t
         tau[w, j] = t
         e += wp.abs(t * _finite_or_zero(qd))
+    ring_head[w] = (head + 1) % slots
     if first_substep != 0:
         energy[w] = e * sim_dt
         contacts_stale[w] = 0  # this step's collision pass lists the world's contacts again
@@ -448,6 +467,8 @@ class LaikagoWorld:
             role[laikago.fall_geom_ids(mjm)] = ROLE_FALL
             self._geom_role = ints(role)
             self._kp, self._kd = float(robot.kp), float(robot.kd)
+            self.domain = DomainRandomization(spec.randomization, self.m, mjm, laikago.trunk_body_id(mjm), self._q0,
+                                              float(robot.friction), n, self.seed, self.device)  # fmt: skip
 
             f32 = lambda *shape: wp.zeros(shape, dtype=float)  # noqa: E731
             i32 = lambda *shape: wp.zeros(shape, dtype=int)  # noqa: E731
@@ -493,7 +514,7 @@ class LaikagoWorld:
     # ------------------------------------------------------------------ hot loop (capturable)
     def simulate(self) -> None:
         """One control step: ``decimation`` x (joint PD into ctrl + energy, ``mjw.step``)."""
-        m, d = self.m, self.d
+        m, d, r = self.m, self.d, self.domain
         with wp.ScopedDevice(self.device):
             for i in range(self.decimation):
                 wp.launch(
@@ -501,9 +522,9 @@ class LaikagoWorld:
                     dim=self.num_envs,
                     inputs=[
                         d.qpos, d.qvel, self.targets, self._qpos_adr, self._dof_adr, self._torque_limit,
-                        self._kp, self._kd, self.sim_dt, int(i == 0),
+                        self._kp, self._kd, r.kp_scale, r.kd_scale, r.strength, r.latency, self.sim_dt, int(i == 0),
                     ],
-                    outputs=[d.ctrl, self.tau, self.energy, self._contacts_stale],
+                    outputs=[r.ring, r.ring_head, d.ctrl, self.tau, self.energy, self._contacts_stale],
                 )  # fmt: skip
                 mjw.step(m, d)
 
@@ -534,6 +555,7 @@ class LaikagoWorld:
         is harmless: a reset world reports no contact until its next physics step)."""
         d = self.d
         with wp.ScopedDevice(self.device):
+            self.domain.reset(mask)
             wp.launch(
                 reset_physics_state,
                 dim=self.num_envs,

@@ -17,7 +17,7 @@ from hgait_warp.gait.constants import GaitConstants, gait_constants
 from hgait_warp.gait.costs import make_costs
 from hgait_warp.gait.cpg import make_joint_targets, make_select_gait, make_synchronize
 from hgait_warp.gait.episode import make_advance_episode
-from hgait_warp.gait.observations import make_observe_low
+from hgait_warp.gait.observations import make_observation_noise, make_observe_low
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,7 @@ class GaitKernels:
     costs: Any
     advance_episode: Any
     observe_low: Any
+    observation_noise: Any = None  # None: the spec adds no observation noise
 
 
 _CACHE: dict[str, GaitKernels] = {}
@@ -47,6 +48,7 @@ def compile_gait(spec: GaitSpec) -> GaitKernels:
             costs=make_costs(k),
             advance_episode=make_advance_episode(k),
             observe_low=make_observe_low(k),
+            observation_noise=make_observation_noise(k),
         )
     return _CACHE[key]
 

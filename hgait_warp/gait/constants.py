@@ -60,6 +60,7 @@ class GaitConstants:
     # observations
     num_obs_robot: int
     num_obs_low: int
+    obs_noise_std: tuple[float, ...] = ()  # per robot observation entry (randomization.observation_noise)
 
     def key(self) -> str:
         """Identity of the compiled kernels."""
@@ -89,7 +90,13 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         num_obs_low = num_obs_robot + 1  # + command velocity
     t = spec.timing
     c = spec.costs
+    noise = spec.randomization.observation_noise
+    obs_noise_std = (
+        (noise.base_height,) + (noise.up,) * 3 + (noise.joint_pos,) * nj
+        + (noise.lin_vel,) * 3 + (noise.ang_vel,) * 3 + (noise.joint_vel,) * nj
+    ) if noise.active else ()  # fmt: skip
     return GaitConstants(
+        obs_noise_std=tuple(float(x) for x in obs_noise_std),
         hierarchical=hierarchical,
         nj=nj,
         num_actions=num_actions,

@@ -57,3 +57,27 @@ def make_observe_low(k: GaitConstants):
             obs[i, cpg_at] = command[i]
 
     return observe_low
+
+
+def make_observation_noise(k: GaitConstants):
+    """Gaussian noise of the spec's per-group spread on the robot part of the low-level observation
+    (the CPG part and the command are the controller's own, exact); None when the spec has none.
+    ``k.obs_noise_std`` is laid out as ``observe_low`` writes: height, up (3), joint angles (nj), linear
+    velocity (3), angular velocity (3), joint velocities (nj)."""
+    if not any(s > 0 for s in k.obs_noise_std):
+        return None
+    from hgait_warp.randomization import stream  # the one keyed PCG stream of the randomisation
+
+    count = len(k.obs_noise_std)
+    std = wp.constant(wp.types.vector(count, wp.float32)(*k.obs_noise_std))
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def observation_noise(seed: int, draws: wp.array(dtype=wp.int32), obs: wp.array2d(dtype=wp.float32)):
+        i = wp.tid()
+        state = stream(seed, draws[i], i)
+        draws[i] = draws[i] + 1
+        for c in range(count):
+            if std[c] > 0.0:
+                obs[i, c] = obs[i, c] + std[c] * wp.randn(state)
+
+    return observation_noise

@@ -1,0 +1,236 @@
+"""Domain randomisation of N Laikago worlds on device: what the spec's ``randomization:`` section asks.
+
+At every reset a world draws its floor friction, trunk mass / inertia scale, trunk centre-of-mass
+offset, motor strength, PD gain scales and action latency (``sample_domain``), and writes them into
+its own row of MuJoCo Warp's per-world model fields: MuJoCo Warp reads a model field of shape
+``(nworld, ...)`` at ``[worldid % shape[0]]``, so replacing ``geom_friction``, ``body_mass``,
+``body_subtreemass``, ``body_inertia`` and ``body_ipos`` by arrays with one row per world makes each
+world simulate its own robot and floor. Only the fields a spec randomises get one row per world; the
+others keep MuJoCo Warp's one shared row. The PD factors and latency live in per-world arrays that
+``sim.joint_pd_torque`` reads. ``push_trunk`` kicks the trunk's velocity during an episode.
+
+Every draw comes from Warp's PCG generator keyed by (seed, counter, world) — the counter is the
+world's reset or push count — so a run is reproducible and nothing leaves the device: all of it is
+plain launches, captured in the env step's CUDA graph. The constraint solver's regularisation keeps
+the nominal model's ``body_invweight0`` (MuJoCo's set_const would recompute it from the new masses).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from gaitspec.randomization import Randomization
+
+# columns of ``DomainRandomization.sampled``
+SAMPLED = ("friction", "trunk_mass_scale", "com_x", "com_y", "com_z", "motor_strength", "kp_scale", "kd_scale")
+_SALT_DOMAIN, _SALT_PUSH, NOISE_SALT = 0x2545F491, 0x68E31DA4, 0x1B873593
+
+
+def salted_seed(seed: int, salt: int) -> int:
+    """An int32 seed for one of the streams (domain, pushes, noise), unrelated to the commands' seed."""
+    return int((int(seed) * 2654435761 + salt) % (2**31 - 1))
+
+
+@wp.func
+def stream(seed: int, counter: int, world: int) -> wp.uint32:
+    """A PCG state for (seed, counter, world): nested so no product of the three can overflow."""
+    return wp.rand_init(wp.int32(wp.rand_init(seed, counter)), world)
+
+
+@wp.kernel
+def sample_domain(
+    mask: wp.array(dtype=int),
+    seed: int,
+    lo: wp.array(dtype=float),  # (8,) in SAMPLED order
+    hi: wp.array(dtype=float),
+    latency_lo: int,
+    latency_hi: int,
+    write_friction: int,
+    write_mass: int,
+    write_com: int,
+    trunk: int,
+    trunk_ancestors: wp.array(dtype=int),  # the trunk and every body above it (their subtree mass holds it)
+    friction0: wp.array2d(dtype=wp.vec3),  # (1, ngeom): the nominal model's rows
+    mass0: wp.array2d(dtype=float),
+    subtreemass0: wp.array2d(dtype=float),
+    inertia0: wp.array2d(dtype=wp.vec3),
+    ipos0: wp.array2d(dtype=wp.vec3),
+    q0: wp.array(dtype=float),
+    # out
+    resets: wp.array(dtype=int),
+    sampled: wp.array2d(dtype=float),
+    latency: wp.array(dtype=int),
+    ring: wp.array3d(dtype=float),
+    ring_head: wp.array(dtype=int),
+    geom_friction: wp.array2d(dtype=wp.vec3),
+    body_mass: wp.array2d(dtype=float),
+    body_subtreemass: wp.array2d(dtype=float),
+    body_inertia: wp.array2d(dtype=wp.vec3),
+    body_ipos: wp.array2d(dtype=wp.vec3),
+):
+    """A masked world's new robot and floor, drawn in a fixed order (a field's draw does not depend on
+    which others are on); the latency ring restarts at the nominal targets."""
+    w = wp.tid()
+    if mask[w] == 0:
+        return
+    state = stream(seed, resets[w], w)
+    resets[w] = resets[w] + 1
+    for c in range(lo.shape[0]):
+        sampled[w, c] = lo[c] + (hi[c] - lo[c]) * wp.randf(state)  # randf advances state in place
+    latency[w] = wp.randi(state, latency_lo, latency_hi + 1)
+    for s in range(ring.shape[1]):
+        for j in range(ring.shape[2]):
+            ring[w, s, j] = q0[j]
+    ring_head[w] = 0
+    if write_friction != 0:
+        mu = sampled[w, 0]
+        for g in range(geom_friction.shape[1]):  # every geom: a contact takes the larger of its two
+            f = friction0[0, g]
+            geom_friction[w, g] = wp.vec3(mu, f[1], f[2])
+    if write_mass != 0:
+        scale = sampled[w, 1]
+        body_mass[w, trunk] = mass0[0, trunk] * scale
+        body_inertia[w, trunk] = inertia0[0, trunk] * scale
+        added = mass0[0, trunk] * (scale - 1.0)
+        for a in range(trunk_ancestors.shape[0]):
+            b = trunk_ancestors[a]
+            body_subtreemass[w, b] = subtreemass0[0, b] + added
+    if write_com != 0:
+        body_ipos[w, trunk] = ipos0[0, trunk] + wp.vec3(sampled[w, 2], sampled[w, 3], sampled[w, 4])
+
+
+@wp.kernel
+def push_trunk(
+    seed: int,
+    step: wp.array(dtype=int),
+    push_steps: int,
+    speed_lo: float,
+    speed_hi: float,
+    pushes: wp.array(dtype=int),
+    qvel: wp.array2d(dtype=float),
+    kick: wp.array2d(dtype=float),
+):
+    """Every ``push_steps`` control steps of an episode (not at its start) add a horizontal velocity of
+    speed ~ U(lo, hi) in a uniform direction to the trunk (the free joint's world-frame linear velocity)."""
+    w = wp.tid()
+    n = step[w]
+    if n == 0 or n % push_steps != 0:
+        return
+    state = stream(seed, pushes[w], w)
+    pushes[w] = pushes[w] + 1
+    speed = speed_lo + (speed_hi - speed_lo) * wp.randf(state)
+    angle = 2.0 * wp.pi * wp.randf(state)
+    dx = speed * wp.cos(angle)
+    dy = speed * wp.sin(angle)
+    qvel[w, 0] = qvel[w, 0] + dx
+    qvel[w, 1] = qvel[w, 1] + dy
+    kick[w, 0] = dx
+    kick[w, 1] = dy
+
+
+def _bounds(r: Randomization, nominal_friction: float) -> tuple[np.ndarray, np.ndarray]:
+    com = r.trunk_com_offset or ((0.0, 0.0),) * 3
+    ranges = (
+        r.friction or (nominal_friction, nominal_friction),
+        r.trunk_mass_scale or (1.0, 1.0),
+        *com,
+        r.motor_strength or (1.0, 1.0),
+        r.kp_scale or (1.0, 1.0),
+        r.kd_scale or (1.0, 1.0),
+    )
+    lo, hi = (np.array([x[i] for x in ranges], dtype=np.float32) for i in (0, 1))
+    return lo, hi
+
+
+def _tiled(arr: wp.array, n: int) -> wp.array:
+    """A model field with one row per world, each a copy of its nominal row."""
+    rows = np.repeat(arr.numpy()[:1], n, axis=0)
+    return wp.array(rows, dtype=arr.dtype, device=arr.device)
+
+
+class DomainRandomization:
+    """The per-world draws of a LaikagoWorld and the buffers the PD kernel and the pushes read.
+
+    Buffers (Warp, (N, ...)): ``sampled`` (N, 8) float in ``SAMPLED`` order, ``latency`` (N,) int
+    (physics steps), ``kick`` (N, 3) the last push's velocity change, ``ring`` (N, L, nj) the last
+    L = latency max + 1 joint targets and ``ring_head`` (N,) int, the PD's write slot."""
+
+    def __init__(self, r: Randomization, m, mjm, trunk: int, q0: wp.array, nominal_friction: float, n: int,
+                 seed: int, device: str):  # fmt: skip
+        self.config = r
+        self.num_envs = n
+        self.trunk = int(trunk)
+        self.seed = salted_seed(seed, _SALT_DOMAIN)
+        self.push_seed = salted_seed(seed, _SALT_PUSH)
+        lo, hi = _bounds(r, nominal_friction)
+        self.writes = (int(r.friction is not None), int(r.trunk_mass_scale is not None), int(r.trunk_com_offset is not None))
+        ancestors, b = [], self.trunk
+        while True:
+            ancestors.append(b)
+            if b == 0:
+                break
+            b = int(mjm.body_parentid[b])
+        nj = q0.shape[0]
+        with wp.ScopedDevice(device):
+            self._lo, self._hi = wp.array(lo, dtype=float), wp.array(hi, dtype=float)
+            self._ancestors = wp.array(np.array(ancestors, dtype=np.int32), dtype=int)
+            self._nominal = (m.geom_friction, m.body_mass, m.body_subtreemass, m.body_inertia, m.body_ipos)
+            groups = (("geom_friction",), ("body_mass", "body_subtreemass", "body_inertia"), ("body_ipos",))
+            self.per_world_fields = tuple(name for write, names in zip(self.writes, groups) if write for name in names)
+            for name in self.per_world_fields:
+                setattr(m, name, _tiled(getattr(m, name), n))
+            self.m = m
+            self.q0 = q0
+            self.resets = wp.zeros(n, dtype=int)
+            self.sampled = wp.array(np.repeat(lo[None], n, axis=0), dtype=float)  # the nominal robot until drawn
+            self.latency = wp.zeros(n, dtype=int)
+            self.ring = wp.zeros((n, r.latency[1] + 1, nj), dtype=float)
+            self.ring_head = wp.zeros(n, dtype=int)
+            self.pushes = wp.zeros(n, dtype=int)
+            self.kick = wp.zeros((n, 3), dtype=float)
+        self.device = device
+        col = {name: i for i, name in enumerate(SAMPLED)}
+        self.kp_scale = self.sampled[:, col["kp_scale"]]
+        self.kd_scale = self.sampled[:, col["kd_scale"]]
+        self.strength = self.sampled[:, col["motor_strength"]]
+
+    def reset(self, mask: wp.array) -> None:
+        """New draws for the masked worlds (capturable); nothing when the spec draws nothing at a reset."""
+        m, r = self.m, self.config
+        if not r.samples_world:
+            return
+        wp.launch(
+            sample_domain,
+            dim=self.num_envs,
+            inputs=[mask, self.seed, self._lo, self._hi, r.latency[0], r.latency[1], *self.writes, self.trunk,
+                    self._ancestors, *self._nominal, self.q0],
+            outputs=[self.resets, self.sampled, self.latency, self.ring, self.ring_head, m.geom_friction, m.body_mass,
+                     m.body_subtreemass, m.body_inertia, m.body_ipos],
+            device=self.device,
+        )  # fmt: skip
+
+    def push(self, step: wp.array, qvel: wp.array, control_dt: float) -> None:
+        """The pushes due at the env's episode step ``step`` (capturable); nothing without pushes."""
+        p = self.config.pushes
+        if p is None:
+            return
+        push_steps = max(1, round(p.interval / control_dt))
+        wp.launch(
+            push_trunk,
+            dim=self.num_envs,
+            inputs=[self.push_seed, step, push_steps, float(p.velocity[0]), float(p.velocity[1]), self.pushes],
+            outputs=[qvel, self.kick],
+            device=self.device,
+        )
+
+    def state_arrays(self) -> dict[str, wp.array]:
+        """What a checkpoint must hold to continue exactly: the draws, the counters and the model rows."""
+        if not self.config.active:
+            return {}
+        names = ("resets", "sampled", "latency", "ring", "ring_head", "pushes", "kick")
+        arrays = {name: getattr(self, name) for name in names}
+        for name in self.per_world_fields:
+            arrays[f"model.{name}"] = getattr(self.m, name)
+        return arrays
+
