@@ -198,4 +198,5 @@ class GaitEnv:
             if expected != value.shape:
                 raise ValueError(f"env state {key}: shape {value.shape} does not match {expected}")
             arr.assign(wp.array(value, dtype=arr.dtype, device=self.device))
-        self._observe()
+        if self.kernels.observation_noise is None or "gait.obs" not in state:
+            self._observe()  # (a noisy observation is the saved one: observing again would draw new noise)
