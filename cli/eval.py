@@ -38,19 +38,29 @@ def evaluate(
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="write the JSON result here (default: RUN/eval.json)")] = None,
     period: Annotated[Optional[float], typer.Option(min=0.01, help="hold the CPG period (s) instead of asking the high level: what the low level makes of it")] = None,
+    # conditions it was not trained for (default: the nominal robot, whatever the training randomised)
+    friction: Annotated[Optional[float], typer.Option(help="floor friction coefficient (nominal: robot.friction)")] = None,
+    mass_scale: Annotated[Optional[float], typer.Option(help="trunk mass (and inertia) x this")] = None,
+    push: Annotated[Optional[float], typer.Option(help="velocity kick of the trunk, m/s, every --push-interval s")] = None,
+    push_interval: Annotated[float, typer.Option(help="seconds between pushes")] = 3.0,
+    latency: Annotated[Optional[int], typer.Option(help="physics steps the joint targets reach the PD late")] = None,
+    randomization: Annotated[Optional[str], typer.Option(help="a spec 'randomization:' mapping in YAML, e.g. '{friction: [0.4, 1.0]}'")] = None,
+    robustness: Annotated[bool, typer.Option("--robustness", help="also sweep friction, trunk mass, pushes and latency (eval.json's 'robustness')")] = False,
 ) -> None:
     """Run a trained controller at fixed command velocities (many envs in parallel) and report
     tracking error, power, cost of transport, CPG period, falls, footfall pattern and duty factor."""
     if warmup >= seconds:
         fail(f"--warmup {warmup} must be shorter than --seconds {seconds}")
     velocities = _commands(commands)
+    condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
     dev = resolve_device_or_exit(device)
     from hgait_warp.evaluate import ControllerNotFound, default_envs_per_command, evaluate as run_eval, resolve_controller
 
     try:
         path = resolve_controller(controller)
         result = run_eval(path, dev, velocities, envs or default_envs_per_command(dev), seconds,
-                          warmup, sweep, period)  # fmt: skip
+                          warmup, sweep, period, condition=condition, robustness=robustness,
+                          on_condition=_progress if robustness and not as_json else None)  # fmt: skip
     except ControllerNotFound as exc:
         fail(str(exc))
     except ValueError as exc:  # e.g. --period for an end-to-end controller
@@ -59,6 +69,8 @@ def evaluate(
         fail(f"evaluation failed: {exc}", FAILURE)
     # a fixed-period diagnostic never replaces the run's own evaluation
     target = out or (path.parent / ("eval.json" if period is None else f"eval-period-{period:g}.json"))
+    if out is None and condition_name:  # nor does an eval under other conditions
+        target = target.with_name(f"{target.stem}-{condition_name}.json")
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(json.dumps(result, indent=1) + "\n")
     if as_json:
@@ -82,4 +94,61 @@ def evaluate(
     console.print(table)
     if "sweep" in result:
         console.print(f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {_fmt(result['sweep'].get('tracking_error'), '.3f')} m/s")
+    if "robustness" in result:
+        _robustness_table(console, result["robustness"])
     console.print(f"written to {target}")
+
+
+# --------------------------------------------------------------------------- robustness (issue 19)
+def _condition(friction, mass_scale, push, push_interval, latency, randomization):
+    """The eval condition of the options (None: the nominal robot) and a file-name suffix for it."""
+    import yaml
+    from pydantic import ValidationError
+
+    from hgait_warp.robustness import conditions, one_line
+
+    base = None
+    if randomization is not None:
+        try:
+            base = yaml.safe_load(randomization)
+        except yaml.YAMLError as exc:
+            fail(f"--randomization {randomization!r}: not valid YAML ({getattr(exc, 'problem', exc)})")
+        if not isinstance(base, dict):
+            fail(f"--randomization {randomization!r}: expected a mapping such as '{{friction: [0.4, 1.0]}}'")
+    given = {"friction": friction, "mass": mass_scale, "push": push, "latency": latency}
+    if base is None and all(v is None for v in given.values()):
+        return None, ""
+    if push_interval <= 0:
+        fail(f"--push-interval {push_interval}: must be a positive number of seconds")
+    try:
+        condition = conditions(base, friction=friction, mass_scale=mass_scale, push=push,
+                               push_interval=push_interval, latency=latency)  # fmt: skip
+    except ValidationError as exc:
+        loc = exc.errors()[0]["loc"]
+        field = str(loc[0]) if loc else ""
+        option, value = {"friction": ("--friction", friction), "trunk_mass_scale": ("--mass-scale", mass_scale),
+                         "pushes": ("--push", push), "latency": ("--latency", latency)}.get(field, ("", None))  # fmt: skip
+        fail(f"{option if value is not None else '--randomization'}: {one_line(exc, prefix='randomization')}")
+    parts = [f"{k}{v:g}" for k, v in given.items() if v is not None] + (["randomized"] if base else [])
+    return condition, "-".join(parts)
+
+
+def _progress(axis: str, value: float, row: dict) -> None:
+    from cli.common import err
+
+    err.print(f"robustness {axis} = {value:g}: |v−v*| {_fmt(row.get('tracking_error'), '.3f')} m/s, "
+              f"falls {_fmt(row.get('fall_rate'), '.0%')}")  # fmt: skip
+
+
+def _robustness_table(console: Console, robustness: dict) -> None:
+    from hgait_warp.robustness import AXIS_UNITS
+
+    table = Table(title=f"robustness (pushes every {robustness['push_interval']:g} s)")
+    for col in ("axis", "value", "|v−v*| m/s", "falls"):
+        table.add_column(col, justify="right")
+    for axis, rows in robustness["axes"].items():
+        for row in rows:
+            table.add_row(AXIS_UNITS.get(axis, axis), f"{row['value']:g}", _fmt(row.get("tracking_error"), ".3f"),
+                          _fmt(row.get("fall_rate"), ".0%"))  # fmt: skip
+    console.print(table)
+

@@ -142,19 +142,28 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
             rec["reward"][step] = t.reward
             rec["reward_terms"][step] = t.terms * term_scale
     host = {k: v.cpu().numpy() for k, v in rec.items()}
-    return Rollout(dt=spec.timing.control_dt, mass=float(env.world.mjm.body_mass.sum()), **host)
+    return Rollout(dt=spec.timing.control_dt, mass=env.world.domain.mean_mass(env.world.mjm), **host)
 
 
 def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command: int = 64, seconds: float = 8.0,
-             warmup: float = 2.0, sweep_seconds: float = 12.0, period: float | None = None) -> dict:  # fmt: skip
+             warmup: float = 2.0, sweep_seconds: float = 12.0, period: float | None = None,
+             condition=None, robustness: bool = False, on_condition=None) -> dict:  # fmt: skip
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
-    sweep and a contact trace per command. ``period``: see ``rollout`` (the sweep too)."""
+    sweep and a contact trace per command. ``period``: see ``rollout`` (the sweep too).
+
+    ``condition`` (a ``Randomization``, ``robustness.conditions``) is the robot and floor it runs on
+    in place of the training randomisation: None is the nominal robot. ``robustness``: also the
+    robustness curves (``robustness.curves``) at the same commands, under ``result["robustness"]``;
+    ``on_condition(axis, value, row)`` hears of each condition as it is measured."""
     from hgait_warp import metrics
+    from hgait_warp import robustness as robust
     from hgait_warp.train import device_name, git_commit
 
     path = resolve_controller(path)
     controller, spec = load(path, device)
+    trained_randomization = spec.randomization
+    spec = robust.under(spec, condition)
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
     traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
@@ -185,12 +194,20 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp,
                         period=period)  # fmt: skip
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
+    if robustness:
+        def measure(conditioned: GaitSpec) -> list[dict]:
+            run = rollout(controller, conditioned, cmds, seconds, device, perturb_seconds=warmup / 2, period=period)
+            return metrics.summarize_by_command(run.as_trajectory(), warmup_steps)
+
+        result["robustness"] = robust.curves(spec, measure, on_condition=on_condition)
     provenance_file = path.parent / "provenance.json"
     if provenance_file.exists():
         result["provenance"] = json.loads(provenance_file.read_text())
     result["evaluation"] = {  # how these numbers were made (the provenance above is the training's)
         "device": device_name(device), "commit": git_commit(), "envs_per_command": envs_per_command,
         "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds, "fixed_period": period,
+        "randomization": spec.randomization.model_dump(mode="json") if spec.randomization.active else None,
+        "trained_with_randomization": trained_randomization.active,
     }  # fmt: skip
     return metrics.summary_to_jsonable(result)
 

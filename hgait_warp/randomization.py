@@ -234,3 +234,8 @@ class DomainRandomization:
             arrays[f"model.{name}"] = getattr(self.m, name)
         return arrays
 
+    def mean_mass(self, mjm) -> float:
+        """The robot's mass averaged over the worlds' draws, kg (a host read: not for the hot loop)."""
+        scale = float(self.sampled.numpy()[:, SAMPLED.index("trunk_mass_scale")].mean())
+        return float(mjm.body_mass.sum() + mjm.body_mass[self.trunk] * (scale - 1.0))
+

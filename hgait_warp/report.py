@@ -41,6 +41,9 @@ controller. NaN is written as ``null``. Keys (``T`` = steps of a trace, legs [FR
     Anything worth listing (spec hash, commit, device, wall time, env steps); shown verbatim.
 ``evaluation`` (object, optional)
     How the eval ran (device, commit, envs per command, seconds, warm-up, sweep seconds).
+``robustness`` (object, optional)
+    Tracking error and fall rate per condition of friction, trunk mass, pushes and latency
+    (``hgait eval --robustness``; the layout is in :mod:`hgait_warp.report_robustness`).
 
 ``paper`` is ``results/paper.json``: ``{commands: [m/s], tracking_error: {controller: [m/s]}}``.
 """
@@ -67,6 +70,7 @@ from hgait_warp.metrics import (
     footfall_phases,
     sweep_tracking_error,
 )
+from hgait_warp.report_robustness import plot_robustness, robustness_markdown
 from hgait_warp.seeds import seeds_markdown
 
 DEFAULT_PAPER = Path(__file__).resolve().parents[1] / "results" / "paper.json"
@@ -655,7 +659,15 @@ def make_report(evals: list[dict], out_dir: Path | str, paper: Mapping[str, Any]
         fig = plot_contacts(ev, label, out / f"contacts_{_slug(label)}.png")
         if fig is not None:
             figures.append(fig)
+    try:  # the robustness curves (hgait eval --robustness), where any result has them
+        robust_fig = plot_robustness(evals, labels, colors, out / "robustness.png")
+        robust_md = robustness_markdown(evals, labels)
+    except ValueError as exc:
+        raise ReportError(str(exc)) from None
+    if robust_fig is not None:
+        figures.append(robust_fig)
 
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(evals, labels, paper, figures), encoding="utf-8")
+    text = summary_markdown(evals, labels, paper, figures)
+    summary.write_text(text + ("\n" + robust_md if robust_md else ""), encoding="utf-8")
     return [*figures, summary]

@@ -37,7 +37,7 @@ WIDE = {
 def make_spec(randomization: dict, **timing) -> GaitSpec:
     return GaitSpec.model_validate(
         {"name": "rand-test", "timing": timing, "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
-         "randomization": randomization}  # fmt: skip
+         "randomization": randomization}
     )
 
 
