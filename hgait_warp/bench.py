@@ -39,6 +39,9 @@ class BenchRow:
     update_eager_ms: float  # the same updates op by op, without their CUDA graphs (CPU: = update_ms)
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
+    randomized_env_steps_per_s: float = math.nan  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
+    nominal_env_steps_per_s: float = math.nan  # the env step with it off
+    randomization_cost: float = math.nan  # randomised / nominal step time - 1 (issue 19's budget: <= 0.05)
 
 
 def array_bytes(*objects, _seen: set | None = None) -> int:
@@ -150,6 +153,32 @@ def eager_gait_step(env) -> Callable[[], None]:
     return step
 
 
+# Everything the randomisation does per step and at resets, for specs that randomise nothing themselves.
+BENCH_RANDOMIZATION = {
+    "friction": (0.4, 1.2), "trunk_mass_scale": (0.8, 1.3), "trunk_com_offset": ((-0.03, 0.03),) * 3,
+    "motor_strength": (0.9, 1.1), "kp_scale": (0.9, 1.1), "kd_scale": (0.9, 1.1), "latency": (0, 2),
+    "pushes": {"interval": 1.0, "velocity": (0.0, 0.5)},
+    "observation_noise": {"base_height": 0.01, "up": 0.05, "joint_pos": 0.01, "lin_vel": 0.1, "ang_vel": 0.2,
+                          "joint_vel": 1.5},
+}  # fmt: skip
+
+
+def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int, t_env: float) -> tuple[float, float]:
+    """Env steps/s (randomised, nominal) of ``spec``'s env step: with its randomisation (or, if it has
+    none, ``BENCH_RANDOMIZATION``) and without; ``t_env`` is the step time of ``spec`` as given."""
+    from gaitspec.randomization import Randomization
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.robustness import under
+
+    randomized = spec.randomization.active
+    other = under(spec, None if randomized else Randomization.model_validate(BENCH_RANDOMIZATION))
+    env = GaitEnv(other, num_envs, device=device)
+    t_other = timed(env.step, device, repeats)
+    del env
+    t_on, t_off = (t_env, t_other) if randomized else (t_other, t_env)
+    return num_envs / t_on, num_envs / t_off
+
+
 def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
     from hgait_warp.env import GaitEnv
     from hgait_warp.runner import Runner
@@ -209,6 +238,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     else:  # the CPU has no allocator statistics: add up the arrays themselves
         used = array_bytes(env, runner)
     bytes_per_env = used / num_envs
+    rand_rate, nominal_rate = randomization_rates(spec, num_envs, device, repeats, t_env)
     env_rate = num_envs / t_env
     train_rate = num_envs / t_train
     row = BenchRow(
@@ -229,6 +259,9 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
         update_eager_ms=t_update_eager * 1e3,
         bytes_per_env=bytes_per_env,
         max_envs_estimate=int(free_before / bytes_per_env) if bytes_per_env > 0 else 0,
+        randomized_env_steps_per_s=rand_rate,
+        nominal_env_steps_per_s=nominal_rate,
+        randomization_cost=nominal_rate / rand_rate - 1.0,
     )
     return row
 

@@ -17,6 +17,7 @@ ROW_FIELDS = {
     "eager_torch_ms", "kernels_speedup", "kernels_share_of_step", "train_env_steps_per_s",
     "train_vs_physics", "rollout_ms", "rollout_env_ms", "rollout_eager_ms", "update_ms",
     "update_eager_ms", "bytes_per_env", "max_envs_estimate",
+    "randomized_env_steps_per_s", "nominal_env_steps_per_s", "randomization_cost",
 }  # fmt: skip
 
 
@@ -34,7 +35,7 @@ def test_bench_json_on_the_cpu(tmp_path):
     (row,) = data["rows"]
     assert set(row) == ROW_FIELDS
     assert row["num_envs"] == 8
-    for key in ROW_FIELDS - {"num_envs"}:
+    for key in ROW_FIELDS - {"num_envs", "randomization_cost"}:  # a cost near 0 may come out either side
         assert row[key] > 0, key
     # memory: at least the env's own float32 observation buffer, at most something sane
     assert 34 * 4 < row["bytes_per_env"] < 50e6
@@ -42,6 +43,9 @@ def test_bench_json_on_the_cpu(tmp_path):
     dec = data["decimation"]
     assert abs(row["env_vs_physics"] - row["env_steps_per_s"] * dec / row["physics_steps_per_s"]) < 1e-9
     assert abs(row["kernels_speedup"] - row["eager_torch_ms"] / row["gait_kernels_ms"]) < 1e-9
+    cost = row["nominal_env_steps_per_s"] / row["randomized_env_steps_per_s"] - 1
+    assert abs(row["randomization_cost"] - cost) < 1e-9
+    assert row["nominal_env_steps_per_s"] == row["env_steps_per_s"]  # multigait randomises nothing itself
     # the split of an iteration: its env part is the rollout's steps at the env step time measured above
     # (compared exactly: comparing it with the separately timed rollout was a timing test, and it failed
     # once on a busy 2-core machine, 1905 ms against 1.5 x 1072 ms)
