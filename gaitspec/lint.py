@@ -78,10 +78,52 @@ def _cpg_too_fast(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     return [smap.problem(("cpg", "period"), message, "warning")]
 
 
+# --------------------------------------------------------------------------- randomization (issue 19)
+def _pushes_never_happen(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    pushes = spec.randomization.pushes
+    if pushes is None or pushes.interval < spec.timing.episode_length:
+        return []
+    message = (
+        f"pushes every {pushes.interval:g} s never happen: an episode lasts timing.episode_length "
+        f"{spec.timing.episode_length:g} s, and the first push comes {pushes.interval:g} s after its start"
+    )
+    return [smap.problem(("randomization", "pushes", "interval"), message, "warning")]
+
+
+def _latency_beyond_a_control_step(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    late, decimation = spec.randomization.latency[1], spec.timing.decimation
+    if late <= decimation:
+        return []
+    message = (
+        f"a latency of up to {late} physics steps is more than one control step ({decimation} physics steps): "
+        "a joint target then acts only after the policy has chosen the next"
+    )
+    return [smap.problem(("randomization", "latency"), message, "warning")]
+
+
+def _range_excludes_nominal(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    r = spec.randomization
+    nominal = {"friction": spec.robot.friction, "trunk_mass_scale": 1.0, "motor_strength": 1.0, "kp_scale": 1.0,
+               "kd_scale": 1.0}  # fmt: skip
+    problems = []
+    for name, value in nominal.items():
+        bounds = getattr(r, name)
+        if bounds is not None and not bounds[0] <= value <= bounds[1]:
+            message = (
+                f"[{bounds[0]:g}, {bounds[1]:g}] leaves out the nominal robot's {value:g}: "
+                "the controller never trains on the robot the evaluation's nominal condition runs"
+            )
+            problems.append(smap.problem(("randomization", name), message, "warning"))
+    return problems
+
+
 CHECKS: tuple[Callable[[GaitSpec, SourceMap], list[Problem]], ...] = (
     _unused_gaits,
     _duplicate_gaits,
     _cpg_too_fast,
+    _pushes_never_happen,
+    _latency_beyond_a_control_step,
+    _range_excludes_nominal,
 )
 
 

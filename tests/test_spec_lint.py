@@ -80,6 +80,17 @@ EXPECTED = {
     "cpg_fast.yaml": [
         (4, 11, "warning", "cpg.period", "shortest CPG period 0.03 s spans only 3 low-level steps of control_dt 0.01 s")
     ],
+    "randomization_errors.yaml": [
+        (6, 13, "error", "randomization.friction", "range is empty: lower 1.2 must not exceed upper 0.4"),
+        (7, 21, "error", "randomization.trunk_mass_scale", "lower bound 0.0 must be above 0"),
+        (8, 16, "error", "randomization.latency.1", "must be <= 16, got number 40"),
+        (9, 39, "error", "randomization.pushes.velocity", "range is empty: lower 0.5 must not exceed upper 0.2"),
+    ],
+    "randomization_warnings.yaml": [
+        (6, 13, "warning", "randomization.friction", "[0.9, 1.2] leaves out the nominal robot's 0.8"),
+        (7, 12, "warning", "randomization.latency", "up to 6 physics steps is more than one control step (4 physics"),
+        (8, 22, "warning", "randomization.pushes.interval", "pushes every 4 s never happen"),
+    ],
 }
 
 
