@@ -90,12 +90,12 @@ def summarize(per_command: Sequence[Mapping]) -> dict:
     }
 
 
-def curves(spec: GaitSpec, measure: Callable[[GaitSpec], list[dict]], axes: Mapping[str, Sequence[float]] = AXES,
+def curves(spec: GaitSpec, measure: Callable[[GaitSpec], list[dict]], axes: Mapping[str, Sequence[float]] | None = None,
            on_condition: Callable[[str, float, dict], None] | None = None) -> dict:  # fmt: skip
     """``{axis: [{value, tracking_error, fall_rate, per_command}, ...]}``: ``measure(spec under the
-    condition)`` (its per-command summaries) for every value of every axis."""
+    condition)`` (its per-command summaries) for every value of every axis (default ``AXES``)."""
     out: dict[str, list[dict]] = {}
-    for axis, values in axes.items():
+    for axis, values in (AXES if axes is None else axes).items():
         rows = []
         for value in values:
             row = {"value": value, **summarize(measure(under(spec, axis_condition(axis, value))))}
