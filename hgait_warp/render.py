@@ -174,6 +174,7 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     import torch
 
     from hgait_warp.env import GaitEnv
+    from hgait_warp.robustness import under
 
     dt = spec.timing.control_dt
     cpg = spec.timing.cpg_decimation
@@ -182,6 +183,7 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     window = (steps + cpg) * dt
     spec = spec.model_copy(update={"timing": spec.timing.model_copy(update={"episode_length": window,
                                                                              "command_resample": window})})  # fmt: skip
+    spec = under(spec, None)  # as hgait eval: the nominal robot, whatever the training randomised
     env = GaitEnv(spec, 1, device=device)
     env.fix_command(torch.tensor([command], dtype=torch.float32, device=device))
     env.reset()
