@@ -21,6 +21,7 @@ from gaitspec.models import (
 )
 from gaitspec.overrides import OverrideError, apply_overrides
 from gaitspec.phase import PhaseSyntaxError, format_phase, parse_phase
+from gaitspec.randomization import ObservationNoise, Pushes, Randomization
 
 __all__ = [
     "CATALOGUE",
@@ -39,6 +40,9 @@ __all__ = [
     "SpecError",
     "PolicyNet",
     "Ppo",
+    "ObservationNoise",
+    "Pushes",
+    "Randomization",
     "Robot",
     "Timing",
     "Train",
