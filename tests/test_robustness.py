@@ -140,3 +140,15 @@ def test_robustness_curves_in_the_eval_json(robust_controller, monkeypatch, tmp_
     assert result["evaluation"]["randomization"] is None  # the rest of the eval: the nominal robot
     paths = make_report([result], tmp_path)
     assert tmp_path / "robustness.png" in paths
+
+
+@pytest.mark.parametrize("base", ["multigait", "baseline"])
+def test_robust_specs_are_their_base_specs_plus_randomisation(base):
+    """specs/NAME-robust.yaml trains NAME's recipe under randomisation: nothing else may drift apart."""
+    plain, robust_spec = load_spec(SPECS / f"{base}.yaml"), load_spec(SPECS / f"{base}-robust.yaml")
+    differ = {k for k, v in plain.model_dump().items() if robust_spec.model_dump()[k] != v}
+    assert differ == {"name", "description", "randomization"}
+    r = robust_spec.randomization  # the conditions issue 19 asks the robust controllers to survive
+    assert r.friction[0] <= 0.4 and r.friction[1] >= 1.2
+    assert r.trunk_mass_scale[0] <= 0.8 and r.trunk_mass_scale[1] >= 1.3
+    assert r.pushes.interval == 3.0 and r.pushes.velocity[1] >= 0.5
