@@ -93,7 +93,7 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     assert len(ev["sweep"]["time"]) == round(1.0 / 0.01)
     assert ev["evaluation"] == {"device": ev["evaluation"]["device"], "commit": ev["evaluation"]["commit"],
                                 "envs_per_command": 2, "seconds": 1.0, "warmup": 0.2, "sweep_seconds": 1.0,
-                                "fixed_period": None}
+                                "fixed_period": None, "randomization": None, "trained_with_randomization": False}
     assert ev["evaluation"]["device"].startswith("cpu")
     written = make_report([ev], tmp_path / "report")
     assert any(p.name == "summary.md" for p in written)
