@@ -17,6 +17,7 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
+from hgait_warp.controller_file import ControllerFileError
 from hgait_warp.export import load_controller
 
 PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
@@ -66,7 +67,9 @@ def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
         controller, spec_yaml = load_controller(resolve_controller(path))
     except ControllerNotFound:
         raise
-    except Exception as exc:  # torch.jit.load raises RuntimeError and others for foreign files
+    except ControllerFileError as exc:  # a foreign file, or one that would run code
+        raise ControllerNotFound(str(exc)) from None
+    except Exception as exc:  # a spec.yaml inside it that does not validate
         raise ControllerNotFound(f"{path}: not an hgait controller ({type(exc).__name__})") from None
     return controller.to(device), spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
 

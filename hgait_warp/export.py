@@ -174,7 +174,8 @@ def _spec_yaml(spec) -> str:
 
 
 def load_controller(path: Path) -> tuple[torch.jit.ScriptModule, str]:
-    """The scripted controller and the spec YAML it was trained with."""
-    extra = {"spec.yaml": ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    return module, extra["spec.yaml"]
+    """The scripted controller and the spec YAML it was trained with: rebuilt from the file's tensors,
+    never ``torch.jit.load`` (which can run code from the file; see controller_file.py)."""
+    from hgait_warp.controller_file import read_controller
+
+    return read_controller(Path(path))
