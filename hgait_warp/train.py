@@ -16,6 +16,7 @@ run folder and prints, and every rank stops at the same iteration.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import shutil
@@ -26,13 +27,20 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from pydantic import ValidationError
 from rich.console import Console
 
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, load_spec, save_spec
+from gaitspec.models import error_summary
 from hgait_warp import distributed as hd
-from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-
+from hgait_warp.checkpoint import (
+    CheckpointError,
+    atomic_write_bytes,
+    load_checkpoint,
+    save_checkpoint,
+)
+from hgait_warp.run_lock import LOCK_NAME, RunFolderLocked, RunLock
 
 RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
 RUN_FOLDERS = ("checkpoints", "tensorboard")
@@ -40,6 +48,17 @@ RUN_FOLDERS = ("checkpoints", "tensorboard")
 
 class RunDirExists(Exception):
     """The run folder exists and neither --resume nor --force was given."""
+
+
+class RunDirLocked(RunDirExists):
+    """Another process is writing the run folder (one writer per folder: run_lock.py)."""
+
+
+def _lock(run_dir: Path) -> RunLock:
+    try:
+        return RunLock(run_dir)
+    except RunFolderLocked as exc:
+        raise RunDirLocked(str(exc)) from None
 
 
 class Interrupted(Exception):
@@ -78,8 +97,10 @@ def device_name(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()})"
 
 
-def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) -> GaitSpec:
-    """Create (or reopen, for --resume) the run folder; return the spec the run trains."""
+def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) -> tuple[GaitSpec, RunLock]:
+    """Create (or reopen, for --resume) the run folder and lock it (``RunDirLocked`` while another process
+    writes it); return the spec the run trains and the lock. Nothing in the folder changes before every
+    check has passed."""
     run_dir = Path(run_dir)
     if run_dir.exists() and not run_dir.is_dir():
         raise RunDirExists(f"{run_dir}: exists and is not a folder; give a run folder")
@@ -100,23 +121,68 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
         payload = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
         if payload.get("compat_hash") != run_spec.compat_hash():
             raise CheckpointError(f"{run_dir}: checkpoints/latest.pt was trained with another spec than the run's spec.yaml")
+        lock = _lock(run_dir)
         # A kill -9 during a checkpoint write leaves its temp file behind (latest.pt is intact).
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):
             stale.unlink(missing_ok=True)
         # The budget (iterations, envs) may change on resume; the experiment may not.
-        return run_spec.model_copy(update={"train": spec.train})
-    if run_dir.exists() and any(run_dir.iterdir()):
+        return run_spec.model_copy(update={"train": spec.train}), lock
+    if run_dir.exists() and any(p.name != LOCK_NAME for p in run_dir.iterdir()):
         if not force:
-            raise RunDirExists(f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite")
+            if (run_dir / "checkpoints" / "latest.pt").is_file():
+                raise RunDirExists(f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite")
+            raise RunDirExists(f"{run_dir}: folder exists and holds no checkpoint to resume; pass --force to "
+                               "start a run in it (hgait's own files there are replaced) or choose another --out")  # fmt: skip
+        lock = _lock(run_dir)
         # --force starts a new run: the old run's files go, or its metrics would be appended to and its
         # later model_<it>.pt would outlive it. Only hgait's own files: nothing else in the folder.
         for name in RUN_FILES:
             (run_dir / name).unlink(missing_ok=True)
         for name in RUN_FOLDERS:
             shutil.rmtree(run_dir / name, ignore_errors=True)
-    (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
-    save_spec(spec, run_dir / "spec.yaml")
-    return spec
+    else:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        lock = _lock(run_dir)
+    try:
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        save_spec(spec, run_dir / "spec.yaml")
+    except BaseException:
+        lock.release()
+        raise
+    return spec, lock
+
+
+@dataclass
+class _Progress:
+    trained: bool = False  # an iteration finished (its metrics are logged)
+    saved: bool = False  # a checkpoint was written
+
+
+def _remove_unstarted(run_dir: Path) -> None:
+    """A new run stopped before its first iteration has nothing to resume or to look at: its files go,
+    and so does the folder if nothing else is in it (a folder that says --resume and cannot be resumed
+    misleads)."""
+    for name in RUN_FILES:
+        (run_dir / name).unlink(missing_ok=True)
+    for name in RUN_FOLDERS:
+        shutil.rmtree(run_dir / name, ignore_errors=True)
+    (run_dir / LOCK_NAME).unlink(missing_ok=True)
+    try:
+        run_dir.rmdir()
+    except OSError:
+        pass  # the user's own files are in it
+
+
+def with_budget(spec: GaitSpec, **budget: int | None) -> GaitSpec:
+    """``spec`` with the ``train`` fields given (not None) replaced, validated as the spec validates them
+    (ValueError naming the field)."""
+    given = {k: v for k, v in budget.items() if v is not None}
+    if not given:
+        return spec
+    try:
+        return spec.model_validate({**spec.model_dump(), "train": {**spec.train.model_dump(), **given}})
+    except ValidationError as exc:
+        raise ValueError(error_summary(exc)) from None
 
 
 def _trim_metrics(path: Path, iteration: int) -> None:
@@ -137,22 +203,68 @@ def _trim_metrics(path: Path, iteration: int) -> None:
     atomic_write_bytes(path, "".join(keep).encode())
 
 
-def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = False, force: bool = False,
+def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = False, force: bool = False,
           console: Console | None = None, tensorboard: bool = True, export: bool = True,
-          max_time: float | None = None, cuda_graph: bool = True) -> TrainResult:  # fmt: skip
+          max_time: float | None = None, cuda_graph: bool = True, *, iterations: int | None = None,
+          num_envs: int | None = None, checkpoint_every: int | None = None) -> TrainResult:  # fmt: skip
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
-    ``cuda_graph``: replay the rollout and the updates as CUDA graphs on a GPU (see ``Runner``)."""
+
+    ``device``: ``auto`` (the first GPU, else the CPU), ``cpu``, ``cuda`` or ``cuda:N``, checked before
+    anything is written. ``iterations``, ``num_envs``, ``checkpoint_every``: the budget, in place of the
+    spec's ``train`` fields (checked as the spec checks them). ``cuda_graph``: replay the rollout and the
+    updates as CUDA graphs on a GPU (see ``Runner``). One process writes a run folder at a time
+    (``RunDirLocked`` for a second); a new run stopped before its first checkpoint leaves no folder.
+
+    Example::
+
+        from gaitspec import load_spec
+        from hgait_warp.train import train
+
+        result = train(load_spec("specs/trot.yaml"), "runs/trot", iterations=200, num_envs=1024)
+        print(result.controller)  # runs/trot/controller.pt
+    """
+    from hgait_warp.device import resolve_device
+
+    try:
+        device = resolve_device(device)
+    except (ValueError, RuntimeError) as exc:
+        raise ValueError(f"device {device!r}: {exc}") from None
+    if max_time is not None and not (math.isfinite(max_time) and max_time > 0):
+        raise ValueError(f"max_time {max_time}: must be a positive number of seconds")
+    spec = with_budget(spec, iterations=iterations, num_envs=num_envs, checkpoint_every=checkpoint_every)
+    console = console or Console()
+    main = hd.is_main()
+    held: list[RunLock] = []
+
+    def open_folder() -> tuple[GaitSpec, Path]:
+        run_spec, lock = prepare_run_dir(Path(run_dir), spec, resume, force)
+        held.append(lock)
+        return run_spec, Path(run_dir)
+
+    # Multi-GPU: rank 0 prepares (and locks) the folder; its spec and folder (or its error) go to every rank.
+    spec, run_dir = hd.on_main(open_folder)
+    progress = _Progress()
+    try:
+        return _train(spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress)
+    except BaseException:
+        if main and not resume and not progress.saved and not progress.trained:
+            _remove_unstarted(run_dir)
+        raise
+    finally:
+        for lock in held:
+            lock.release()
+
+
+def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Console, tensorboard: bool,
+           export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress) -> TrainResult:  # fmt: skip
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller
     from hgait_warp.logger import TrainLogger
     from hgait_warp.runner import Runner
 
-    console = console or Console()
     main = hd.is_main()
-    # Multi-GPU: rank 0 prepares the folder; its spec and folder (or its error) go to every rank.
-    spec, run_dir = hd.on_main(lambda: (prepare_run_dir(Path(run_dir), spec, resume, force), Path(run_dir)))
     torch.manual_seed(spec.seed)  # the same initial policies on every rank
     env = GaitEnv(spec, spec.train.num_envs, device=device, seed=spec.seed + hd.rank())
     runner = Runner(spec, env, cuda_graph=cuda_graph)
@@ -168,17 +280,28 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
         if main:
             for path in (latest, *paths):
                 save_checkpoint(path, payload)
+        progress.saved = True
         hd.barrier()  # nobody leaves (and, under torchrun, gets rank 0 killed) before the file is there
         return latest
 
     stop: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
-    logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard) if main else None
+    finishing: list[bool] = [False]
+
+    def on_signal(signum: int, _frame) -> None:
+        stop.append(signum)
+        if finishing[0] and main:  # the checkpoint and the export complete first: seconds, not minutes
+            console.print(f"[yellow]{signal.Signals(signum).name}: saving the checkpoint and the controller "
+                          "first (a few seconds)[/]")  # fmt: skip
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    logger = None
     start = time.perf_counter()
     interrupted: Interrupted | None = None
     try:
+        logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard) if main else None
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
+            progress.trained = True
             if logger is not None:
                 logger(stats)
             for level, values in (("low", stats.low), ("high", stats.high)):
@@ -191,42 +314,47 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "cpu", resume: bool = Fal
             timed_out = max_time is not None and time.perf_counter() - start >= max_time
             signum, timed_out = hd.max_over_ranks([stop[0] if stop else 0, float(timed_out)])
             if signum:  # stop cleanly: checkpoint, and still export what was learned
+                finishing[0] = True
                 interrupted = Interrupted(int(signum), checkpoint())
                 break
             if timed_out:
                 if main:
                     console.print(f"time limit of {max_time:.0f} s reached at iteration {runner.iteration}")
                 break
+        finishing[0] = True  # from here on a signal waits for the checkpoint and the export
         if interrupted is None:
             runner.env.world.check_overflow()  # the runner checks every 10 iterations; the last ones too
             checkpoint()
+        wall = time.perf_counter() - start
+        if not main:
+            if interrupted is not None:
+                raise interrupted
+            return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, None)
+        controller = None
+        if export:
+            controller = export_controller(runner, run_dir / "controller.pt")
+        provenance = {
+            "spec": spec.name,
+            "spec_hash": spec.hash(),
+            "commit": git_commit(),
+            "device": device_name(device),
+            "num_envs": spec.train.num_envs,  # per process (GPU)
+            "world_size": hd.world_size(),
+            "iterations": runner.iteration,
+            "env_steps": runner.env_steps,
+            "wall_time_s": round(wall, 1),
+            "torch": torch.__version__,
+            "interrupted": interrupted is not None,
+        }
+        atomic_write_bytes(run_dir / "provenance.json", (json.dumps(provenance, indent=2) + "\n").encode())
     finally:
         if logger is not None:
             logger.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    wall = time.perf_counter() - start
-    if not main:
-        if interrupted is not None:
-            raise interrupted
-        return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, None)
-    controller = None
-    if export:
-        controller = export_controller(runner, run_dir / "controller.pt")
-    provenance = {
-        "spec": spec.name,
-        "spec_hash": spec.hash(),
-        "commit": git_commit(),
-        "device": device_name(device),
-        "num_envs": spec.train.num_envs,  # per process (GPU)
-        "world_size": hd.world_size(),
-        "iterations": runner.iteration,
-        "env_steps": runner.env_steps,
-        "wall_time_s": round(wall, 1),
-        "torch": torch.__version__,
-        "interrupted": interrupted is not None,
-    }
-    (run_dir / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
     if interrupted is not None:
         raise interrupted
+    if stop and main:  # a signal during the final checkpoint or the export, which completed
+        console.print(f"[yellow]{signal.Signals(stop[0]).name} came while the finished run was saved; "
+                      "its checkpoint, controller and provenance are complete[/]")  # fmt: skip
     return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, controller)
