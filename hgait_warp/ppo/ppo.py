@@ -417,9 +417,11 @@ class PPO:
     def load_noise_state(self, state: dict) -> None:
         if "generator" in state:
             self.generator.set_state(state["generator"])
-        if "noise" in state:
+        if "noise" in state and state["noise"].shape == self._noise.shape:
             self._noise.copy_(state["noise"])
             self._acts.fill_(int(state["acts"]))
+        elif "noise" in state:  # resumed with another env count: every env draws afresh at its next act
+            self._acts.zero_()
 
     def load_state_dict(self, state: dict) -> None:
         self.actor_critic.load_state_dict(state["model"])
