@@ -30,21 +30,35 @@ from gaitspec.randomization import Randomization
 
 LEGS = ("FR", "FL", "RR", "RL")
 RATIO_TOL = 1e-6
+# What the kernels hold: their floats are float32, their step counters int32.
+FLOAT32_MAX = 3.4028234663852886e38
+FLOAT32_TINY = 1.1754943508222875e-38  # the smallest normal float32: anything positive below it is ~0 there
+INT32_MAX = 2**31 - 1
+MIN_SIM_DT = 1e-5  # s: MuJoCo Warp integrates in float32; a smaller step is lost in the time and the state
 
 
 def _finite(value: float) -> float:
     if not math.isfinite(value):
         raise ValueError("must be a finite number")
+    if abs(value) > FLOAT32_MAX:
+        raise ValueError(f"must be a finite number within float32's range (|x| <= {FLOAT32_MAX:.4g}): the kernels' floats are float32")
+    return value
+
+
+def _float32_positive(value: float) -> float:
+    if 0 < value < FLOAT32_TINY:
+        raise ValueError(f"{value:g} is positive but rounds to 0 in the kernels' float32 (give at least {FLOAT32_TINY:.3g})")
     return value
 
 
 Finite = Annotated[float, AfterValidator(_finite)]
-Positive = Annotated[float, AfterValidator(_finite), Field(gt=0)]
+Positive = Annotated[float, AfterValidator(_finite), Field(gt=0), AfterValidator(_float32_positive)]
 NonNegative = Annotated[float, AfterValidator(_finite), Field(ge=0)]
 UnitOpen = Annotated[float, AfterValidator(_finite), Field(gt=0, lt=1)]
 Phase = Annotated[
     float,
     BeforeValidator(parse_phase),
+    AfterValidator(_finite),
     PlainSerializer(format_phase, when_used="json-unless-none"),
     # Editors checking against the JSON Schema must accept 'pi', '0.5pi', ... as well as numbers.
     WithJsonSchema(
@@ -124,11 +138,21 @@ class Timing(Strict):
             ("episode_length", "cpg_dt"),
             ("command_resample", "cpg_dt"),
         )
+        if self.sim_dt < MIN_SIM_DT:
+            raise ValueError(f"sim_dt ({self.sim_dt:g}) must be at least {MIN_SIM_DT:g} s: MuJoCo Warp's float32 "
+                             "time and state cannot resolve a smaller step")  # fmt: skip
         for hi, lo in pairs:
             if self.ratio(getattr(self, hi), getattr(self, lo)) is None:
                 raise ValueError(
                     f"{hi} ({getattr(self, hi)}) must be an integer multiple of {lo} ({getattr(self, lo)})"
                 )
+        # The kernels count physics and control steps in int32.
+        counts = (("control_dt / sim_dt", self.decimation), ("episode_length / control_dt", self.episode_steps),
+                  ("command_resample / control_dt", self.resample_steps),
+                  ("episode_length / sim_dt", self.episode_steps * self.decimation))  # fmt: skip
+        for what, n in counts:
+            if n > INT32_MAX:
+                raise ValueError(f"{what} is {n:,} steps, more than the kernels' int32 step counters hold ({INT32_MAX:,})")
         return self
 
     @property
@@ -148,6 +172,19 @@ class Timing(Strict):
     @property
     def resample_steps(self) -> int:
         return self.ratio(self.command_resample, self.control_dt)
+
+
+class Sim(Strict):
+    """MuJoCo Warp's buffer sizes; None (the default) sizes them from the model (hgait_warp/sim.py)."""
+
+    njmax: Annotated[int, Field(ge=1, le=1 << 16)] | None = Field(
+        None,
+        description="constraint rows per world, a strict per-world limit: a world that needs more is reset and "
+        "counted as diverged (default: every robot geom on the floor at once)",
+    )
+    nconmax: Annotated[int, Field(ge=1, le=1 << 16)] | None = Field(
+        None, description="contacts per world, pooled over all worlds (default 16)"
+    )
 
 
 # --------------------------------------------------------------------------- command, cpg, gaits
@@ -341,6 +378,7 @@ class GaitSpec(Strict):
     controller: Literal["hierarchical", "end_to_end"] = "hierarchical"
     robot: Robot = Robot()
     timing: Timing = Timing()
+    sim: Sim = Sim()
     command: Command = Command()
     cpg: Cpg = Cpg()
     gaits: dict[Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")], Gait] = Field(
@@ -382,6 +420,11 @@ class GaitSpec(Strict):
         problems = band_problems(self) if self.bands else []
         if problems:
             raise ValueError("; ".join(msg for _, msg in problems))
+        for size in ("njmax", "nconmax"):  # MuJoCo Warp allocates num_envs times either, indexed in int32
+            value = getattr(self.sim, size)
+            if value is not None and value * self.train.num_envs > INT32_MAX:
+                raise ValueError(f"sim.{size} ({value}) × train.num_envs ({self.train.num_envs}) is more than the "
+                                 f"{INT32_MAX:,} entries MuJoCo Warp's int32 indices reach")  # fmt: skip
         if self.train.rollout_steps % self.timing.cpg_decimation:
             raise ValueError(
                 f"train.rollout_steps ({self.train.rollout_steps}) must be a multiple of the "
@@ -459,6 +502,8 @@ class GaitSpec(Strict):
             exclude["curriculum"] = {"schedule", "k_c_final"}
         if not self.randomization.active:
             exclude["randomization"] = True
+        if self.sim == Sim():
+            exclude["sim"] = True
         return exclude
 
 

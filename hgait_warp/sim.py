@@ -18,7 +18,11 @@ State semantics (see ``docs/equations.md``):
 - ``tau`` is the PD torque applied at the last physics step; ``energy`` is
   ``sum |tau . qd| * sim_dt`` over the physics steps of the last ``simulate`` call.
 - A world flagged ``diverged`` has its non-finite state replaced by 0 in these buffers, so the
-  kernels downstream stay finite; it must be reset.
+  kernels downstream stay finite; it must be reset. A world that needed more constraint rows than
+  ``njmax`` (MuJoCo Warp dropped some: its step was wrong) is flagged ``diverged`` too: with the
+  default sizes only a world in an absurd state (a diverging one) needs that many. When the contact
+  pool (``nconmax`` per world, shared) overflows, contacts of unknown worlds were dropped: every
+  world is flagged. ``check_overflow`` stops only where the sizes cannot hold the robot standing.
 """
 
 from __future__ import annotations
@@ -61,6 +65,10 @@ _STAT_NEFC = wp.constant(0)
 _STAT_NACON = wp.constant(1)
 _STAT_NCOLLISION = wp.constant(2)
 _STAT_BITS = wp.constant(3)
+_STAT_NEFC_WORLDS = wp.constant(4)  # world-steps whose constraint rows overflowed njmax (reset as diverged)
+_STAT_POOL_STEPS = wp.constant(5)  # steps whose contact pool overflowed (every world reset as diverged)
+_NEFC_BIT = wp.constant(int(_OVERFLOW.NEFC))
+_POOL_BITS = wp.constant(int(_OVERFLOW.NARROWPHASE | _OVERFLOW.BROADPHASE))
 
 
 class SimulationOverflowError(RuntimeError):
@@ -253,12 +261,24 @@ def record_overflow(
     ncollision: wp.array(dtype=int),
     overflow: wp.array(dtype=int),
     stats: wp.array(dtype=int),
+    diverged: wp.array(dtype=int),
 ):
-    """Keep the largest sizes seen and the overflow bits, which a reset would otherwise lose."""
+    """Keep the largest sizes seen and the overflow bits, which a reset would otherwise lose. A world
+    whose constraint rows overflowed, and every world when the contact pool did, is flagged diverged
+    (reset, counted) and the bit cleared, so that the next overflow is seen again."""
     w = wp.tid()
     if nefc[w] > stats[_STAT_NEFC]:  # plain read first: few atomics on the one shared slot
         wp.atomic_max(stats, _STAT_NEFC, nefc[w])
     bits = overflow[w]
+    if (bits & _NEFC_BIT) != 0:
+        diverged[w] = 1
+        overflow[w] = bits & ~_NEFC_BIT
+        wp.atomic_add(stats, _STAT_NEFC_WORLDS, 1)
+    if (bits & _POOL_BITS) != 0:  # MuJoCo Warp sets these in every world
+        diverged[w] = 1
+        overflow[w] = overflow[w] & ~_POOL_BITS
+        if w == 0:
+            wp.atomic_add(stats, _STAT_POOL_STEPS, 1)
     if (bits & _BAD_OVERFLOW) != 0:
         wp.atomic_or(stats, _STAT_BITS, bits & _BAD_OVERFLOW)
     if w == 0:
@@ -378,6 +398,12 @@ def rows_per_contact(mjm: mujoco.MjModel) -> int:
     return max(1, 2 * (condim - 1)) if mjm.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL else condim
 
 
+def standing_rows(mjm: mujoco.MjModel) -> int:
+    """Constraint rows of the robot standing: its four foot contacts. A world that cannot hold these
+    cannot walk at all, which no reset mends (check_overflow stops then)."""
+    return NUM_FEET * rows_per_contact(mjm)
+
+
 def default_sizes(mjm: mujoco.MjModel) -> tuple[int, int]:
     """(nconmax, njmax) for this model, small as works.
 
@@ -440,8 +466,12 @@ class LaikagoWorld:
         if not np.array_equal(laikago.actuator_ids(mjm, robot), np.arange(self.nj)):
             raise AssertionError("actuators must be in joint order (the PD kernel writes ctrl[j] for joint j)")
         default_ncon, default_nj = default_sizes(mjm)
+        # The arguments, else the spec's sim section, else sized from the model.
+        nconmax = nconmax if nconmax is not None else spec.sim.nconmax
+        njmax = njmax if njmax is not None else spec.sim.njmax
         self.nconmax = int(default_ncon if nconmax is None else nconmax)
         self.njmax = int(default_nj if njmax is None else njmax)
+        self._standing_rows = standing_rows(mjm)
 
         n, nj = self.num_envs, self.nj
         with wp.ScopedDevice(self.device):
@@ -491,7 +521,7 @@ class LaikagoWorld:
             self.energy = f32(n)
             self.qpos = self.d.qpos
             self.qvel = self.d.qvel
-            self._overflow_stats = i32(4)
+            self._overflow_stats = i32(6)
             self._contacts_stale = i32(n)  # 1 from a reset until the world's next physics step
             self._nominal_vec = f32(2, 3)  # rows: base_pos, up_b of the nominal state
             self._nominal_feet = f32(1, NUM_FEET, 3)
@@ -546,7 +576,7 @@ class LaikagoWorld:
                 record_overflow,
                 dim=self.num_envs,
                 inputs=[d.nefc, d.nacon, d.ncollision, d.overflow],
-                outputs=[self._overflow_stats],
+                outputs=[self._overflow_stats, self.diverged],
             )
 
     def reset_worlds(self, mask: wp.array) -> None:
@@ -587,6 +617,8 @@ class LaikagoWorld:
             "max_nacon": int(s[_STAT_NACON]),
             "max_ncollision": int(s[_STAT_NCOLLISION]),
             "overflow_bits": int(s[_STAT_BITS]),
+            "worlds_over_njmax": int(s[_STAT_NEFC_WORLDS]),  # world-steps, each reset as diverged
+            "contact_pool_overflows": int(s[_STAT_POOL_STEPS]),  # steps, each resetting every world
             "worlds_at_solver_iteration_limit": int(iteration_limit.sum()),
             "njmax": self.njmax,
             "nconmax": self.nconmax,
@@ -594,28 +626,32 @@ class LaikagoWorld:
         }
 
     def check_overflow(self) -> None:
-        """Raise SimulationOverflowError if MuJoCo Warp dropped contacts or constraint rows since the
-        last call (seen by update_state). Host sync: call once per training iteration."""
+        """Raise SimulationOverflowError if MuJoCo Warp dropped contacts or constraint rows since the last
+        call (seen by update_state) where the sizes cannot hold even the robot standing: no reset mends
+        that. Within sizes that can, the worlds it happened to were reset and counted as diverged
+        (update_state). Host sync: call once per training iteration."""
         with wp.ScopedDevice(self.device):
             s = self.overflow_stats()
             self._overflow_stats.zero_()
             self.d.overflow.zero_()
         bits, n = s["overflow_bits"], self.num_envs
         problems = []
-        if bits & (_OVERFLOW.NARROWPHASE | _OVERFLOW.BROADPHASE) or s["max_nacon"] > self.naconmax:
+        pool_overflow = bits & (_OVERFLOW.NARROWPHASE | _OVERFLOW.BROADPHASE) or s["max_nacon"] > self.naconmax
+        if pool_overflow and self.nconmax < NUM_FEET:  # the pool cannot hold every robot standing
             need = max(s["max_nacon"], s["max_ncollision"])
             per_world = max(self.nconmax + 1, math.ceil(need / n))
             problems.append(
                 f"contact buffer overflow: {need} contacts or broadphase pairs in one physics step "
                 f"over {n} worlds exceed naconmax = nconmax * num_envs = {self.nconmax} * {n} = {self.naconmax}; "
-                f"construct LaikagoWorld(..., nconmax={2 * per_world}) (nconmax is per world, pooled)"
+                f"set sim.nconmax: {2 * per_world} in the spec (--set sim.nconmax={2 * per_world}; per world, pooled)"
             )
-        if bits & _OVERFLOW.NEFC or s["max_nefc"] > self.njmax:
-            need = max(s["max_nefc"], self.njmax + 1)
+        if (bits & _OVERFLOW.NEFC or s["max_nefc"] > self.njmax) and self.njmax < self._standing_rows:
+            need = max(s["max_nefc"], self._standing_rows)
             problems.append(
                 f"constraint buffer overflow: a world needed {need} constraint rows, more than "
-                f"njmax = {self.njmax} (a strict per-world limit); construct "
-                f"LaikagoWorld(..., njmax={16 * math.ceil(need / 16)})"
+                f"njmax = {self.njmax} (a strict per-world limit), and the robot standing needs "
+                f"{self._standing_rows}; set sim.njmax: {16 * math.ceil(need / 16)} in the spec "
+                f"(--set sim.njmax={16 * math.ceil(need / 16)})"
             )
         if bits & _OVERFLOW.NJMAX_NNZ:
             problems.append("constraint Jacobian overflow (njmax_nnz): raise njmax")
