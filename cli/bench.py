@@ -10,9 +10,18 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.common import (
+    FAILURE,
+    check_output_file,
+    err,
+    fail,
+    load_heavy_modules,
+    load_spec_or_exit,
+    resolve_device_or_exit,
+)
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml"
+MAX_ENVS = 1 << 20  # as train.num_envs
 
 
 def _env_counts(text: str) -> list[int]:
@@ -20,8 +29,8 @@ def _env_counts(text: str) -> list[int]:
         counts = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
         fail(f"--num-envs {text!r}: expected comma-separated integers such as 4096,16384")
-    if not counts or min(counts) < 1:
-        fail(f"--num-envs {text!r}: every env count must be a positive integer")
+    if not counts or min(counts) < 1 or max(counts) > MAX_ENVS:
+        fail(f"--num-envs {text!r}: every env count must be an integer from 1 to {MAX_ENVS:,}")
     return counts
 
 
@@ -37,6 +46,16 @@ def bench(
 ) -> None:
     """Measure speed, cost and scale: one process, one run, ratios within the run."""
     spec = load_spec_or_exit(spec_path or DEFAULT_SPEC)
+    if num_envs is not None:
+        _env_counts(num_envs)
+    # Before the run (minutes on a GPU), not after it: a result that cannot be written is lost.
+    if out is not None:
+        check_output_file("--out", out)
+    if plot is not None:
+        if plot.suffix.lower() != ".png":
+            fail(f"--plot {plot}: give a .png file")
+        check_output_file("--plot", plot)
+    load_heavy_modules()
     dev = resolve_device_or_exit(device)
     counts = _env_counts(num_envs or ("4096,16384,65536" if dev.startswith("cuda") else "8"))
     from hgait_warp import bench as lib
@@ -68,8 +87,9 @@ def bench(
         fail(f"benchmark failed: {exc}", FAILURE)
     text = json.dumps(result, indent=2)
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text + "\n")
+        from hgait_warp.checkpoint import atomic_write_bytes
+
+        atomic_write_bytes(out, (text + "\n").encode())
     if plot is not None:
         lib.plot(result, plot)
     if as_json:

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import importlib
+import math
+import os
+import signal
+import tempfile
+import threading
 from pathlib import Path
 from typing import NoReturn
 
@@ -36,3 +42,63 @@ def resolve_device_or_exit(name: str) -> str:
         return resolve_device(name)
     except (ValueError, RuntimeError) as exc:
         fail(f"--device {name}: {exc}")
+
+
+def check_number(option: str, value: float | None, lo: float | None = None, hi: float | None = None,
+                 lo_open: bool = False) -> None:  # fmt: skip
+    """Exit 2 unless ``value`` (None: not given) is a finite number in [lo, hi] ((lo, hi] with ``lo_open``):
+    typer's ``min``/``max`` let ``inf`` and ``nan`` through."""
+    if value is None:
+        return
+    low = "" if lo is None else f" {'>' if lo_open else '>='} {lo:g}"
+    high = "" if hi is None else f" <= {hi:g}"
+    bad = not math.isfinite(value) or (lo is not None and (value <= lo if lo_open else value < lo))
+    if bad or (hi is not None and value > hi):
+        fail(f"{option} {value:g}: must be a finite number{low}{' and' if low and high else ''}{high}")
+
+
+def check_output_file(option: str, path: Path, force: bool = True) -> None:
+    """Exit 2 before any work if ``path`` cannot be written: a folder, a file that exists (unless
+    ``force``), a parent that is a file or is not writable. Creates the missing parent folders."""
+    path = Path(path)
+    if path.is_dir():
+        fail(f"{option} {path}: is a folder; give a file path")
+    if path.exists() and not force:
+        fail(f"{option} {path}: exists; pass --force to replace it (or give another --out)")
+    if path.exists() and not os.access(path, os.W_OK):
+        fail(f"{option} {path}: not writable")
+    check_output_dir(option, path.parent, what=f"{path}'s folder")
+
+
+def check_output_dir(option: str, folder: Path, what: str | None = None) -> None:
+    """Exit 2 before any work unless ``folder`` is (or can be made) a folder this process can write in."""
+    folder = Path(folder)
+    what = what or str(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except FileExistsError:
+        fail(f"{option}: {what} is a file, not a folder")
+    except OSError as exc:
+        fail(f"{option}: cannot write in {what} ({exc.strerror or exc})")
+
+
+def load_heavy_modules() -> None:
+    """Import torch, Warp and MuJoCo Warp with Ctrl-C held until they are in: an import cut short leaves
+    a half-made module behind (a later import of it fails with a traceback), and torch's own import can
+    swallow the KeyboardInterrupt. A Ctrl-C meanwhile is raised as soon as they are loaded (seconds)."""
+    modules = ("torch", "warp", "mujoco_warp")
+    if threading.current_thread() is not threading.main_thread():  # only the main thread gets signals
+        for name in modules:
+            importlib.import_module(name)
+        return
+    pressed: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: pressed.append(signum))
+    try:
+        for name in modules:
+            importlib.import_module(name)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if pressed:
+        raise KeyboardInterrupt

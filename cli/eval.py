@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -10,7 +11,18 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.common import FAILURE, fail, resolve_device_or_exit
+from cli.common import (
+    FAILURE,
+    check_number,
+    check_output_file,
+    fail,
+    load_heavy_modules,
+    resolve_device_or_exit,
+)
+
+MAX_COMMAND = 10.0  # m/s: several times what a Laikago can run
+MAX_SECONDS = 600.0  # per rollout: its records are (steps, envs) arrays on the device
+MAX_ENVS = 1 << 20  # all commands' envs together, as train.num_envs
 
 
 def _commands(text: str) -> list[float]:
@@ -18,8 +30,8 @@ def _commands(text: str) -> list[float]:
         values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
         fail(f"--commands {text!r}: expected comma-separated velocities such as 0.3,0.6,0.9")
-    if not values or min(values) <= 0:
-        fail(f"--commands {text!r}: every command velocity must be a positive number")
+    if not values or not all(math.isfinite(v) and 0 < v <= MAX_COMMAND for v in values):
+        fail(f"--commands {text!r}: every command velocity must be a finite number in (0, {MAX_COMMAND:g}] m/s")
     return values
 
 
@@ -46,18 +58,41 @@ def evaluate(
     latency: Annotated[Optional[int], typer.Option(help="physics steps the joint targets reach the PD late")] = None,
     randomization: Annotated[Optional[str], typer.Option(help="a spec 'randomization:' mapping in YAML, e.g. '{friction: [0.4, 1.0]}'")] = None,
     robustness: Annotated[bool, typer.Option("--robustness", help="also sweep friction, trunk mass, pushes and latency (eval.json's 'robustness')")] = False,
+    force: Annotated[bool, typer.Option(help="replace an existing result file")] = False,
 ) -> None:
     """Run a trained controller at fixed command velocities (many envs in parallel) and report
     tracking error, power, cost of transport, CPG period, falls, footfall pattern and duty factor."""
+    check_number("--seconds", seconds, 0.5, MAX_SECONDS)
+    check_number("--warmup", warmup, 0.0)
+    check_number("--sweep", sweep, 0.0, MAX_SECONDS)
+    check_number("--period", period, 0.01, 100.0)
     if warmup >= seconds:
         fail(f"--warmup {warmup} must be shorter than --seconds {seconds}")
     velocities = _commands(commands)
+    if envs is not None and envs * len(velocities) > MAX_ENVS:
+        fail(f"--envs {envs}: {envs} × {len(velocities)} commands is more than {MAX_ENVS:,} envs")
     condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
+    load_heavy_modules()
     dev = resolve_device_or_exit(device)
-    from hgait_warp.evaluate import ControllerNotFound, default_envs_per_command, evaluate as run_eval, resolve_controller
+    from hgait_warp.checkpoint import atomic_write_bytes
+    from hgait_warp.evaluate import (
+        ControllerNotFound,
+        default_envs_per_command,
+        resolve_controller,
+    )
+    from hgait_warp.evaluate import evaluate as run_eval
 
     try:
         path = resolve_controller(controller)
+    except ControllerNotFound as exc:
+        fail(str(exc))
+    # A fixed-period diagnostic never replaces the run's own evaluation, and nothing replaces an
+    # evaluation without --force (RUN/eval.json may be the one a report or a README cites).
+    target = out or (path.parent / ("eval.json" if period is None else f"eval-period-{period:g}.json"))
+    if out is None and condition_name:  # nor does an eval under other conditions
+        target = target.with_name(f"{target.stem}-{condition_name}.json")
+    check_output_file("--out" if out is not None else "the result file", target, force=force)
+    try:
         result = run_eval(path, dev, velocities, envs or default_envs_per_command(dev), seconds,
                           warmup, sweep, period, condition=condition, robustness=robustness,
                           on_condition=_progress if robustness and not as_json else None)  # fmt: skip
@@ -67,12 +102,7 @@ def evaluate(
         fail(str(exc))
     except RuntimeError as exc:
         fail(f"evaluation failed: {exc}", FAILURE)
-    # a fixed-period diagnostic never replaces the run's own evaluation
-    target = out or (path.parent / ("eval.json" if period is None else f"eval-period-{period:g}.json"))
-    if out is None and condition_name:  # nor does an eval under other conditions
-        target = target.with_name(f"{target.stem}-{condition_name}.json")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(json.dumps(result, indent=1) + "\n")
+    atomic_write_bytes(target, (json.dumps(result, indent=1) + "\n").encode())
     if as_json:
         print(json.dumps(result, indent=1))
         return

@@ -3,9 +3,12 @@ Warp, MuJoCo and torch only when it runs, so ``hgait validate`` stays fast and G
 
 from __future__ import annotations
 
-import typer
+try:
+    import typer
 
-from cli import bench, eval, experiment, render, report, sweep, train, validate
+    from cli import bench, eval, experiment, render, report, sweep, train, validate
+except KeyboardInterrupt:  # Ctrl-C while Python loads the commands: exit as Ctrl-C does, without a traceback
+    raise SystemExit(130) from None
 
 app = typer.Typer(
     name="hgait",

@@ -8,14 +8,21 @@ from typing import Annotated, Optional
 import typer
 from rich.console import Console
 
-from cli.common import FAILURE, fail, resolve_device_or_exit
+from cli.common import (
+    FAILURE,
+    check_number,
+    check_output_file,
+    fail,
+    load_heavy_modules,
+    resolve_device_or_exit,
+)
 
 SUFFIXES = (".png", ".gif", ".mp4")
 
 
 def render(
     controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder or controller.pt")],
-    command: Annotated[float, typer.Option(min=0.0, help="command velocity held fixed, m/s")] = 0.8,
+    command: Annotated[float, typer.Option(min=0.0, max=10.0, help="command velocity held fixed, m/s")] = 0.8,
     seconds: Annotated[float, typer.Option(min=0.05, max=120.0, help="seconds simulated")] = 3.0,
     fps: Annotated[float, typer.Option(min=1.0, max=100.0, help="video frames per second")] = 30.0,
     frames: Annotated[int, typer.Option(min=1, max=64, help="frames in a .png strip")] = 8,
@@ -28,10 +35,12 @@ def render(
     """Roll out one robot with the controller at a fixed command velocity and render it offscreen
     (MuJoCo's renderer, EGL or OSMesa; MUJOCO_GL picks another) from a side camera that follows the
     trunk: a strip of frames as one PNG, or a GIF / MP4 video."""
-    if command <= 0:
-        fail(f"--command {command:g}: the command velocity must be positive")
+    check_number("--command", command, 0.0, 10.0, lo_open=True)
+    for option, value in (("--seconds", seconds), ("--fps", fps)):
+        check_number(option, value)
     if out is not None and out.suffix.lower() not in SUFFIXES:
         fail(f"--out {out}: unknown format {out.suffix or '(no extension)'!r}; use .png (frame strip), .gif or .mp4")
+    load_heavy_modules()
     dev = resolve_device_or_exit(device)
 
     from hgait_warp import render as rd
@@ -46,6 +55,7 @@ def render(
     if fps > rate + 1e-9:
         fail(f"--fps {fps:g}: at most the control rate, {rate:g} Hz, for this controller")
     target = out if out is not None else rd.default_output(path, spec.name, command)
+    check_output_file("--out", target)  # before the rollout and the rendering, not after
     video = target.suffix.lower() in rd.VIDEO_SUFFIXES
     lo, hi = spec.command.velocity
     console = Console(highlight=False, width=max(Console().width, 160))

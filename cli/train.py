@@ -8,12 +8,36 @@ from typing import Annotated, Optional
 
 import typer
 
-from cli.common import FAILURE, INTERRUPTED, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.common import (
+    FAILURE,
+    INTERRUPTED,
+    check_number,
+    err,
+    fail,
+    load_heavy_modules,
+    load_spec_or_exit,
+    resolve_device_or_exit,
+)
 from gaitspec.overrides import OverrideError, apply_overrides
 
 # On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
 CPU_NUM_ENVS = 16
 CPU_ITERATIONS = 3
+
+
+def new_run_dir(name: str, root: Path = Path("runs")) -> Path:
+    """``runs/<spec>-<date>-<time>``, made now so that it is this run's alone: runs started in the same
+    second get ``-2``, ``-3``, ... (mkdir is atomic: two processes never get the same folder)."""
+    stem = f"{name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    root.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 10_000):
+        path = root / (stem if n == 1 else f"{stem}-{n}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    fail(f"{root}: no free run folder name for {stem}; give --out")
 
 
 def train(
@@ -35,12 +59,26 @@ def train(
         help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
+    try:
+        _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
+               max_time, gpus, cuda_graph, overrides)  # fmt: skip
+    except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
+        err.print("[yellow]interrupted while starting; nothing was written[/]")
+        raise typer.Exit(INTERRUPTED) from None
+
+
+def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
+           max_time, gpus, cuda_graph, overrides) -> None:  # fmt: skip
+    load_heavy_modules()
     from hgait_warp import distributed
 
     distributed.quiet_unless_main(err)  # under torchrun, ranks > 0 print nothing
     spec = load_spec_or_exit(spec_path)
     if overrides and resume is not None:
         fail("--set cannot be combined with --resume: a resumed run keeps its own spec.yaml")
+    if resume is not None and out is not None and out.resolve() != resume.resolve():
+        fail(f"--out {out} with --resume {resume}: a resumed run stays in its own folder; give one of them")
+    check_number("--max-time", max_time, lo=1.0)
     try:
         spec = apply_overrides(spec, overrides or [])
     except OverrideError as exc:
@@ -52,12 +90,18 @@ def train(
         _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
                 checkpoint_every, no_tensorboard, max_time, cuda_graph, overrides or [])  # fmt: skip
     budget = {}
-    if dev == "cpu" and resume is None and (num_envs is None or iterations is None):
-        budget = {"num_envs": num_envs or CPU_NUM_ENVS, "iterations": iterations or CPU_ITERATIONS}
+    # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
+    demo_iterations = iterations is None and max_time is None
+    if dev == "cpu" and resume is None and (num_envs is None or demo_iterations):
+        budget = {"num_envs": num_envs or CPU_NUM_ENVS}
+        if demo_iterations:
+            budget["iterations"] = CPU_ITERATIONS
+        length = (f"{budget['iterations']} iterations" if "iterations" in budget
+                  else f"up to {max_time:g} s" if iterations is None else f"{iterations} iterations")  # fmt: skip
         err.print(
             f"[yellow]notice:[/] no GPU in use: training on the CPU with {budget['num_envs']} envs for "
-            f"{budget['iterations']} iterations to show that it works. Pass --num-envs and --iterations "
-            "to choose; a real run wants a GPU (--device cuda)."
+            f"{length} to show that it works. Pass --num-envs and --iterations (or --max-time) to choose; "
+            "a real run wants a GPU (--device cuda)."
         )
     for name, value in (("num_envs", num_envs), ("iterations", iterations), ("checkpoint_every", checkpoint_every)):
         if value is not None:
@@ -72,27 +116,33 @@ def train(
                                     **({"seed": seed} if seed is not None else {})})  # fmt: skip
     except ValueError as exc:
         fail(f"options do not fit the spec: {exc}")
-    run_dir = resume or out or Path("runs") / f"{spec.name}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-
     from hgait_warp.checkpoint import CheckpointError
-    from hgait_warp.train import Interrupted, RunDirExists, train as run_training
+    from hgait_warp.train import Interrupted, RunDirExists
+    from hgait_warp.train import train as run_training
 
+    run_dir = resume or out or new_run_dir(spec.name)
+    made = resume is None and out is None
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
                               tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=cuda_graph)  # fmt: skip
-    except (RunDirExists, CheckpointError) as exc:
+    except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
     except Interrupted as exc:
         err.print(f"[yellow]{exc}[/]; continue with: hgait train {spec_path} --resume {run_dir}")
         raise typer.Exit(128 + exc.signum) from None
-    except KeyboardInterrupt:  # Ctrl-C before the first iteration (while building the env): nothing to save
-        err.print("[yellow]interrupted before training started; nothing was saved[/]")
+    except KeyboardInterrupt:  # Ctrl-C before the first iteration (while building the env)
+        if resume is not None:
+            err.print(f"[yellow]interrupted before training resumed; {run_dir} is as it was[/]")
+        else:
+            err.print("[yellow]interrupted before training started; nothing was saved[/]")
         raise typer.Exit(INTERRUPTED) from None
     except (RuntimeError, OSError) as exc:  # a contact buffer overflow (with the size to set), a full disk
         fail(f"training failed: {exc}", FAILURE)
     finally:
         distributed.teardown()
+        if made and run_dir.is_dir() and not any(run_dir.iterdir()):
+            run_dir.rmdir()  # the folder new_run_dir made, for a run that never started
     err.print(
         f"done: {result.iterations} iterations, {result.env_steps:,} env steps in {result.wall_time:.0f} s; "
         f"run folder {result.run_dir}" + (f", controller {result.controller}" if result.controller else "")
@@ -114,7 +164,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
     if resume is not None:
         args += ["--resume", str(resume)]
     else:
-        args += ["--out", str(out or Path("runs") / f"{name}-{datetime.datetime.now():%Y%m%d-%H%M%S}")]
+        args += ["--out", str(out or new_run_dir(name))]
     for flag, value in (("--num-envs", num_envs), ("--iterations", iterations), ("--seed", seed),
                         ("--checkpoint-every", checkpoint_every), ("--max-time", max_time)):  # fmt: skip
         if value is not None:

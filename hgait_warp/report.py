@@ -109,6 +109,9 @@ def _arr(x: Any) -> np.ndarray:
         return np.zeros(0)
 
 
+MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
+
+
 def validate_eval(ev: Any, where: str = "eval result") -> dict[str, Any]:
     """Check the required part of the contract; raise :class:`ReportError` naming the problem."""
     if not isinstance(ev, Mapping):
@@ -125,8 +128,9 @@ def validate_eval(ev: Any, where: str = "eval result") -> dict[str, Any]:
         for key in ("command", "tracking_error"):
             if key not in row:
                 raise ReportError(f"{where}: per_command[{i}] has no '{key}'")
-        if math.isnan(_num(row["command"])):
-            raise ReportError(f"{where}: per_command[{i}].command is not a number")
+        if not 0 < _num(row["command"]) <= MAX_COMMAND:  # NaN fails too
+            raise ReportError(f"{where}: per_command[{i}].command must be a velocity in (0, {MAX_COMMAND:g}] m/s, "
+                              f"got {row['command']!r}")  # fmt: skip
     for key in ("speed_power", "contacts", "sweep"):
         v = ev.get(key)
         if v is None:
