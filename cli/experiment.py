@@ -15,7 +15,16 @@ from typing import Annotated, Optional
 
 import typer
 
-from cli.common import FAILURE, err, fail, load_spec_or_exit, resolve_device_or_exit
+from cli.common import (
+    FAILURE,
+    check_number,
+    check_output_dir,
+    err,
+    fail,
+    load_spec_or_exit,
+    resolve_device_or_exit,
+)
+from cli.eval import MAX_SECONDS
 from cli.side_by_side import hgait_command, run_side_by_side
 from cli.train import CPU_ITERATIONS, CPU_NUM_ENVS
 
@@ -39,13 +48,19 @@ def experiment(
     """Train, evaluate and report one of the paper's two experiments."""
     if number not in EXPERIMENTS:
         fail(f"experiment {number}: the paper has experiments 1 and 2")
+    check_number("--max-time", max_time, lo=1.0)
+    check_number("--eval-seconds", eval_seconds, 0.5, MAX_SECONDS)
+    check_number("--sweep", sweep, 0.0, MAX_SECONDS)
+    check_output_dir("--out", out)
     dev = resolve_device_or_exit(device)
     names = EXPERIMENTS[number]
     budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
     if dev == "cpu":  # as `hgait train` does: small defaults that show every part working
-        budget = {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS, **budget}
-        err.print(f"[yellow]notice:[/] training on the CPU ({budget['num_envs']} envs, {budget['iterations']} "
-                  "iterations unless --num-envs/--iterations say otherwise): a demonstration, not the paper's numbers")
+        demo = {"num_envs": CPU_NUM_ENVS} if max_time is not None else {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS}
+        budget = {**demo, **budget}
+        length = f"{budget['iterations']} iterations" if "iterations" in budget else f"up to {max_time:g} s"
+        err.print(f"[yellow]notice:[/] training on the CPU ({budget['num_envs']} envs, {length} unless "
+                  "--num-envs/--iterations say otherwise): a demonstration, not the paper's numbers")  # fmt: skip
     if side_by_side:
         controllers = _train_side_by_side(names, dev, out, budget, max_time, force)
     else:

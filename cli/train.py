@@ -12,6 +12,7 @@ from cli.common import (
     FAILURE,
     INTERRUPTED,
     check_number,
+    check_output_dir,
     err,
     fail,
     load_heavy_modules,
@@ -120,8 +121,11 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     from hgait_warp.train import Interrupted, RunDirExists
     from hgait_warp.train import train as run_training
 
+    # A folder made here for a run that never starts is removed again.
+    made = resume is None and (out is None or not out.exists())
+    if out is not None and resume is None:
+        check_output_dir("--out", out)  # a file, or a folder this process cannot write in: before any work
     run_dir = resume or out or new_run_dir(spec.name)
-    made = resume is None and out is None
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
