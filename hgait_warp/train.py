@@ -40,7 +40,7 @@ from hgait_warp.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from hgait_warp.run_lock import LOCK_NAME, RunFolderLocked, RunLock
+from hgait_warp.run_lock import RunFolderLocked, RunLock
 
 RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
 RUN_FOLDERS = ("checkpoints", "tensorboard")
@@ -127,7 +127,7 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
             stale.unlink(missing_ok=True)
         # The budget (iterations, envs) may change on resume; the experiment may not.
         return run_spec.model_copy(update={"train": spec.train}), lock
-    if run_dir.exists() and any(p.name != LOCK_NAME for p in run_dir.iterdir()):
+    if run_dir.exists() and any(run_dir.iterdir()):
         if not force:
             if (run_dir / "checkpoints" / "latest.pt").is_file():
                 raise RunDirExists(f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite")
@@ -166,7 +166,6 @@ def _remove_unstarted(run_dir: Path) -> None:
         (run_dir / name).unlink(missing_ok=True)
     for name in RUN_FOLDERS:
         shutil.rmtree(run_dir / name, ignore_errors=True)
-    (run_dir / LOCK_NAME).unlink(missing_ok=True)
     try:
         run_dir.rmdir()
     except OSError:
