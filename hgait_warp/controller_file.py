@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import math
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
@@ -22,7 +23,8 @@ from gaitspec.io import spec_from_yaml
 from hgait_warp.gait.constants import gait_constants
 from hgait_warp.ppo.modules import mlp
 
-CONTROLLER_CLASS = "__torch__.hgait_warp.export.Controller"
+# TorchScript mangles a class scripted more than once in a process (___torch_mangle_N).
+CONTROLLER_CLASS = re.compile(r"__torch__\.hgait_warp\.export(\.___torch_mangle_\d+)?\.Controller")
 _STORAGE_DTYPES = {
     "FloatStorage": torch.float32,
     "DoubleStorage": torch.float64,
@@ -106,9 +108,9 @@ def read_controller(path: Path) -> tuple[torch.nn.Module, str]:
         raise
     except pickle.UnpicklingError as exc:
         raise ControllerFileError(f"{path}: refused to load: {exc} (a controller holds only tensors and plain data)") from None
-    except Exception as exc:  # a foreign zip, a truncated file, an archive without spec.yaml
+    except Exception as exc:  # noqa: BLE001 - a foreign zip, a truncated file, an archive without spec.yaml
         raise ControllerFileError(f"{path}: not an hgait controller ({type(exc).__name__}: {exc})") from None
-    if not isinstance(root, _Record) or root.qualname != CONTROLLER_CLASS:
+    if not isinstance(root, _Record) or not CONTROLLER_CLASS.fullmatch(root.qualname):
         raise ControllerFileError(f"{path}: not an hgait controller (a TorchScript module of another kind)")
     spec = spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
     try:

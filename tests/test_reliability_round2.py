@@ -307,6 +307,25 @@ def test_resume_with_another_env_count(finished_run, tmp_path):
     assert payload["low"]["noise"].shape[0] == 8
 
 
+
+@pytest.mark.slow
+def test_a_second_resume_of_a_run_being_written_is_refused(cli, finished_run, tmp_path):
+    # The issue's case: --resume of a run that is still training (its writer holds the lock).
+    from hgait_warp.run_lock import RunLock
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    before = (run / "metrics.jsonl").read_bytes()
+    held = RunLock(run)
+    try:
+        result = cli("train", run / "spec.yaml", "--device", "cpu", "--resume", run, "--iterations", "2")
+        assert result.exit_code == 2, result.output
+        assert "another hgait process" in " ".join(result.output.split())
+        assert (run / "metrics.jsonl").read_bytes() == before
+    finally:
+        held.release()
+
+
 # --------------------------------------------------------------------------- 6. signals during the export
 def _signal_during_export(monkeypatch, signals: int):
     """export_controller, with ``signals`` SIGINTs sent to this process as it starts (Ctrl-C pressed then)."""
