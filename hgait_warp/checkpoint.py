@@ -32,8 +32,8 @@ SAFE_GLOBALS = [
     np.ndarray,
     np.dtype,
     bytes,
-    *(type(np.dtype(t)) for t in ("bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32",
-                                  "uint64", "float16", "float32", "float64")),  # fmt: skip
+    *(type(np.dtype(t)) for t in [np.bool_, np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint16, np.uint32,
+                                  np.uint64, np.float16, np.float32, np.float64]),
 ]
 
 
@@ -51,7 +51,7 @@ def safe_torch_load(path: Path, what: str, map_location: str = "cpu") -> Any:
                 f"and plain data, and unpickling it could run code; an {what} never does"
             ) from None
         raise CheckpointError(f"{path}: not a readable {what} (UnpicklingError: {exc})") from None
-    except Exception as exc:  # torch raises many kinds for a truncated or foreign file
+    except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a truncated or foreign file
         raise CheckpointError(f"{path}: not a readable {what} ({type(exc).__name__}: {exc})") from None
     if _has_objects(payload):
         raise CheckpointError(f"{path}: refused to load: it holds an array of Python objects; an {what} never does")
