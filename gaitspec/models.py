@@ -284,6 +284,16 @@ class PolicyNet(Strict):
     noise_hold: Annotated[int, Field(ge=1, le=100000)] = Field(
         1, description="policy steps one draw of exploration noise is kept (1: fresh every step, the paper's)"
     )
+    std_type: Literal["softplus", "scalar"] = Field(
+        "softplus",
+        description="a learned std's parameter: 'softplus': std = min_std + softplus(raw); 'scalar': std = "
+        "max(raw, min_std), the parameter itself clamped at the floor (rsl_rl's 'scalar' std)",
+    )
+    init: Literal["orthogonal", "torch"] = Field(
+        "orthogonal",
+        description="actor and critic weights: 'orthogonal' (gain sqrt 2 hidden, 0.01 actor output, 1 critic "
+        "output; zero biases) or 'torch' (PyTorch's default nn.Linear initialisation, rsl_rl's)",
+    )
 
     @model_validator(mode="after")
     def _std_bounds(self) -> PolicyNet:
@@ -320,6 +330,25 @@ class Ppo(Strict):
         "clamps to [lo, hi]: the CPG policy (its period, to cpg.period; the low level's actions are not "
         "clamped, so there it does nothing). Outside the range every sample is clamped to the same action, "
         "the surrogate has no gradient there, and a mean that drifted out stays out (rl_games' bounds loss)",
+    )
+    normalizer_update: Literal["act", "update"] = Field(
+        "act",
+        description="when the observation normaliser takes in new observations: 'act': before every action, "
+        "'update': the whole rollout's after each update, so that a rollout is normalised by one set of "
+        "statistics (rsl_rl's)",
+    )
+    grad_clip: Literal["global", "per_network"] = Field(
+        "global",
+        description="max_grad_norm over all parameters at once, or over the actor (with its std) and the critic "
+        "separately (rsl_rl's)",
+    )
+    shuffle: Literal["epoch", "once"] = Field(
+        "epoch", description="minibatch order: a new permutation every epoch, or one per update (rsl_rl's)"
+    )
+    advantage_norm: Literal["minibatch", "rollout"] = Field(
+        "minibatch",
+        description="advantages normalised to zero mean and unit std over each minibatch or over the whole "
+        "rollout once (rsl_rl's default)",
     )
 
 
@@ -446,11 +475,13 @@ class GaitSpec(Strict):
         # Fields added after specs were first hashed stay out of the hash while at their defaults, so a
         # spec keeps the hash that its runs' provenance records.
         exclude: dict = {} if self.ppo_high else {"ppo_high": True}
-        held = {level: {"noise_hold"} for level in ("low", "high") if getattr(self.policy, level).noise_hold == 1}
-        if held:
-            exclude["policy"] = held
-        if self.ppo.bounds_loss_coef == 0.0:
-            exclude["ppo"] = {"bounds_loss_coef"}
+        held = {level: _at_default(getattr(self.policy, level), ("noise_hold", "std_type", "init"))
+                for level in ("low", "high")}  # fmt: skip
+        if any(held.values()):
+            exclude["policy"] = {level: names for level, names in held.items() if names}
+        ppo = _at_default(self.ppo, ("bounds_loss_coef", "normalizer_update", "grad_clip", "shuffle", "advantage_norm"))
+        if ppo:
+            exclude["ppo"] = ppo
         unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"))
                        if getattr(self.costs, name) == old}  # fmt: skip
         if unset_costs:
@@ -460,6 +491,11 @@ class GaitSpec(Strict):
         if not self.randomization.active:
             exclude["randomization"] = True
         return exclude
+
+
+def _at_default(model: BaseModel, names: tuple[str, ...]) -> set[str]:
+    """Those of ``names`` that hold their field's default."""
+    return {name for name in names if getattr(model, name) == type(model).model_fields[name].default}
 
 
 def error_summary(exc: ValidationError, prefix: str = "") -> str:

@@ -162,13 +162,20 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
         assert stats[0].reward == pytest.approx(stats[1].reward, rel=1e-5)
 
 
-def _bandit_learner(cuda_graph: bool):
+# The learner options of rsl_rl's kind (tests/test_learner_options.py), all on.
+RSL_LIKE = {"net": {"std_type": "scalar", "init": "torch"},
+            "ppo": {"normalizer_update": "update", "grad_clip": "per_network", "shuffle": "once",
+                    "advantage_norm": "rollout"}}  # fmt: skip
+
+
+def _bandit_learner(cuda_graph: bool, options: dict | None = None):
     from gaitspec.models import PolicyNet, Ppo
     from hgait_warp.ppo import PPO
 
     torch.manual_seed(0)
-    net = PolicyNet(hidden=[32, 32], init_std=1.0, min_std=0.05)
-    cfg = Ppo(schedule="adaptive", desired_kl=0.002)  # small: the learning rate moves every update
+    options = options or {"net": {}, "ppo": {}}
+    net = PolicyNet(hidden=[32, 32], init_std=1.0, min_std=0.05, **options["net"])
+    cfg = Ppo(schedule="adaptive", desired_kl=0.002, **options["ppo"])  # small: the learning rate moves every update
     return PPO.from_spec(net, None, cfg, 512, 16, 6, 3, "cuda:0", seed=0, cuda_graph=cuda_graph)
 
 
@@ -186,10 +193,11 @@ def _bandit_rollout(ppo, gen: torch.Generator, poison: bool = False) -> None:
 
 
 @cuda
-def test_update_graph_equals_the_update_op_by_op():
+@pytest.mark.parametrize("options", [None, RSL_LIKE], ids=["default", "rsl-like"])
+def test_update_graph_equals_the_update_op_by_op(options):
     """One learner replays its update as a CUDA graph: the same parameters, Adam state, learning rate
     (adaptive, on the device) and statistics as op by op, the NaN guard's skips included."""
-    learners = [_bandit_learner(True), _bandit_learner(False)]
+    learners = [_bandit_learner(True, options), _bandit_learner(False, options)]
     gens = [torch.Generator(device="cuda:0").manual_seed(1) for _ in learners]
     for update in range(4):  # op by op, capture + replay, replay (with a poisoned sample), replay
         stats = []
@@ -209,9 +217,10 @@ def test_update_graph_equals_the_update_op_by_op():
 
 
 @cuda
+@pytest.mark.parametrize("options", [None, RSL_LIKE], ids=["default", "rsl-like"])
 @pytest.mark.parametrize("cuda_graph", [False, True], ids=["op-by-op", "graph"])
-def test_update_steps_never_sync_with_the_host(cuda_graph):
-    ppo = _bandit_learner(cuda_graph)
+def test_update_steps_never_sync_with_the_host(cuda_graph, options):
+    ppo = _bandit_learner(cuda_graph, options)
     gen = torch.Generator(device="cuda:0").manual_seed(1)
     for _ in range(2):  # warm up; capture at the second update
         _bandit_rollout(ppo, gen)

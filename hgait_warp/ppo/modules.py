@@ -29,15 +29,26 @@ STD_FLOOR = 1e-6
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-def mlp(num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float) -> nn.Sequential:
-    """Linear-activation stack with orthogonal init: gain sqrt(2) on hidden layers, ``output_gain`` on the last."""
+INITS = ("orthogonal", "torch")
+STD_TYPES = ("softplus", "scalar")
+
+
+def mlp(num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float,
+        init: str = "orthogonal") -> nn.Sequential:  # fmt: skip
+    """Linear-activation stack. ``init`` 'orthogonal': gain sqrt(2) on hidden layers, ``output_gain`` on the
+    last, zero biases; 'torch': nn.Linear's own initialisation (``output_gain`` unused)."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; choose one of {sorted(ACTIVATIONS)}")
+    if init not in INITS:
+        raise ValueError(f"unknown init {init!r}; choose one of {list(INITS)}")
+    ortho = init == "orthogonal"
     layers: list[nn.Module] = []
     sizes = [num_in, *hidden]
     for a, b in zip(sizes[:-1], sizes[1:]):
-        layers += [_orthogonal(nn.Linear(a, b), HIDDEN_GAIN), ACTIVATIONS[activation]()]
-    layers.append(_orthogonal(nn.Linear(sizes[-1], num_out), output_gain))
+        layer = nn.Linear(a, b)
+        layers += [_orthogonal(layer, HIDDEN_GAIN) if ortho else layer, ACTIVATIONS[activation]()]
+    last = nn.Linear(sizes[-1], num_out)
+    layers.append(_orthogonal(last, output_gain) if ortho else last)
     return nn.Sequential(*layers)
 
 
@@ -65,8 +76,10 @@ def gaussian_entropy(std: Tensor) -> Tensor:
 class ActorCritic(nn.Module):
     """pi(a|s) = N(actor(s), diag(std^2)) with a state-independent std; V(s) = critic(s).
 
-    std = max(min_std + softplus(raw), STD_FLOOR), raw initialised so that std starts at ``init_std``;
-    with ``learn_std=False`` std is a fixed buffer equal to ``init_std``.
+    ``std_type`` 'softplus': std = max(min_std + softplus(raw), STD_FLOOR); 'scalar' (rsl_rl's): std =
+    max(raw, min_std, STD_FLOOR), whose gradient is the same as the std's above the floor and zero below it.
+    raw is initialised so that std starts at ``init_std``; with ``learn_std=False`` std is a fixed buffer
+    equal to ``init_std``. ``init``: see ``mlp``.
     ``output_bias``: initial bias of the actor's output layer, one value per action (e.g. to start the
     CPG period at its initial value); with the 0.01 output gain the initial mean is ~ this bias.
     """
@@ -82,23 +95,29 @@ class ActorCritic(nn.Module):
         min_std: float = 0.0,
         learn_std: bool = True,
         output_bias: Sequence[float] | Tensor | None = None,
+        std_type: str = "softplus",
+        init: str = "orthogonal",
     ):
         super().__init__()
+        if std_type not in STD_TYPES:
+            raise ValueError(f"unknown std_type {std_type!r}; choose one of {list(STD_TYPES)}")
         if not (init_std > 0 and math.isfinite(init_std)):
             raise ValueError(f"init_std must be a positive finite number, got {init_std}")
         if not (0 <= min_std <= init_std):
             raise ValueError(f"min_std must lie in [0, init_std={init_std}], got {min_std}")
         self.num_obs, self.num_actions = num_obs, num_actions
-        self.min_std, self.learn_std = float(min_std), bool(learn_std)
-        self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN)
-        self.critic = mlp(num_obs, critic_hidden, 1, activation, CRITIC_OUTPUT_GAIN)
+        self.min_std, self.learn_std, self.std_type = float(min_std), bool(learn_std), std_type
+        self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN, init)
+        self.critic = mlp(num_obs, critic_hidden, 1, activation, CRITIC_OUTPUT_GAIN, init)
         if output_bias is not None:
             bias = torch.as_tensor(output_bias, dtype=torch.float32).reshape(-1)
             if bias.numel() != num_actions:
                 raise ValueError(f"output_bias has {bias.numel()} values, the actor has {num_actions} actions")
             with torch.no_grad():
                 self.actor[-1].bias.copy_(bias)
-        if learn_std:
+        if learn_std and std_type == "scalar":
+            self.std_param = nn.Parameter(torch.full((num_actions,), float(init_std)))
+        elif learn_std:
             # init_std == min_std would need raw = -inf; start a hair above min_std instead.
             raw = inverse_softplus(max(init_std - min_std, 1e-6))
             self.std_param = nn.Parameter(torch.full((num_actions,), raw))
@@ -125,11 +144,15 @@ class ActorCritic(nn.Module):
             min_std=net.min_std,
             learn_std=net.learn_std,
             output_bias=output_bias,
+            std_type=net.std_type,
+            init=net.init,
         )
 
     @property
     def std(self) -> Tensor:
         """[num_actions], always >= max(min_std, STD_FLOOR) and finite for a finite raw parameter."""
+        if self.learn_std and self.std_type == "scalar":
+            return self.std_param.clamp_min(max(self.min_std, STD_FLOOR))
         if self.learn_std:
             return (self.min_std + F.softplus(self.std_param)).clamp_min(STD_FLOOR)
         return self.std_fixed

@@ -98,8 +98,10 @@ class EmpiricalNormalization(nn.Module):
         return ((x - self._mean) / (self._std + self.eps)).clamp(-self.clip, self.clip)
 
     @torch.no_grad()
-    def update(self, x: Tensor, mask: Tensor | None = None) -> None:
-        """Add the rows of x [B, *shape] (those with mask true, if given; never non-finite rows)."""
+    def update(self, x: Tensor, mask: Tensor | None = None, refresh: bool = True) -> None:
+        """Add the rows of x [B, *shape] (those with mask true, if given; never non-finite rows).
+        ``refresh=False``: forward keeps normalising with the statistics it had until ``refresh()``
+        (rsl_rl's timing: one set of statistics for a whole rollout, updated after it)."""
         finite = torch.isfinite(x).reshape(x.shape[0], -1).all(-1)
         if mask is not None:
             finite = finite & (mask.reshape(-1) > 0)
@@ -107,6 +109,12 @@ class EmpiricalNormalization(nn.Module):
         self.pending_count.copy_(n)
         self.pending_mean.copy_(mean)
         self.pending_m2.copy_(m2)
+        if refresh:
+            self._refresh()
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        """Let forward use every sample taken in so far (after ``update(..., refresh=False)``)."""
         self._refresh()
 
     @torch.no_grad()

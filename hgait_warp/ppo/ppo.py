@@ -38,6 +38,13 @@ def masked_mean(x: Tensor, weights: Tensor | None = None) -> Tensor:
     return torch.where(weights > 0, x * weights, 0.0).sum() / weights.sum().clamp_min(1e-8)
 
 
+def masked_mean_std(x: Tensor, weights: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """The weighted mean and unbiased std (like torch.std) of x; ``weights`` as in ``masked_mean``."""
+    n = torch.ones_like(x).sum() if weights is None else weights.sum()
+    mean = masked_mean(x, weights)
+    return mean, (masked_mean((x - mean) ** 2, weights) * n / (n - 1).clamp_min(1.0)).sqrt()
+
+
 def ppo_loss(
     log_prob: Tensor,
     old_log_prob: Tensor,
@@ -63,12 +70,7 @@ def ppo_loss(
     """
     w = weights
     if normalize_advantages:  # per minibatch, over the valid samples (unbiased std, like torch.std)
-        if advantage_stats is None:
-            n = torch.ones_like(advantages).sum() if w is None else w.sum()
-            mean = masked_mean(advantages, w)
-            std = (masked_mean((advantages - mean) ** 2, w) * n / (n - 1).clamp_min(1.0)).sqrt()
-        else:
-            mean, std = advantage_stats
+        mean, std = masked_mean_std(advantages, w) if advantage_stats is None else advantage_stats
         advantages = (advantages - mean) / (std + 1e-8)
 
     ratio = torch.exp(log_prob - old_log_prob)
@@ -251,7 +253,7 @@ class PPO:
         if self._pending is not None:
             raise RuntimeError("act() called twice without process_env_step()")
         if self.obs_normalizer is not None:
-            self.obs_normalizer.update(obs)
+            self.obs_normalizer.update(obs, refresh=self.cfg.normalizer_update == "act")
             obs = self.obs_normalizer(obs)
         else:
             obs = obs.clone()  # the env may overwrite its observation buffer in place
@@ -313,6 +315,8 @@ class PPO:
         state = self._update_state()
         saved = [t.detach().clone() for t in state]  # the last good state
         sums, steps = self._optimise_graph() if self.cuda_graph else self._optimise()
+        if self.obs_normalizer is not None and self.cfg.normalizer_update == "update":
+            self.obs_normalizer.refresh()  # the rollout's observations, for the next rollout
         finite = torch.stack([torch.isfinite(t).all() for t in state]).all()
         all_finite, taken, lr = torch.stack([finite.to(self.lr.dtype), steps, self.lr]).tolist()  # the one sync
         nan_restored = not all_finite
@@ -353,14 +357,18 @@ class PPO:
         zero = torch.zeros((), device=self.device)
         sums = {k: torch.zeros((), device=self.device) for k in (*loss_keys, "kl", "grad_norm")}
         steps = torch.zeros((), device=self.device)
-        for batch in self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator):
+        rollout_stats = self._rollout_advantage_stats() if cfg.advantage_norm == "rollout" else None
+        groups = [params] if cfg.grad_clip == "global" else self._network_params()
+        batches = self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator,
+                                                    reshuffle=cfg.shuffle == "epoch")  # fmt: skip
+        for batch in batches:
             log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
-            advantage_stats, weight = None, None
+            advantage_stats, weight = rollout_stats, None
             with torch.no_grad():
                 kl = gaussian_kl(batch.mus, batch.sigmas, mu, sigma)
                 if distributed:  # the union minibatch's KL and advantage statistics (see union_batch_stats)
                     kl, adv_mean, adv_std, weight = union_batch_stats(kl, batch.advantages, batch.valid)
-                    advantage_stats = (adv_mean, adv_std)
+                    advantage_stats = rollout_stats or (adv_mean, adv_std)
                 else:
                     kl = masked_mean(kl, batch.valid)
             losses = ppo_loss(
@@ -381,7 +389,9 @@ class PPO:
                 next(p for p in params if p.grad is not None).grad.add_(losses["loss"].detach() * 0.0)
             if self.grad_reducer is not None:
                 self.grad_reducer(params)
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            # the norm before clipping: of all parameters (per network: the root of their squares' sum)
+            norms = [torch.nn.utils.clip_grad_norm_(group, cfg.max_grad_norm) for group in groups]
+            grad_norm = norms[0] if len(norms) == 1 else torch.stack(norms).square().sum().sqrt()
             with torch.no_grad():
                 finite = torch.isfinite(grad_norm)
                 if cfg.schedule == "adaptive":
@@ -395,6 +405,22 @@ class PPO:
                 sums["grad_norm"] += torch.where(finite, grad_norm, 0.0)
         self.optimizer.zero_grad(set_to_none=False)  # the gradients keep their memory (a graph holds it)
         return sums, steps
+
+    def _network_params(self) -> list[list[Tensor]]:
+        """The actor's parameters (with a learned std) and the critic's: ``grad_clip`` 'per_network'."""
+        ac = self.actor_critic
+        critic = {id(p) for p in ac.critic.parameters()}
+        actor = [p for p in ac.parameters() if p.requires_grad and id(p) not in critic]
+        return [actor, [p for p in ac.critic.parameters() if p.requires_grad]]
+
+    def _rollout_advantage_stats(self) -> tuple[Tensor, Tensor]:
+        """(mean, unbiased std) of the stored advantages over the valid samples (of every rank's rollout
+        under torch.distributed): ``advantage_norm`` 'rollout'."""
+        adv, valid = self.storage.advantages.reshape(-1), self.storage.valid.reshape(-1)
+        if _distributed():
+            _, mean, std, _ = union_batch_stats(torch.zeros_like(adv), adv, valid)
+            return mean, std
+        return masked_mean_std(adv, valid)
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:

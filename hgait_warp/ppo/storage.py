@@ -171,10 +171,11 @@ class RolloutStorage:
         self.returns_ready = True
 
     def mini_batch_generator(
-        self, num_minibatches: int, num_epochs: int, generator: torch.Generator
+        self, num_minibatches: int, num_epochs: int, generator: torch.Generator, reshuffle: bool = True
     ) -> Iterator[Batch]:
         """Per epoch, one random permutation (drawn from ``generator``) of all num_steps * num_envs samples,
-        split into ``num_minibatches`` minibatches whose sizes differ by at most one: every sample once."""
+        split into ``num_minibatches`` minibatches whose sizes differ by at most one: every sample once.
+        ``reshuffle=False``: one permutation for all epochs (the same minibatches each epoch, rsl_rl's)."""
         total = self.num_steps * self.num_envs
         if not 1 <= num_minibatches <= total:
             raise ValueError(f"cannot split {total} samples into {num_minibatches} minibatches")
@@ -189,7 +190,9 @@ class RolloutStorage:
             sigmas=self.sigmas.reshape(total, self.action_dim),
             valid=self.valid.reshape(total),
         )
+        perm = None
         for _ in range(num_epochs):
-            perm = torch.randperm(total, generator=generator, device=generator.device).to(self.device)
+            if perm is None or reshuffle:
+                perm = torch.randperm(total, generator=generator, device=generator.device).to(self.device)
             for idx in torch.tensor_split(perm, num_minibatches):
                 yield Batch(*(x[idx] for x in flat))
