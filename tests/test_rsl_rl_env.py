@@ -1,0 +1,109 @@
+"""rsl_rl interop: GaitVecEnv is an rsl_rl VecEnv over GaitEnv that OnPolicyRunner trains (the baseline end
+to end, a hierarchical spec's low level under a fixed or scripted CPG period), with hgait's curriculum."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+pytest.importorskip("rsl_rl")
+
+from gaitspec.io import load_spec  # noqa: E402
+from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg  # noqa: E402
+
+SPECS = Path(__file__).resolve().parents[1] / "specs"
+pytestmark = pytest.mark.slow
+
+
+def small(name: str, **timing):
+    spec = load_spec(SPECS / f"{name}.yaml")
+    update = {"train": spec.train.model_copy(update={"num_envs": 4, "rollout_steps": 10})}
+    if timing:
+        update["timing"] = spec.timing.model_copy(update=timing)
+    return spec.model_copy(update=update)
+
+
+def test_on_policy_runner_trains_the_baseline_two_iterations_with_the_curriculum():
+    from rsl_rl.runners import OnPolicyRunner
+
+    spec = small("baseline")
+    torch.manual_seed(0)
+    env = GaitVecEnv(spec, device="cpu")
+    runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device="cpu")
+    attach_curriculum(runner, env)
+    before = [p.detach().clone() for p in runner.alg.actor.parameters()]
+    runner.learn(2)
+    assert runner.current_learning_iteration == 1
+    assert any(not torch.equal(a, b) for a, b in zip(before, runner.alg.actor.parameters()))
+    k = spec.curriculum
+    assert env.cost_scale == pytest.approx(k.k_c0 ** (k.k_d**2))
+    assert float(env.env.torch.cost_scale) == pytest.approx(env.cost_scale)
+    assert runner.alg.actor.distribution.std_param.numel() == env.num_actions
+
+
+def test_handed_out_observations_are_never_overwritten():
+    env = GaitVecEnv(small("baseline"), device="cpu")
+    obs = env.get_observations()
+    kept = obs["policy"].clone()
+    assert obs["policy"].data_ptr() != env.env.torch.obs.data_ptr()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        nxt, reward, done, extras = env.step(torch.randn(env.num_envs, env.num_actions, generator=gen) * 0.3)
+        assert torch.equal(obs["policy"], kept)  # the previous step's observation is untouched
+        assert nxt["policy"].data_ptr() != env.env.torch.obs.data_ptr()
+        obs, kept = nxt, nxt["policy"].clone()
+        assert reward.shape == done.shape == extras["time_outs"].shape == (env.num_envs,)
+        assert reward.data_ptr() != env.env.torch.reward.data_ptr()
+
+
+def test_time_outs_are_episode_ends_that_are_not_failures():
+    env = GaitVecEnv(small("baseline", episode_length=0.1), device="cpu")  # 10 low-level steps
+    assert env.max_episode_length == 10
+    for step in range(10):
+        _, _, done, extras = env.step(torch.zeros(env.num_envs, env.num_actions))
+    timeouts = extras["time_outs"]
+    assert timeouts.dtype == torch.bool and bool(timeouts.any())
+    assert bool((done[timeouts] == 1).all())  # every timeout is a done
+    env.episode_length_buf = torch.full((env.num_envs,), 3)  # OnPolicyRunner's init_at_random_ep_len
+    assert env.episode_length_buf.tolist() == [3] * env.num_envs
+
+
+def test_the_low_level_under_a_fixed_or_scripted_cpg_period():
+    spec = small("multigait")
+    fixed = GaitVecEnv(spec, device="cpu", period=0.4)
+    for _ in range(6):  # across a CPG step (decimation 5): the period is given again
+        fixed.step(torch.zeros(fixed.num_envs, fixed.num_actions))
+    torch.testing.assert_close(2 * math.pi / fixed.env.torch.freq, torch.full((4,), 0.4))
+
+    def by_command(command):  # faster commands, shorter periods
+        return 0.9 - 0.4 * command
+
+    scripted = GaitVecEnv(spec, device="cpu", period=by_command)
+    scripted.step(torch.zeros(scripted.num_envs, scripted.num_actions))
+    t = scripted.env.torch
+    torch.testing.assert_close(2 * math.pi / t.freq, by_command(t.command).clamp(*spec.cpg.period))
+    assert scripted.get_observations()["policy"].shape == (4, scripted.env.num_obs)
+
+
+def test_misuse_is_named():
+    with pytest.raises(ValueError, match="period"):
+        GaitVecEnv(small("multigait"), device="cpu")
+    with pytest.raises(ValueError, match="end_to_end"):
+        GaitVecEnv(small("baseline"), device="cpu", period=0.5)
+    with pytest.raises(ValueError, match="outside"):
+        GaitVecEnv(small("multigait"), device="cpu", period=3.0)
+
+
+def test_train_cfg_carries_the_specs_ppo_settings():
+    spec = load_spec(SPECS / "baseline.yaml")
+    cfg = rsl_rl_train_cfg(spec)
+    alg, p = cfg["algorithm"], spec.ppo
+    assert (alg["learning_rate"], alg["schedule"], alg["desired_kl"]) == (p.learning_rate, "adaptive", p.desired_kl)
+    assert (alg["num_learning_epochs"], alg["num_mini_batches"], alg["gamma"], alg["lam"]) == (4, 4, 0.996, 0.95)
+    assert (alg["clip_param"], alg["value_loss_coef"], alg["entropy_coef"], alg["max_grad_norm"]) == (0.2, 0.5, 0, 0.5)
+    assert cfg["actor"]["distribution_cfg"]["std_range"][0] == spec.policy.low.min_std
+    assert cfg["actor"]["hidden_dims"] == [128, 128] and cfg["actor"]["activation"] == "lrelu"
+    assert cfg["num_steps_per_env"] == spec.train.rollout_steps
