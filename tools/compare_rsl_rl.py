@@ -1,0 +1,176 @@
+"""Sample efficiency of hgait's learner against rsl_rl's: the same spec, envs, budget and seeds, trained
+with hgait's Runner and with rsl_rl's OnPolicyRunner through ``hgait_warp.rsl_rl_env.GaitVecEnv`` (set to
+the spec's PPO settings by ``rsl_rl_train_cfg``, the same cost curriculum). Reports the training reward
+and tracking error (5-iteration means at 25 / 50 / 75 / 100 % of the budget), median [min–max] over seeds.
+
+    python tools/compare_rsl_rl.py specs/baseline.yaml --num-envs 128 --iterations 120 --seeds 1,2,3 \\
+        --learner rsl_rl --learner hgait --learner 'std-clamp=hgait policy.low.std_param=clamp' \\
+        --out compare.jsonl
+
+``--learner``: ``rsl_rl``, ``hgait``, or ``NAME=hgait FIELD=VALUE ...`` (hgait with ``--set``-style spec
+overrides, to try one learner change at a time). Runs go one after another (seed-major, so an early
+stop leaves every learner with the same seeds); each appends one JSON line to ``--out`` as it ends, and
+runs already there are skipped, so an interrupted comparison resumes. ``--report`` prints the table of
+an existing file without training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from gaitspec.io import load_spec
+from gaitspec.overrides import OverrideError, apply_overrides
+
+QUARTERS = (0.25, 0.5, 0.75, 1.0)
+WINDOW = 5  # iterations averaged at each quarter
+
+
+def parse_learner(text: str) -> tuple[str, str, list[str]]:
+    """(name, kind, overrides) of a --learner argument."""
+    name, sep, rest = text.partition("=")
+    if not sep:
+        rest, name = text, text
+    kind, *overrides = rest.split()
+    if kind not in ("hgait", "rsl_rl") or (kind == "rsl_rl" and overrides):
+        raise ValueError(f"--learner {text}: expected rsl_rl, hgait or NAME=hgait FIELD=VALUE ...")
+    return name.strip(), kind, overrides
+
+
+def train_hgait(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
+    from hgait_warp.env import GaitEnv
+    from hgait_warp.runner import Runner
+
+    torch.manual_seed(spec.seed)  # as hgait train does
+    runner = Runner(spec, GaitEnv(spec, num_envs, "cpu"), cuda_graph=False)
+    reward, tracking = [], []
+    for _ in range(iterations):
+        stats = runner.step()
+        reward.append(stats.reward)
+        tracking.append(stats.tracking_error)
+    return reward, tracking
+
+
+def train_rsl_rl(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
+    from rsl_rl.runners import OnPolicyRunner
+
+    from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
+
+    class Logged(GaitVecEnv):
+        """Sums the per-step mean reward and tracking error on the device, as hgait's runner logs them."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.sums = torch.zeros(2)
+
+        def step(self, actions):
+            out = super().step(actions)
+            self.sums += torch.stack([out[1].mean(), out[3]["log"]["/hgait/tracking_error"]])
+            return out
+
+    torch.manual_seed(spec.seed)
+    env = Logged(spec, num_envs, "cpu")
+    runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device="cpu")
+    attach_curriculum(runner, env)
+    reward, tracking = [], []
+
+    def record(*_):
+        r, t = (env.sums / spec.train.rollout_steps).tolist()
+        reward.append(r)
+        tracking.append(t)
+        env.sums.zero_()
+
+    runner.iteration_callbacks.append(record)
+    runner.learn(iterations)
+    return reward, tracking
+
+
+def quarter_means(values: list[float]) -> list[float]:
+    """The mean of the WINDOW iterations ending at each quarter of the budget."""
+    n = len(values)
+    ends = [max(round(q * n), 1) for q in QUARTERS]
+    return [statistics.fmean(values[max(e - WINDOW, 0) : e]) for e in ends]
+
+
+def summarise(runs: list[dict]) -> dict[str, dict[str, list[tuple[float, float, float]]]]:
+    """learner -> metric -> per quarter (median, min, max) over its seeds."""
+    out: dict[str, dict] = {}
+    for name in dict.fromkeys(r["learner"] for r in runs):
+        mine = [r for r in runs if r["learner"] == name]
+        out[name] = {"seeds": [r["seed"] for r in mine]}
+        for metric in ("reward", "tracking"):
+            per_run = [quarter_means(r[metric]) for r in mine]
+            out[name][metric] = [
+                (statistics.median(col), min(col), max(col)) for col in zip(*per_run)
+            ]
+    return out
+
+
+def table(runs: list[dict]) -> str:
+    head = "| learner | seeds | " + " | ".join(f"reward {int(q * 100)} %" for q in QUARTERS) + " | "
+    head += " | ".join(f"tracking {int(q * 100)} %" for q in QUARTERS) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(QUARTERS))]
+    for name, s in summarise(runs).items():
+        cells = [f"{m:.3f} [{lo:.3f}, {hi:.3f}]" for m, lo, hi in s["reward"] + s["tracking"]]
+        lines.append(f"| {name} | {','.join(map(str, s['seeds']))} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def read_runs(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("spec")
+    parser.add_argument("--num-envs", type=int, default=128)
+    parser.add_argument("--iterations", type=int, default=120)
+    parser.add_argument("--seeds", default="1,2,3")
+    parser.add_argument("--learner", action="append", help="rsl_rl, hgait or NAME=hgait FIELD=VALUE ...")
+    parser.add_argument("--out", type=Path, default=Path("compare_rsl_rl.jsonl"))
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--report", action="store_true", help="print the table of --out; train nothing")
+    args = parser.parse_args()
+    if args.report:
+        print(table(read_runs(args.out)))
+        return 0
+    try:
+        learners = [parse_learner(text) for text in (args.learner or ["rsl_rl", "hgait"])]
+        seeds = [int(s) for s in args.seeds.split(",")]
+        base = load_spec(args.spec)
+        specs = {name: apply_overrides(base, overrides) for name, _, overrides in learners}
+    except (ValueError, OSError, OverrideError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    done = {(r["learner"], r["seed"]) for r in read_runs(args.out)}
+    for seed in seeds:
+        for name, kind, overrides in learners:
+            if (name, seed) in done:
+                continue
+            spec = specs[name].model_copy(update={"seed": seed})
+            start = time.perf_counter()
+            train = train_rsl_rl if kind == "rsl_rl" else train_hgait
+            reward, tracking = train(spec, args.num_envs, args.iterations)
+            run = {"learner": name, "kind": kind, "overrides": overrides, "seed": seed, "spec": args.spec,
+                   "spec_hash": spec.hash(), "num_envs": args.num_envs, "iterations": args.iterations,
+                   "seconds": round(time.perf_counter() - start, 1), "reward": reward, "tracking": tracking}  # fmt: skip
+            with args.out.open("a") as f:
+                f.write(json.dumps(run) + "\n")
+            q = quarter_means(reward)
+            print(f"{name} seed {seed}: reward per quarter {' / '.join(f'{v:.3f}' for v in q)} "
+                  f"({run['seconds']:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
+    print(table(read_runs(args.out)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
