@@ -63,6 +63,7 @@ class GaitVecEnv(VecEnv):
         self.cfg = spec.model_dump(mode="json")
         self.cost_scale = spec.curriculum.k_c0
         self.diverged_total = 0
+        self.iterations = 0  # advance_curriculum calls
         self._substep = 0  # low-level steps since the last CPG step
         self._diverged_seen = torch.zeros(1, dtype=torch.int32, device=device)
 
@@ -107,20 +108,24 @@ class GaitVecEnv(VecEnv):
             period = torch.full((n,), float(self.period), device=self.device)
         return period.reshape(n, 1)
 
-    # ------------------------------------------------------------------ curriculum
+    # ------------------------------------------------------------------ once per iteration
     def advance_curriculum(self) -> float:
-        """k_c ← k_c^k_d, once per iteration (hgait's Runner does this after each update); returns k_c.
-        Also folds the diverged-world counter into ``diverged_total`` (one host sync)."""
+        """What hgait's Runner does after each update: k_c ← k_c^k_d (returned); the diverged-world
+        counter folded into ``diverged_total``; every 10 iterations the contact-buffer overflow check
+        (it raises, naming the size to set). Host syncs: once per iteration only."""
         self.cost_scale = self.cost_scale**self.spec.curriculum.k_d
         self.env.set_cost_scale(self.cost_scale)
         self.diverged_total += self.env.take_diverged_count()
         self._diverged_seen.zero_()
+        if self.iterations % 10 == 0:
+            self.env.world.check_overflow()
+        self.iterations += 1
         return self.cost_scale
 
 
 def attach_curriculum(runner, env: GaitVecEnv) -> None:
-    """Advance ``env``'s cost curriculum after every update of an rsl_rl ``OnPolicyRunner`` (its
-    ``iteration_callbacks`` hook), as hgait's runner does."""
+    """Call ``env.advance_curriculum`` after every update of an rsl_rl ``OnPolicyRunner`` (its
+    ``iteration_callbacks`` hook), as hgait's runner advances its curriculum."""
     runner.iteration_callbacks.append(lambda _runner, _it, _losses, _stats: env.advance_curriculum())
 
 

@@ -107,3 +107,18 @@ def test_train_cfg_carries_the_specs_ppo_settings():
     assert cfg["actor"]["distribution_cfg"]["std_range"][0] == spec.policy.low.min_std
     assert cfg["actor"]["hidden_dims"] == [128, 128] and cfg["actor"]["activation"] == "lrelu"
     assert cfg["num_steps_per_env"] == spec.train.rollout_steps
+
+
+def test_a_diverged_world_is_a_termination_with_reward_zero_and_is_counted():
+    env = GaitVecEnv(small("baseline"), device="cpu")
+    actions = torch.zeros(env.num_envs, env.num_actions)
+    env.step(actions)
+    env.env.world.torch.qpos[1, 2] = float("nan")  # world 1's trunk height
+    obs, reward, done, extras = env.step(actions)
+    assert done.tolist() == [0, 1, 0, 0] and not bool(extras["time_outs"][1])
+    assert reward[1] == 0 and torch.isfinite(obs["policy"]).all()  # reset: rsl_rl's NaN check passes
+    assert float(extras["log"]["/hgait/diverged_worlds"]) == 1.0
+    _, _, _, extras = env.step(actions)
+    assert float(extras["log"]["/hgait/diverged_worlds"]) == 0.0  # counted once
+    env.advance_curriculum()
+    assert env.diverged_total == 1
