@@ -160,11 +160,14 @@ def rsl_rl_train_cfg(spec: GaitSpec, logger: str = "tensorboard") -> dict:
             "max_grad_norm": p.max_grad_norm,
             "use_clipped_value_loss": p.clipped_value_loss,
         },
-        "actor": {"class_name": "MLPModel", "hidden_dims": list(net.hidden), "activation": _activation(net.activation),
-                  "obs_normalization": True, "distribution_cfg": distribution},  # fmt: skip
-        "critic": {"class_name": "MLPModel", "hidden_dims": list(critic_hidden),
-                   "activation": _activation(net.activation), "obs_normalization": True},  # fmt: skip
+        "actor": {**_mlp(net.hidden, net.activation), "distribution_cfg": distribution},
+        "critic": _mlp(critic_hidden, net.activation),
     }
+
+
+def _mlp(hidden, activation: str) -> dict:
+    return {"class_name": "MLPModel", "hidden_dims": list(hidden), "activation": _activation(activation),
+            "obs_normalization": True}  # fmt: skip
 
 
 def _activation(name: str) -> str:

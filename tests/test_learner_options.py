@@ -170,7 +170,7 @@ def test_grad_clip_bounds_the_right_groups(mode):
     step = ppo.optimizer.step
 
     def recording_step(*args, **kwargs):  # the gradients as Adam gets them, after clipping
-        norm = lambda ps: math.sqrt(sum(float((p.grad**2).sum()) for p in ps))  # noqa: E731
+        norm = lambda ps: math.sqrt(sum(float((p.grad**2).sum()) for p in ps))
         seen.append((norm(actor), norm(critic)))
         return step(*args, **kwargs)
 
@@ -232,8 +232,8 @@ def test_advantage_norm_changes_the_update_only_where_it_should(mode):
 
 
 # --------------------------------------------------------------------------- no host sync, learning, hash
-RSL_LIKE = dict(normalizer_update="update", grad_clip="per_network", shuffle="once", advantage_norm="rollout",
-                schedule="adaptive")  # fmt: skip
+RSL_LIKE = {"normalizer_update": "update", "grad_clip": "per_network", "shuffle": "once",
+            "advantage_norm": "rollout", "schedule": "adaptive"}  # fmt: skip
 
 
 def test_the_update_takes_no_host_sync_with_every_option_on(monkeypatch):

@@ -11,8 +11,8 @@ import torch
 
 pytest.importorskip("rsl_rl")
 
-from gaitspec.io import load_spec  # noqa: E402
-from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg  # noqa: E402
+from gaitspec.io import load_spec
+from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 pytestmark = pytest.mark.slow

@@ -1,6 +1,6 @@
 """The diagnostics under tools/ keep working: train_high_level.py trains a high level over a frozen low
 level and reports the period it picks per command; reward_vs_period.py scores held periods;
-profile_iteration.py times and profiles a training iteration."""
+profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py trains both learners."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from gaitspec.io import load_spec
 
@@ -61,3 +63,35 @@ def test_profile_iteration_prints_the_split_and_the_tables():
                     "cpu", "--num-envs", "2", "--iterations", "2", "--top", "3", "--set", "train.rollout_steps=10")  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "rollout" in proc.stdout and "updates" in proc.stdout and "Self CPU" in proc.stdout
+
+
+def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
+    pytest.importorskip("rsl_rl")
+    out = tmp_path / "compare.jsonl"
+    args = (str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "baseline.yaml"), "--num-envs", "2",
+            "--iterations", "4", "--seeds", "1", "--set", "train.rollout_steps=10", "--out", str(out),
+            "--learner", "rsl_rl", "--learner", "scalar=hgait policy.low.std_type=scalar")  # fmt: skip
+    proc = run_tool(*args)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["learner"], r["seed"], len(r["reward"]), len(r["tracking"])) for r in runs] == [
+        ("rsl_rl", 1, 4, 4), ("scalar", 1, 4, 4)]  # fmt: skip
+    assert runs[1]["overrides"] == ["train.rollout_steps=10", "policy.low.std_type=scalar"]
+    assert "| rsl_rl | 1 |" in proc.stdout and "| scalar | 1 |" in proc.stdout
+    again = run_tool(*args)  # both runs are in the file: nothing trains again
+    assert again.returncode == 0 and len(out.read_text().splitlines()) == 2
+    bad = run_tool(*args[:2], "--learner", "rsl_rl ppo.epochs=2", "--out", str(out))
+    assert bad.returncode == 2 and "--learner" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_compare_rsl_rl_quarter_means_by_hand():
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        from compare_rsl_rl import quarter_means, summarise
+    finally:
+        sys.path.pop(0)
+    values = [float(i) for i in range(1, 21)]  # 20 iterations: quarters end at 5, 10, 15, 20
+    assert quarter_means(values) == [3.0, 8.0, 13.0, 18.0]  # means of 1-5, 6-10, 11-15, 16-20
+    runs = [{"learner": "a", "seed": s, "reward": [v * s for v in values], "tracking": values} for s in (1, 2, 3)]
+    stats = summarise(runs)["a"]
+    assert stats["seeds"] == [1, 2, 3] and stats["reward"][0] == (6.0, 3.0, 9.0)  # median, min, max

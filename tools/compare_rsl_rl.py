@@ -135,6 +135,8 @@ def main() -> int:
     parser.add_argument("--iterations", type=int, default=120)
     parser.add_argument("--seeds", default="1,2,3")
     parser.add_argument("--learner", action="append", help="rsl_rl, hgait or NAME=hgait FIELD=VALUE ...")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="a spec override for every learner (as hgait train --set)")
     parser.add_argument("--out", type=Path, default=Path("compare_rsl_rl.jsonl"))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--report", action="store_true", help="print the table of --out; train nothing")
@@ -145,7 +147,7 @@ def main() -> int:
     try:
         learners = [parse_learner(text) for text in (args.learner or ["rsl_rl", "hgait"])]
         seeds = [int(s) for s in args.seeds.split(",")]
-        base = load_spec(args.spec)
+        base = apply_overrides(load_spec(args.spec), args.set)
         specs = {name: apply_overrides(base, overrides) for name, _, overrides in learners}
     except (ValueError, OSError, OverrideError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -160,7 +162,7 @@ def main() -> int:
             start = time.perf_counter()
             train = train_rsl_rl if kind == "rsl_rl" else train_hgait
             reward, tracking = train(spec, args.num_envs, args.iterations)
-            run = {"learner": name, "kind": kind, "overrides": overrides, "seed": seed, "spec": args.spec,
+            run = {"learner": name, "kind": kind, "overrides": args.set + overrides, "seed": seed, "spec": args.spec,
                    "spec_hash": spec.hash(), "num_envs": args.num_envs, "iterations": args.iterations,
                    "seconds": round(time.perf_counter() - start, 1), "reward": reward, "tracking": tracking}  # fmt: skip
             with args.out.open("a") as f:
