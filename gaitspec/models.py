@@ -475,11 +475,10 @@ class GaitSpec(Strict):
         # Fields added after specs were first hashed stay out of the hash while at their defaults, so a
         # spec keeps the hash that its runs' provenance records.
         exclude: dict = {} if self.ppo_high else {"ppo_high": True}
-        held = {level: _at_default(getattr(self.policy, level), ("noise_hold", "std_type", "init"))
-                for level in ("low", "high")}  # fmt: skip
+        held = {level: _at_v1(getattr(self.policy, level)) for level in ("low", "high")}
         if any(held.values()):
             exclude["policy"] = {level: names for level, names in held.items() if names}
-        ppo = _at_default(self.ppo, ("bounds_loss_coef", "normalizer_update", "grad_clip", "shuffle", "advantage_norm"))
+        ppo = _at_v1(self.ppo)
         if ppo:
             exclude["ppo"] = ppo
         unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"))
@@ -493,9 +492,24 @@ class GaitSpec(Strict):
         return exclude
 
 
-def _at_default(model: BaseModel, names: tuple[str, ...]) -> set[str]:
-    """Those of ``names`` that hold their field's default."""
-    return {name for name in names if getattr(model, name) == type(model).model_fields[name].default}
+# Fields added after specs were first hashed, with the value that reproduces what a spec trained before
+# they existed (their behaviour then). Not necessarily today's default: a default may change, and a spec
+# that trains differently must hash differently.
+V1_VALUES: dict[str, dict[str, object]] = {
+    "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal"},
+    "Ppo": {
+        "bounds_loss_coef": 0.0,
+        "normalizer_update": "act",
+        "grad_clip": "global",
+        "shuffle": "epoch",
+        "advantage_norm": "minibatch",
+    },
+}
+
+
+def _at_v1(model: BaseModel) -> set[str]:
+    """The fields of ``model`` added since v1 that hold their v1 value (``V1_VALUES``)."""
+    return {name for name, value in V1_VALUES[type(model).__name__].items() if getattr(model, name) == value}
 
 
 def error_summary(exc: ValidationError, prefix: str = "") -> str:

@@ -266,15 +266,22 @@ def test_every_option_on_still_learns_the_bandit():
     assert reward > 0.3 * first  # rewards are negative: the cost is down by 70 % at least
 
 
-def test_new_options_stay_out_of_the_hash_at_their_defaults():
-    base = GaitSpec(name="x", controller="end_to_end")
-    for section, field, value in [("ppo", "normalizer_update", "update"), ("ppo", "grad_clip", "per_network"),
-                                  ("ppo", "shuffle", "once"), ("ppo", "advantage_norm", "rollout")]:  # fmt: skip
-        changed = base.model_copy(update={section: base.ppo.model_copy(update={field: value})})
+def test_new_options_stay_out_of_the_hash_at_their_v1_values():
+    # A field added later stays out of the hash while it holds the value that trains as before it existed
+    # (V1_VALUES), so shipped runs keep their provenance hash; any other value changes the hash.
+    from gaitspec.models import V1_VALUES
+
+    base = GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "policy": {
+        "low": {"hidden": [128, 128], "init_std": 1.0, "min_std": 0.2, **V1_VALUES["PolicyNet"]}},
+        "ppo": V1_VALUES["Ppo"]})  # fmt: skip
+    dumped = base.model_dump_json(exclude=base._unset_since_v1())
+    for field in (*V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"]):
+        assert f'"{field}"' not in dumped, field
+    for field, value in [("normalizer_update", "update"), ("grad_clip", "per_network"), ("shuffle", "once"),
+                         ("advantage_norm", "rollout")]:  # fmt: skip
+        changed = base.model_copy(update={"ppo": base.ppo.model_copy(update={field: value})})
         assert changed.hash() != base.hash(), field
-        assert field not in base.model_dump_json(exclude=base._unset_since_v1())
     for field, value in [("std_type", "scalar"), ("init", "torch")]:
         low = base.policy.low.model_copy(update={field: value})
         changed = base.model_copy(update={"policy": base.policy.model_copy(update={"low": low})})
         assert changed.hash() != base.hash(), field
-        assert f'"{field}"' not in base.model_dump_json(exclude=base._unset_since_v1())

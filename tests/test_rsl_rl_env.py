@@ -122,3 +122,21 @@ def test_a_diverged_world_is_a_termination_with_reward_zero_and_is_counted():
     assert float(extras["log"]["/hgait/diverged_worlds"]) == 0.0  # counted once
     env.advance_curriculum()
     assert env.diverged_total == 1
+
+
+def test_the_readme_example_trains(monkeypatch):
+    # The README's rsl_rl block as written, at a CPU size: 4 envs, 2 iterations, no log folder.
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", readme, flags=re.S) if "OnPolicyRunner" in b]
+    cpu_size = {"num_envs=4096": "num_envs=4", '"cuda:0"': '"cpu"', 'log_dir="runs/rsl-baseline"': "log_dir=None",
+                "runner.learn(spec.train.iterations)": "runner.learn(2)"}  # fmt: skip
+    for old, new in cpu_size.items():
+        assert old in block, old  # the README still says this
+        block = block.replace(old, new)
+    monkeypatch.chdir(root)  # its spec path is relative to the repository
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)
+    assert scope["runner"].current_learning_iteration == 1 and scope["env"].iterations == 2

@@ -129,7 +129,8 @@ def test_readme_example():
 def test_readme_python_blocks_run():
     # Keeps the README's example true as the library grows (the test above is a copy of it).
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
-    examples = [b for b in blocks if "gaitspec.io" in b]
+    # (the rsl_rl example trains: tests/test_rsl_rl_env.py runs it at a small size)
+    examples = [b for b in blocks if "gaitspec.io" in b and "rsl_rl" not in b]
     assert examples
     for block in examples:
         exec(compile(block, "README.md", "exec"), {})
