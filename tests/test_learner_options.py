@@ -63,7 +63,7 @@ def test_scalar_std_is_the_parameter_clamped_at_the_floor_and_its_gradient_is_th
 def test_softplus_std_moves_sigmoid_raw_as_far_as_the_scalar_std_per_gradient():
     # The chain rule the two parameterisations differ by: d std / d raw = sigmoid(raw) for softplus, 1 for
     # scalar; at std 1.0 over a 0.2 floor sigmoid(raw) = 1 - exp(-0.8).
-    soft = ActorCritic(3, 2, [8], [8], init_std=1.0, min_std=0.2)
+    soft = ActorCritic(3, 2, [8], [8], init_std=1.0, min_std=0.2, std_type="softplus")
     scalar = ActorCritic(3, 2, [8], [8], init_std=1.0, min_std=0.2, std_type="scalar")
     for ac in (soft, scalar):
         ac.std.sum().backward()
