@@ -110,10 +110,11 @@ class GaitVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ once per iteration
     def advance_curriculum(self) -> float:
-        """What hgait's Runner does after each update: k_c ← k_c^k_d (returned); the diverged-world
+        """What hgait's Runner does after each update: k_c ← k_c^rate (returned; the spec's curriculum
+        rate, for a run of ``spec.train.iterations`` iterations under ``schedule: budget``); the diverged-world
         counter folded into ``diverged_total``; every 10 iterations the contact-buffer overflow check
         (it raises, naming the size to set). Host syncs: once per iteration only."""
-        self.cost_scale = self.cost_scale**self.spec.curriculum.k_d
+        self.cost_scale = self.cost_scale ** self.spec.curriculum.rate(self.spec.train.iterations)
         self.env.set_cost_scale(self.cost_scale)
         self.diverged_total += self.env.take_diverged_count()
         self._diverged_seen.zero_()

@@ -39,7 +39,7 @@ def test_on_policy_runner_trains_the_baseline_two_iterations_with_the_curriculum
     assert runner.current_learning_iteration == 1
     assert any(not torch.equal(a, b) for a, b in zip(before, runner.alg.actor.parameters()))
     k = spec.curriculum
-    assert env.cost_scale == pytest.approx(k.k_c0 ** (k.k_d**2))
+    assert env.cost_scale == pytest.approx(k.k_c0 ** (k.k_d**2))  # the paper's schedule: k_c <- k_c^k_d
     assert float(env.env.torch.cost_scale) == pytest.approx(env.cost_scale)
     assert runner.alg.actor.distribution.std_param.numel() == env.num_actions
 
@@ -140,3 +140,13 @@ def test_the_readme_example_trains(monkeypatch):
     scope: dict = {}
     exec(compile(block, "README.md", "exec"), scope)
     assert scope["runner"].current_learning_iteration == 1 and scope["env"].iterations == 2
+
+
+def test_the_budget_schedule_reaches_k_c_final_at_the_specs_last_iteration():
+    spec = small("baseline")
+    spec = spec.model_copy(update={"curriculum": spec.curriculum.model_copy(update={"schedule": "budget"}),
+                                   "train": spec.train.model_copy(update={"iterations": 3})})  # fmt: skip
+    env = GaitVecEnv(spec, device="cpu")
+    for _ in range(3):
+        env.advance_curriculum()
+    assert env.cost_scale == pytest.approx(spec.curriculum.k_c_final)
