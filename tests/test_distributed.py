@@ -161,7 +161,8 @@ def union_minibatches(learner: PPO, level_index: int) -> None:
     generators = [torch.Generator().manual_seed(100 + r + 10 * level_index) for r in range(WORLD)]
     s = learner.storage
 
-    def mini_batch_generator(num_minibatches, num_epochs, _generator):
+    def mini_batch_generator(num_minibatches, num_epochs, _generator, reshuffle=True):
+        assert reshuffle, "this stand-in draws a permutation per epoch (ppo.shuffle: epoch)"
         total = T * WORLD * N
         flat = Batch(s.obs.reshape(total, -1), s.actions.reshape(total, -1), s.values.reshape(total),
                      s.advantages.reshape(total), s.returns.reshape(total), s.log_probs.reshape(total),
