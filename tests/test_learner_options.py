@@ -272,7 +272,8 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
     from gaitspec.models import V1_VALUES
 
     base = GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "policy": {
-        "low": {"hidden": [128, 128], "init_std": 1.0, "min_std": 0.2, **V1_VALUES["PolicyNet"]}},
+        "low": {"hidden": [128, 128], "init_std": 1.0, "min_std": 0.2, **V1_VALUES["PolicyNet"]},
+        "high": {"hidden": [128], "init_std": 0.1, "learn_std": False, **V1_VALUES["PolicyNet"]}},
         "ppo": V1_VALUES["Ppo"]})  # fmt: skip
     dumped = base.model_dump_json(exclude=base._unset_since_v1())
     for field in (*V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"]):
