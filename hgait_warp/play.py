@@ -1,0 +1,267 @@
+"""``hgait play``: a trained controller driving one Laikago in plain MuJoCo (``mujoco_loop.py``),
+watched in MuJoCo's viewer with the command velocity on the keyboard, or headless as a sim-to-sim
+check against the run's MuJoCo Warp evaluation (``eval.json``).
+
+The controller is the exported one (``controller.pt``: its ``initial_state`` / ``step`` hold the
+normalisers, both policies and the CPG) acting on ``robot_obs`` of the C engine's state, one
+control step per ``step`` call, deterministically (the policies' means).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from gaitspec import GaitSpec
+from hgait_warp import metrics
+from hgait_warp.mujoco_loop import MujocoLaikago
+
+SWEEP = (0.3, 1.5)  # the eval's sweep: hold 1 s at 0.3 m/s, ramp, hold 1 s at 1.5 m/s
+KEY_STEP = 0.1  # m/s per key press
+# GLFW key codes (what mujoco.viewer's key_callback receives)
+KEY_UP, KEY_DOWN, KEY_EQUAL, KEY_MINUS, KEY_KP_ADD, KEY_KP_SUBTRACT = 265, 264, 61, 45, 334, 333
+FASTER_KEYS = (KEY_UP, KEY_EQUAL, KEY_KP_ADD)
+SLOWER_KEYS = (KEY_DOWN, KEY_MINUS, KEY_KP_SUBTRACT)
+
+
+# --------------------------------------------------------------------------- command profiles
+def steps_profile(values: Sequence[float], hold: float) -> Callable[[float], float]:
+    """Each value held ``hold`` s in turn, then around again."""
+    values = [float(v) for v in values]
+    return lambda t: values[int(t // hold) % len(values)]
+
+
+def sweep_profile(seconds: float, lo: float = SWEEP[0], hi: float = SWEEP[1]) -> Callable[[float], float]:
+    """``lo`` for 1 s, a linear ramp to ``hi`` over ``seconds - 2`` s, then ``hi`` (the eval's sweep)."""
+    span = max(seconds - 2.0, 1e-9)
+    return lambda t: float(np.clip(lo + (hi - lo) * (t - 1.0) / span, lo, hi))
+
+
+class CommandControl:
+    """The command velocity: a scripted profile until a key is pressed, then the keyboard's value.
+    ``key`` is mujoco.viewer's ``key_callback``."""
+
+    def __init__(self, profile: Callable[[float], float], lo: float, hi: float, step: float = KEY_STEP):
+        self.profile, self.lo, self.hi, self.step = profile, float(lo), float(hi), float(step)
+        self.manual: float | None = None
+        self._last = float(np.clip(profile(0.0), lo, hi))
+
+    def at(self, t: float) -> float:
+        self._last = self.manual if self.manual is not None else float(np.clip(self.profile(t), self.lo, self.hi))
+        return self._last
+
+    def key(self, keycode: int) -> None:
+        if keycode in FASTER_KEYS or keycode in SLOWER_KEYS:
+            delta = self.step if keycode in FASTER_KEYS else -self.step
+            base = self._last if self.manual is None else self.manual
+            self.manual = round(float(np.clip(base + delta, self.lo, self.hi)), 6)
+
+
+# --------------------------------------------------------------------------- the player
+@dataclass
+class Pushes:
+    """An impulse of ``impulse`` N s on the robot every ``every`` s (from ``every`` on), sideways
+    (world y), alternating left and right."""
+
+    impulse: float = 0.0
+    every: float = 2.0
+
+    def at(self, step: int, dt: float) -> np.ndarray | None:
+        if self.impulse <= 0:
+            return None
+        k = max(1, round(self.every / dt))
+        if step == 0 or step % k:
+            return None
+        sign = 1.0 if (step // k) % 2 else -1.0
+        return np.array([0.0, sign * self.impulse, 0.0])
+
+
+@dataclass
+class StepRecord:
+    t: float
+    command: float
+    velocity: float  # forward (world x) trunk velocity, m/s
+    velocity_yz: float
+    power: float  # sum |tau . qd| averaged over the control step, W
+    period: float  # CPG period, s (NaN end-to-end)
+    gait: int  # gait code (-1 end-to-end)
+    contact: np.ndarray  # (4,) bool
+    fell: bool
+
+
+@dataclass
+class Player:
+    """The controller on one MuJoCo Laikago: ``step(command)`` runs one control step."""
+
+    controller: torch.nn.Module
+    spec: GaitSpec
+    friction: float | None = None
+    mass_scale: float = 1.0
+    pushes: Pushes = field(default_factory=Pushes)
+
+    def __post_init__(self):
+        self.robot = MujocoLaikago(self.spec, friction=self.friction, mass_scale=self.mass_scale)
+        self.hierarchical = self.spec.controller == "hierarchical"
+        self.reset(float(self.spec.command.velocity[0]))
+
+    @property
+    def model(self):
+        return self.robot.model
+
+    @property
+    def data(self):
+        return self.robot.data
+
+    def reset(self, command: float) -> None:
+        self.robot.reset()
+        self.n = 0
+        with torch.inference_mode():
+            self.state = self.controller.initial_state(torch.tensor([command], dtype=torch.float32))
+
+    def step(self, command: float) -> StepRecord:
+        dt = self.robot.control_dt
+        impulse = self.pushes.at(self.n, dt)
+        if impulse is not None:
+            self.robot.push(impulse)
+        obs = torch.from_numpy(self.robot.observe()).unsqueeze(0)
+        cmd = torch.tensor([command], dtype=torch.float32)
+        with torch.inference_mode():
+            targets, self.state = self.controller.step(obs, cmd, self.state)
+        result = self.robot.step(targets[0].double().numpy())
+        self.n += 1
+        qvel = self.robot.data.qvel
+        return StepRecord(
+            t=self.n * dt, command=command, velocity=float(qvel[0]), velocity_yz=float(abs(qvel[1]) + abs(qvel[2])),
+            power=result.energy / dt,
+            period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
+            gait=int(self.state["gait"][0]) if self.hierarchical else -1,
+            contact=self.robot.foot_contact(self.spec.costs.contact_height), fell=result.fell,
+        )  # fmt: skip
+
+    def gait_name(self, code: int) -> str:
+        names = self.spec.gait_names
+        return names[code] if 0 <= code < len(names) else "—"
+
+
+def status_line(player: Player, rec: StepRecord, speed: float) -> str:
+    """One line: time, measured (smoothed) speed, command, gait and CPG period."""
+    parts = [f"t {rec.t:6.1f} s", f"v {speed:5.2f} m/s", f"v* {rec.command:4.2f} m/s"]
+    if player.hierarchical:
+        parts += [f"gait {player.gait_name(rec.gait)}", f"T {rec.period:.3f} s"]
+    return " · ".join(parts)
+
+
+# --------------------------------------------------------------------------- headless: sim-to-sim
+def rollout(player: Player, command: Callable[[float], float] | float, seconds: float) -> dict:
+    """``seconds`` of one robot from the standing pose; stops recording at a fall. A trajectory of
+    ``metrics`` (arrays (T, 1), contacts (T, 1, 4)) with its ``alive`` False from the fall on."""
+    profile = command if callable(command) else (lambda t, c=float(command): c)
+    steps = int(round(seconds / player.robot.control_dt))
+    player.reset(profile(0.0))
+    rec = {k: np.full((steps, 1), np.nan) for k in ("command", "velocity", "velocity_yz", "power", "period")}
+    rec["gait"] = np.full((steps, 1), -1, dtype=int)
+    rec["contact"] = np.zeros((steps, 1, 4), dtype=bool)
+    rec["alive"] = np.zeros((steps, 1), dtype=bool)
+    for i in range(steps):
+        r = player.step(profile(i * player.robot.control_dt))
+        for k in ("command", "velocity", "velocity_yz", "power", "period", "gait"):
+            rec[k][i, 0] = getattr(r, k)
+        rec["contact"][i, 0] = r.contact
+        if r.fell:
+            rec["command"][i:, 0] = r.command  # the fallen robot keeps its command (grouping)
+            break
+        rec["alive"][i, 0] = True
+    return {**rec, "dt": player.robot.control_dt, "mass": player.robot.mass, "gravity": metrics.GRAVITY}
+
+
+def _stack(trajs: list[dict]) -> dict:
+    out = {k: np.concatenate([t[k] for t in trajs], axis=1) for k in trajs[0] if isinstance(trajs[0][k], np.ndarray)}
+    return {**out, **{k: trajs[0][k] for k in ("dt", "mass", "gravity")}}
+
+
+COMPARED = ("tracking_error", "speed", "power", "period", "fall_rate", "gait")
+
+
+def sim_to_sim(player: Player, commands: Sequence[float], seconds: float, warmup: float = 2.0,
+               sweep_seconds: float = 0.0) -> dict:  # fmt: skip
+    """Per command (and through the 0.3 → 1.5 m/s sweep when ``sweep_seconds``) what the robot did in
+    the C engine, with the eval's windowing: the first ``warmup`` s left out of every mean."""
+    spec = player.spec
+    traj = _stack([rollout(player, c, seconds) for c in commands])
+    warmup_steps = int(round(warmup / player.robot.control_dt))
+    phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
+    per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
+                                               gait_names=spec.gait_names or None)  # fmt: skip
+    result = {"per_command": per_command}
+    if sweep_seconds > 0:
+        sweep = rollout(player, sweep_profile(sweep_seconds), sweep_seconds)
+        result["sweep"] = {"tracking_error": metrics.sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),
+                           "falls": int(metrics.fell(sweep["alive"]).sum())}  # fmt: skip
+    return metrics.summary_to_jsonable(result)
+
+
+def compare(mujoco_result: dict, warp_eval: dict | None) -> list[dict]:
+    """Rows of command → {mujoco: ..., warp: ..., difference: ...} for the COMPARED measures; ``warp``
+    is None where the eval has no such command."""
+    warp_rows = {round(r["command"], 6): r for r in (warp_eval or {}).get("per_command", [])}
+    rows = []
+    for r in mujoco_result["per_command"]:
+        w = warp_rows.get(round(r["command"], 6))
+        mine = {k: r.get(k) for k in COMPARED}
+        theirs = None if w is None else {k: w.get(k) for k in COMPARED}
+        diff = None
+        if theirs is not None:
+            diff = {k: mine[k] - theirs[k] for k in COMPARED
+                    if isinstance(mine[k], (int, float)) and isinstance(theirs[k], (int, float))}  # fmt: skip
+        rows.append({"command": r["command"], "mujoco": mine, "warp": theirs, "difference": diff})
+    return rows
+
+
+# --------------------------------------------------------------------------- the viewer
+class Smoothed:
+    """Exponential moving average over about ``seconds`` (the status line's speed)."""
+
+    def __init__(self, seconds: float, dt: float):
+        self.alpha = min(1.0, dt / seconds)
+        self.value: float | None = None
+
+    def __call__(self, x: float) -> float:
+        self.value = x if self.value is None else self.value + self.alpha * (x - self.value)
+        return self.value
+
+
+def run_viewer(player: Player, control: CommandControl, *, launch=None, realtime: bool = True,
+               seconds: float | None = None, on_status: Callable[[str], None] | None = None) -> int:  # fmt: skip
+    """Play in a passive MuJoCo viewer until its window closes (or ``seconds`` of sim time). The
+    keyboard (``control.key``) changes the command; a fall resets the robot. ``launch`` defaults to
+    ``mujoco.viewer.launch_passive`` (tests pass a stand-in). Returns the control steps run."""
+    if launch is None:
+        import mujoco.viewer
+
+        launch = mujoco.viewer.launch_passive
+    dt = player.robot.control_dt
+    speed = Smoothed(0.5, dt)
+    player.reset(control.at(0.0))
+    t, steps = 0.0, 0
+    with launch(player.model, player.data, key_callback=control.key) as viewer:
+        while viewer.is_running() and (seconds is None or t < seconds):
+            start = time.perf_counter()
+            with viewer.lock():
+                rec = player.step(control.at(t))
+                if rec.fell:
+                    player.reset(control.at(t))
+            t, steps = t + dt, steps + 1
+            line = status_line(player, rec, speed(rec.velocity))
+            if hasattr(viewer, "set_texts"):
+                viewer.set_texts((None, None, "hgait play", line.replace(" · ", "\n")))
+            if on_status is not None and steps % max(1, round(0.2 / dt)) == 0:
+                on_status(line)
+            viewer.sync()
+            if realtime:
+                time.sleep(max(0.0, dt - (time.perf_counter() - start)))
+    return steps
