@@ -1,0 +1,275 @@
+"""hgait play: the C-engine loop (mujoco_loop.py) against hand-computed cases and MuJoCo Warp, the
+keyboard command, the viewer loop with a stand-in viewer, and the headless report."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from gaitspec.models import GaitSpec, Robot
+from hgait_warp import robot as R
+from hgait_warp.mujoco_loop import MujocoLaikago, pd_control_step, pd_torque, robot_obs
+from hgait_warp import play as pl
+
+ROOT = Path(__file__).resolve().parents[1]
+MULTIGAIT = ROOT / "results" / "multigait"
+
+
+def _spec(dof: int = 8) -> GaitSpec:
+    return GaitSpec.model_validate(
+        {"name": "play-test", "robot": {"dof": dof}, "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}}}
+    )
+
+
+# --------------------------------------------------------------------------- robot_obs
+def test_robot_obs_hand_computed_pitched_trunk():
+    robot = Robot(dof=8)
+    m = R.laikago_model(robot)
+    d = mujoco.MjData(m)
+    a = 0.3  # pitch about the trunk's y axis
+    d.qpos[2] = 0.41
+    d.qpos[3:7] = [math.cos(a / 2), 0.0, math.sin(a / 2), 0.0]
+    d.qvel[0:3] = [1.0, 0.2, -0.1]  # world frame
+    d.qvel[3:6] = [0.4, -0.5, 0.6]  # body frame
+    qa, da = R.joint_qpos_adr(m, robot), R.joint_dof_adr(m, robot)
+    d.qpos[qa] = np.linspace(-0.5, 0.5, 8)
+    d.qvel[da] = np.linspace(1.0, 2.0, 8)
+    obs = robot_obs(m, d, robot)
+    assert obs.dtype == np.float32 and obs.shape == (26,)
+    # R = rot_y(a): R^T e_z = (-sin a, 0, cos a); R^T v = (c vx - s vz, vy, s vx + c vz)
+    c, s = math.cos(a), math.sin(a)
+    expected = np.concatenate([[0.41], [-s, 0.0, c], np.linspace(-0.5, 0.5, 8),
+                               [c * 1.0 - s * -0.1, 0.2, s * 1.0 + c * -0.1], [0.4, -0.5, 0.6],
+                               np.linspace(1.0, 2.0, 8)])  # fmt: skip
+    np.testing.assert_allclose(obs, expected, atol=1e-6)
+
+
+def test_robot_obs_at_the_nominal_pose_12dof():
+    robot = Robot(dof=12)
+    m = R.laikago_model(robot)
+    obs = robot_obs(m, mujoco.MjData(m), robot)
+    assert obs.shape == (34,)
+    expected = np.concatenate([[robot.base_height, 0, 0, 1], R.nominal_joint_pos(robot), np.zeros(18)])
+    np.testing.assert_allclose(obs, expected, atol=1e-7)
+
+
+def test_pd_control_step_is_the_spec_pd_law():
+    spec = _spec()
+    m = R.laikago_model(spec)
+    d = mujoco.MjData(m)
+    robot = spec.robot
+    qa, da = R.joint_qpos_adr(m, robot), R.joint_dof_adr(m, robot)
+    q, qd = d.qpos[qa].copy(), d.qvel[da].copy()  # the nominal pose at rest
+    lim = R.torque_limits(robot)
+    # kp = 100: 0.3 rad of error -> 30 N m (within 55), 0.7 rad -> 70 clipped to 55; kd * (-1 rad/s) adds 2
+    targets = R.nominal_joint_pos(robot) + np.array([0.3, 0.7, -0.3, -0.7, 0.3, 0.7, -0.3, -0.7])
+    tau = pd_torque(q, qd - 1.0, targets, robot.kp, robot.kd, lim)
+    np.testing.assert_allclose(tau, [32.0, 55.0, -28.0, -55.0, 32.0, 55.0, -28.0, -55.0], rtol=1e-12)
+    before = d.time
+    energy = pd_control_step(m, d, targets, spec)
+    assert d.time == pytest.approx(before + spec.timing.control_dt)
+    assert energy > 0  # the joints moved under torque
+
+
+def test_perturbations_change_the_model_and_pushes_the_velocity():
+    spec = _spec()
+    plain = MujocoLaikago(spec)
+    robot = MujocoLaikago(spec, friction=0.3, mass_scale=1.5)
+    trunk = R.trunk_body_id(robot.model)
+    assert np.all(robot.model.geom_friction[:, 0] == 0.3)
+    assert robot.model.body_mass[trunk] == pytest.approx(1.5 * plain.model.body_mass[trunk])
+    np.testing.assert_allclose(robot.model.body_inertia[trunk], 1.5 * plain.model.body_inertia[trunk])
+    v0 = robot.data.qvel[:3].copy()
+    robot.push(np.array([0.0, 10.0, 0.0]))
+    np.testing.assert_allclose(robot.data.qvel[:3] - v0, [0.0, 10.0 / robot.mass, 0.0])
+    pushes = pl.Pushes(impulse=5.0, every=0.5)
+    times = [i for i in range(200) if pushes.at(i, 0.01) is not None]
+    assert times == [50, 100, 150]
+    assert abs(pushes.at(50, 0.01)[1]) == 5.0 and pushes.at(50, 0.01)[1] == -pushes.at(100, 0.01)[1]  # alternating
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dof", [8, 12])
+def test_c_engine_loop_matches_mujoco_warp_world(dof):
+    """The same joint targets through our C-engine control step and LaikagoWorld.simulate: the
+    states agree to float32 precision over a few control steps, and robot_obs is the Warp kernel's."""
+    import torch
+
+    from hgait_warp.env import GaitEnv
+
+    spec = _spec(dof)
+    env = GaitEnv(spec, 1, device="cpu")
+    world = env.world
+    c = MujocoLaikago(spec)
+    rng = np.random.default_rng(0)
+    q0 = R.nominal_joint_pos(spec.robot)
+    for step in range(8):
+        targets = (q0 + rng.uniform(-0.3, 0.3, q0.size)).astype(np.float32)
+        world.torch.targets.copy_(torch.from_numpy(targets)[None])
+        world.simulate()
+        world.update_state()
+        result = c.step(targets.astype(np.float64))
+        np.testing.assert_allclose(c.data.qpos, world.torch.qpos[0].numpy(), atol=2e-4, err_msg=f"step {step}")
+        np.testing.assert_allclose(c.data.qvel, world.torch.qvel[0].numpy(), atol=2e-2, err_msg=f"step {step}")
+        assert result.energy * 1 == pytest.approx(float(world.torch.energy[0]), rel=1e-2, abs=1e-3)
+        assert result.fell == bool(world.torch.fell[0])
+        # robot_obs of the Warp world's own state = the observation kernel's robot part
+        d = mujoco.MjData(c.model)
+        d.qpos[:], d.qvel[:] = world.torch.qpos[0].numpy(), world.torch.qvel[0].numpy()
+        env._observe()
+        n = env.constants.num_obs_robot
+        np.testing.assert_allclose(robot_obs(c.model, d), env.torch.obs[0, :n].numpy(), atol=1e-5)
+
+
+# --------------------------------------------------------------------------- command control
+def test_key_callback_changes_the_command_and_clamps():
+    control = pl.CommandControl(pl.steps_profile([0.3, 0.9], hold=1.0), lo=0.1, hi=1.5)
+    assert control.at(0.5) == 0.3 and control.at(1.5) == 0.9
+    control.key(pl.KEY_UP)
+    assert control.at(1.5) == pytest.approx(1.0)
+    assert control.at(5.0) == pytest.approx(1.0)  # the keyboard holds it now, the profile is off
+    control.key(pl.KEY_DOWN)
+    control.key(pl.KEY_MINUS)
+    assert control.at(0.0) == pytest.approx(0.8)
+    control.key(ord("A"))  # other keys are the viewer's own
+    assert control.at(0.0) == pytest.approx(0.8)
+    for _ in range(30):
+        control.key(pl.KEY_KP_ADD)
+    assert control.at(0.0) == pytest.approx(1.5)
+
+
+def test_sweep_profile_holds_ramps_holds():
+    f = pl.sweep_profile(12.0)
+    assert f(0.5) == 0.3 and f(11.5) == 1.5
+    assert f(6.0) == pytest.approx(0.3 + 1.2 * 5.0 / 10.0)
+
+
+# --------------------------------------------------------------------------- the shipped controller
+@pytest.fixture(scope="module")
+def multigait():
+    from hgait_warp.evaluate import load
+
+    return load(MULTIGAIT, "cpu")
+
+
+def test_shipped_multigait_walks_its_gait_in_the_c_engine(multigait):
+    controller, spec = multigait
+    player = pl.Player(controller, spec)
+    traj = pl.rollout(player, 0.6, 2.0)
+    assert traj["alive"].all()
+    warp = {r["command"]: r for r in json.loads((MULTIGAIT / "eval.json").read_text())["per_command"]}[0.6]
+    late = slice(100, None)
+    assert np.nanmean(traj["velocity"][late]) == pytest.approx(0.6, abs=0.1)
+    assert np.nanmean(traj["period"][late]) == pytest.approx(warp["period"], abs=0.01)
+    assert set(traj["gait"][late, 0].tolist()) == {spec.gait_names.index("pace")}
+
+
+class FakeViewer:
+    """mujoco.viewer's passive Handle, as far as run_viewer uses it; presses ``keys`` at given syncs."""
+
+    def __init__(self, key_callback, keys: dict[int, int], stop_after: int):
+        self.key_callback, self.keys, self.stop_after = key_callback, keys, stop_after
+        self.syncs, self.texts = 0, []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def is_running(self) -> bool:
+        return self.syncs < self.stop_after
+
+    def lock(self):
+        return contextlib.nullcontext()
+
+    def set_texts(self, texts):
+        self.texts.append(texts)
+
+    def sync(self):
+        self.syncs += 1
+        if self.syncs in self.keys:
+            self.key_callback(self.keys[self.syncs])
+
+
+def test_viewer_loop_with_a_stand_in_viewer_takes_keys(multigait):
+    controller, spec = multigait
+    player = pl.Player(controller, spec)
+    control = pl.CommandControl(pl.steps_profile([0.6], hold=10.0), *spec.command.velocity)
+    seen, viewers = [], []
+    step = player.step
+    player.step = lambda command: (seen.append(command), step(command))[1]
+
+    def launch(model, data, key_callback):
+        assert model is player.model and data is player.data
+        viewers.append(FakeViewer(key_callback, {10: pl.KEY_UP, 20: pl.KEY_UP}, stop_after=30))
+        return viewers[0]
+
+    lines = []
+    steps = pl.run_viewer(player, control, launch=launch, realtime=False, on_status=lines.append)
+    assert steps == 30
+    assert seen[:10] == [0.6] * 10
+    assert seen[10:20] == [pytest.approx(0.7)] * 10 and seen[20:] == [pytest.approx(0.8)] * 10
+    overlay = viewers[0].texts[-1][3]
+    assert "v* 0.80 m/s" in overlay and "gait pace" in overlay and "T 0." in overlay
+    assert lines and "v* " in lines[-1]
+
+
+def _display_or_skip() -> dict:
+    if os.environ.get("DISPLAY"):
+        return {}
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("no display and no xvfb-run")
+    return {"xvfb": True}
+
+
+@pytest.mark.slow
+def test_real_viewer_opens_under_a_display():
+    how = _display_or_skip()
+    code = (
+        "import sys; from hgait_warp.evaluate import load; from hgait_warp import play as pl;"
+        f"c, s = load({str(MULTIGAIT)!r}, 'cpu'); p = pl.Player(c, s);"
+        "k = pl.CommandControl(pl.steps_profile([0.6], 10.0), *s.command.velocity);"
+        "n = pl.run_viewer(p, k, seconds=0.3, realtime=False); print('steps', n)"
+    )
+    cmd = [sys.executable, "-c", code]
+    if how.get("xvfb"):
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24"] + cmd
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "glfw"}
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "steps 30" in out.stdout
+
+
+def test_cli_headless_json_is_the_whole_stdout(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), "--headless", "--json",
+                          "--seconds", "2.5", "--warmup", "2", "--command", "0.3,0.9"],
+                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads(out.stdout)
+    assert [r["command"] for r in report["per_command"]] == [0.3, 0.9]
+    row = report["per_command"][0]
+    assert row["mujoco"]["fall_rate"] == 0.0 and row["warp"]["tracking_error"] is not None
+    assert row["difference"]["tracking_error"] == pytest.approx(
+        row["mujoco"]["tracking_error"] - row["warp"]["tracking_error"])
+    assert report["eval_settings"]["envs_per_command"] == 128
+
+
+def test_cli_bad_options_are_one_line_errors():
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for args, needle in ((["--profile", "zigzag"], "--profile"), (["--command", "fast"], "--command"),
+                         (["--json"], "--json needs --headless")):  # fmt: skip
+        out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), *args],
+                             capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
+        assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
