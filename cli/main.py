@@ -6,7 +6,7 @@ from __future__ import annotations
 try:
     import typer
 
-    from cli import bench, eval, experiment, play, render, report, sweep, train, validate
+    from cli import bench, eval, experiment, export, play, render, report, sweep, train, validate
 except KeyboardInterrupt:  # Ctrl-C while Python loads the commands: exit as Ctrl-C does, without a traceback
     raise SystemExit(130) from None
 
@@ -27,6 +27,7 @@ app.command("experiment")(experiment.experiment)
 app.command("sweep")(sweep.sweep)
 app.command("render")(render.render)
 app.command("play")(play.play)
+app.command("export")(export.export)
 
 
 def main() -> None:

@@ -58,6 +58,10 @@ class Controller(nn.Module):
         self.cpg_decimation = k.cpg_decimation
         self.smooth = k.smooth
         self.max_step = k.phase_rate_step
+        # float64 constants of the CPG arithmetic as tensors: the ONNX exporter writes a Python number
+        # in an op as a float32 constant, and 2π, π, dt in float32 move the phase (and the wrap's tie at ±π)
+        for name, value in (("two_pi", 2.0 * math.pi), ("pi", math.pi), ("dt64", k.control_dt), ("max_step64", k.phase_rate_step)):
+            self.register_buffer(name, torch.tensor(value, dtype=torch.float64), persistent=False)
         self.amplitude_mode = k.amplitude
         self.metadata = metadata
 
@@ -104,24 +108,24 @@ class Controller(nn.Module):
             return targets, {"n": state["n"] + 1, "freq": state["freq"], "psi": state["psi"],
                              "offset": state["offset"], "gait": state["gait"]}  # fmt: skip
         n, freq, psi, offset, gait = state["n"], state["freq"], state["psi"], state["offset"], state["gait"]
-        t = n.double() * self.dt
+        t = n.double() * self.dt64
         # synchronizer, when the high level acts
         due = n % self.cpg_decimation == 0
         period = self.act_high(command.unsqueeze(1)).squeeze(1)
         freq_new = ((2.0 * math.pi) / period).double()
-        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, (2.0 * math.pi)), psi)
+        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, self.two_pi), psi)
         freq = torch.where(due, freq_new, freq)
         # gait selection and transition
         code = self.gait_code(command)
         target = self.phase_table[code]
         if self.smooth:
             delta = target - offset
-            delta = delta - (2.0 * math.pi) * torch.ceil((delta - math.pi) / (2.0 * math.pi))
-            offset = offset + torch.clamp(delta, -self.max_step, self.max_step)
+            delta = delta - self.two_pi * torch.ceil((delta - self.pi) / self.two_pi)
+            offset = offset + torch.clamp(delta, -self.max_step64, self.max_step64)
         else:
             offset = torch.where((code != gait).unsqueeze(1), target, offset)
-        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, (2.0 * math.pi))
-        parts = [robot_obs, ((2.0 * math.pi) / freq).float().unsqueeze(1), (theta / (2.0 * math.pi)).float()]
+        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, self.two_pi)
+        parts = [robot_obs, (self.two_pi / freq).float().unsqueeze(1), (theta / self.two_pi).float()]
         if self.one_hot:
             parts.append(nn.functional.one_hot(code, self.num_gaits).float())
         action = self.act_low(torch.cat(parts, 1))
