@@ -32,7 +32,7 @@ def _fmt(value, spec: str) -> str:
 
 
 def play(
-    controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder or controller.pt")],
+    controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder, controller.pt or controller.onnx")],
     command: Annotated[str, typer.Option(help="command velocities, m/s: stepped through (viewer) or one report row each (headless)")] = "0.3,0.6,0.9,1.2,1.5",
     profile: Annotated[str, typer.Option(help="steps: each --command value held --hold s; sweep: 0.3 → 1.5 m/s ramp over --seconds")] = "steps",
     hold: Annotated[float, typer.Option(min=0.1, help="viewer: seconds each --command value is held")] = 4.0,
@@ -56,11 +56,10 @@ def play(
         fail("--json needs --headless")
     velocities = _commands(command)
     from hgait_warp import play as pl
-    from hgait_warp.evaluate import ControllerNotFound, load, resolve_controller
+    from hgait_warp.evaluate import ControllerNotFound
 
     try:
-        path = resolve_controller(controller)
-        policy, spec = load(path, "cpu")
+        policy, spec, path = pl.load(controller)
     except ControllerNotFound as exc:
         fail(str(exc))
     lo, hi = spec.command.velocity

@@ -183,3 +183,18 @@ def load_controller(path: Path) -> tuple[torch.jit.ScriptModule, str]:
     from hgait_warp.controller_file import read_controller
 
     return read_controller(Path(path))
+
+
+def export_onnx_beside(path: Path) -> Path | None:
+    """Write ``controller.onnx`` beside an exported ``controller.pt`` (``onnx_export.py``). The ONNX
+    file is an extra: if it cannot be made, a warning says why and the run keeps its controller.pt."""
+    import warnings
+
+    from hgait_warp.onnx_export import export_file
+
+    target = Path(path).with_suffix(".onnx")
+    try:
+        return export_file(Path(path), target, "onnx")
+    except Exception as exc:  # noqa: BLE001 - any exporter failure; the TorchScript file is written
+        warnings.warn(f"{target}: ONNX export failed ({type(exc).__name__}: {exc}); controller.pt is complete", stacklevel=2)
+        return None

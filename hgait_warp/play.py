@@ -62,6 +62,29 @@ class CommandControl:
             self.manual = round(float(np.clip(base + delta, self.lo, self.hi)), 6)
 
 
+def load(path) -> tuple[object, GaitSpec, "Path"]:
+    """The controller to play, its spec and its file: a run folder or ``controller.pt`` (TorchScript),
+    or a ``.onnx`` file (run by onnxruntime, its spec from its metadata)."""
+    from pathlib import Path
+
+    from hgait_warp import evaluate
+
+    path = Path(path)
+    if path.suffix == ".onnx":
+        if not path.is_file():
+            raise evaluate.ControllerNotFound(f"{path}: no such controller")
+        from hgait_warp.onnx_export import OnnxController
+
+        try:
+            controller = OnnxController(path)
+            return controller, controller.spec(), path
+        except Exception as exc:  # onnxruntime's own errors for a foreign or broken file
+            raise evaluate.ControllerNotFound(f"{path}: not an hgait ONNX controller ({type(exc).__name__})") from None
+    path = evaluate.resolve_controller(path)
+    controller, spec = evaluate.load(path, "cpu")
+    return controller, spec, path
+
+
 # --------------------------------------------------------------------------- the player
 @dataclass
 class Pushes:
@@ -240,7 +263,8 @@ def run_viewer(player: Player, control: CommandControl, *, launch=None, realtime
     """Play in a passive MuJoCo viewer until its window closes (or ``seconds`` of sim time). The
     keyboard (``control.key``) changes the command; a fall resets the robot. ``launch`` defaults to
     ``mujoco.viewer.launch_passive`` (tests pass a stand-in). Returns the control steps run."""
-    if launch is None:
+    real = launch is None
+    if real:
         import mujoco.viewer
 
         launch = mujoco.viewer.launch_passive
@@ -264,4 +288,6 @@ def run_viewer(player: Player, control: CommandControl, *, launch=None, realtime
             viewer.sync()
             if realtime:
                 time.sleep(max(0.0, dt - (time.perf_counter() - start)))
+    if real:
+        time.sleep(0.5)  # the viewer's thread tears its GL context down; exiting under it can crash
     return steps

@@ -259,7 +259,7 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
            export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress) -> TrainResult:  # fmt: skip
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller
+    from hgait_warp.export import export_controller, export_onnx_beside
     from hgait_warp.logger import TrainLogger
     from hgait_warp.runner import Runner
 
@@ -332,6 +332,7 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
         controller = None
         if export:
             controller = export_controller(runner, run_dir / "controller.pt")
+            export_onnx_beside(controller)
         provenance = {
             "spec": spec.name,
             "spec_hash": spec.hash(),

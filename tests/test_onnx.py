@@ -149,3 +149,18 @@ def test_cli_export_onnx_and_refuses_to_overwrite(tmp_path):
     assert done.returncode == 0 and ts.read_bytes() == (ROOT / "results" / "baseline" / "controller.pt").read_bytes()
     bad = subprocess.run(cmd[:5] + ["--format", "tflite"], capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "--format" in bad.stderr
+
+
+def test_play_drives_the_onnx_controller_like_the_torchscript_one(exported):
+    name, controller, spec, path = exported
+    if name != "multigait":
+        pytest.skip("one shipped controller is enough")
+    from hgait_warp import play as pl
+
+    onnx_ctrl, onnx_spec, _ = pl.load(path)
+    assert onnx_spec == spec
+    a = pl.rollout(pl.Player(controller, spec), 0.9, 1.0)
+    b = pl.rollout(pl.Player(onnx_ctrl, onnx_spec), 0.9, 1.0)
+    assert a["alive"].all() and b["alive"].all()
+    np.testing.assert_allclose(b["velocity"], a["velocity"], atol=1e-3)
+    np.testing.assert_allclose(b["period"], a["period"], rtol=1e-5)

@@ -244,8 +244,8 @@ def test_real_viewer_opens_under_a_display():
     )
     cmd = [sys.executable, "-c", code]
     if how.get("xvfb"):
-        cmd = ["xvfb-run", "-a", "-s", "-screen 0 640x480x24"] + cmd
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "glfw"}
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24 +extension GLX +render -noreset"] + cmd
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "glfw", "LIBGL_ALWAYS_SOFTWARE": "1"}
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "steps 30" in out.stdout
