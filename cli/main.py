@@ -3,6 +3,9 @@ Warp, MuJoCo and torch only when it runs, so ``hgait validate`` stays fast and G
 
 from __future__ import annotations
 
+import os
+from typing import Annotated
+
 try:
     import typer
 
@@ -17,6 +20,18 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@app.callback()
+def options(
+    verbose: Annotated[bool, typer.Option("--verbose", help="Warp's own messages (greeting, module loads) on stderr; also HGAIT_VERBOSE=1")] = False,
+) -> None:
+    """Learn multiple quadruped gaits with hierarchical RL on MuJoCo Warp."""
+    from hgait_warp.warp_log import configure
+
+    configure(verbose or os.environ.get("HGAIT_VERBOSE", "") not in ("", "0"))
+
+
 app.command("validate")(validate.validate)
 app.command("schema")(validate.schema)
 app.command("train")(train.train)

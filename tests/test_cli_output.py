@@ -1,0 +1,66 @@
+"""What the CLI prints: Warp quiet by default (its messages on stderr with --verbose), machine output
+alone on stdout, one notice when kernels compile."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hgait_warp.warp_log import COMPILE_NOTICE, WarpLogger
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_quiet_logger_says_compiling_once_and_nothing_else():
+    out = io.StringIO()
+    log = WarpLogger(verbose=False, stream=out)
+    log.info("Warp 1.19.0 initialized:\n   Devices: ...")
+    log.info("Module hgait_warp.sim dbceacc load on device 'cpu' took 0.74 ms  (cached)")
+    log.info("Module a 1234567 load on device 'cpu' took 3962.79 ms  (compiled)")
+    log.info("Module b 7654321 load on device 'cpu' took 3000.00 ms  (compiled)")
+    log.debug("details")
+    assert out.getvalue() == COMPILE_NOTICE + "\n"
+
+
+def test_verbose_logger_passes_everything():
+    out = io.StringIO()
+    log = WarpLogger(verbose=True, stream=out)
+    log.info("Module a load (cached)")
+    log.debug("d")
+    log.error("boom")
+    assert out.getvalue().splitlines() == ["Module a load (cached)", "d", "Warp Error: boom"]
+
+
+def _eval(tmp_path, *flags):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("HGAIT_VERBOSE", None)
+    args = [sys.executable, "-m", "cli", *flags, "eval", str(ROOT / "results" / "baseline"), "--device", "cpu",
+            "--envs", "1", "--seconds", "1", "--warmup", "0.5", "--sweep", "0", "--json", "--out", str(tmp_path / "e.json")]  # fmt: skip
+    return subprocess.run(args, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+
+
+@pytest.mark.slow
+def test_eval_json_stdout_parses_and_verbose_goes_to_stderr(tmp_path):
+    quiet = _eval(tmp_path)
+    assert quiet.returncode == 0, quiet.stderr[-2000:]
+    assert json.loads(quiet.stdout)["controller"] == "baseline"  # the whole of stdout is the JSON
+    assert "Module " not in quiet.stderr and "initialized" not in quiet.stderr
+    loud = _eval(tmp_path, "--verbose")
+    assert loud.returncode == 0, loud.stderr[-2000:]
+    assert json.loads(loud.stdout)["controller"] == "baseline"
+    assert "Module " in loud.stderr and "initialized" in loud.stderr
+
+
+def test_validate_does_not_import_warp():
+    code = ("import sys; from typer.testing import CliRunner; from cli.main import app;"
+            f"r = CliRunner().invoke(app, ['validate', {str(ROOT / 'specs' / 'trot.yaml')!r}]);"
+            "print(r.exit_code, 'warp' in sys.modules)")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)  # fmt: skip
+    assert out.stdout.split() == ["0", "False"], out.stderr[-2000:]
