@@ -40,6 +40,7 @@ _TUPLE_HINTS = {
     "velocity": " (lower, upper)",
     "period": " (lower, upper)",
 }
+_ALIASES = {"lr": "learning_rate"}  # names other trainers use for a field, too far apart for difflib
 _BOUNDS = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
 _NOUNS = {
     "float": "a number",
@@ -333,7 +334,7 @@ def _translate(err: dict, loc: Loc, about_key: bool) -> tuple[Loc, str]:
         return loc, f"required key {loc[-1]!r} is missing"
     if kind == "extra_forbidden":
         known = _model_fields_at(loc[:-1])
-        close = difflib.get_close_matches(str(loc[-1]), known, n=1)
+        close = [n for n in (_ALIASES.get(str(loc[-1])),) if n in known] or difflib.get_close_matches(str(loc[-1]), known, n=1)
         tail = f"did you mean {close[0]!r}?" if close else "expected one of: " + ", ".join(known)
         return loc, f"unknown key {loc[-1]!r}; {tail}"
     if kind == "value_error":
@@ -407,6 +408,16 @@ def _rules_after_bands(data: dict, smap: SourceMap) -> list[Problem]:
     except ValidationError as e:
         return [_problem(err, smap) for err in e.errors(include_url=False) if err["loc"] == ()]
     return []
+
+
+def error_messages(exc: ValidationError) -> list[str]:
+    """``field.path: message`` for each error of validating a whole spec (no source text: ``--set``),
+    in the words ``hgait validate`` uses (``unknown key 'epoch'; did you mean 'epochs'?``)."""
+    out = []
+    for err in exc.errors(include_url=False):
+        loc, message = _translate(err, tuple(err["loc"]), False)
+        out.append(f"{'.'.join(map(str, loc)) or 'spec'}: {message}")
+    return out
 
 
 def _problem(err: dict, smap: SourceMap) -> Problem:

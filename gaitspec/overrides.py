@@ -11,7 +11,8 @@ from collections.abc import Sequence
 import yaml
 from pydantic import ValidationError
 
-from gaitspec.models import GaitSpec, error_summary
+from gaitspec.io import error_messages
+from gaitspec.models import GaitSpec
 
 
 class OverrideError(ValueError):
@@ -60,4 +61,4 @@ def apply_overrides(spec: GaitSpec, overrides: Sequence[str]) -> GaitSpec:
     try:
         return GaitSpec.model_validate(data)
     except ValidationError as exc:
-        raise OverrideError(f"--set {' '.join(overrides)}: {error_summary(exc)}") from None
+        raise OverrideError(f"--set {' '.join(overrides)}: {'; '.join(error_messages(exc))}") from None

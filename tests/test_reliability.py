@@ -133,7 +133,7 @@ CASES = [
     ("train {spec} --device cpu --resume {gutted_run}", 2, "does not fit"),
     ("train {spec} --device cpu --resume {no_spec_run}", 2, "spec.yaml"),
     ("train " + str(SPECS / "baseline.yaml") + " --device cpu --resume {run}", 2, "another spec"),
-    ("train {spec} --device cpu --set ppo.epoch=8", 2, "ppo.epoch: Extra inputs"),
+    ("train {spec} --device cpu --set ppo.epoch=8", 2, "ppo.epoch: unknown key 'epoch'; did you mean 'epochs'?"),
     ("train {spec} --device cpu --set ppo.epochs=0", 2, "ppo.epochs"),
     ("train {spec} --device cpu --set ppo.epochs", 2, "FIELD=VALUE"),
     ("train {spec} --device cpu --set ppo.epochs.x=1", 2, "ppo.epochs is not a section"),

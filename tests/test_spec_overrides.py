@@ -42,9 +42,11 @@ def test_later_overrides_win(multigait):
 
 
 @pytest.mark.parametrize("override, needle", [
-    ("ppo.epoch=8", "ppo.epoch: Extra inputs are not permitted"),
-    ("ppo.epochs=0", "ppo.epochs: Input should be greater than or equal to 1"),
-    ("ppo=3", "ppo: Input should be a valid dictionary"),
+    # the words of hgait validate (gaitspec.io), not pydantic's
+    ("ppo.epoch=8", "ppo.epoch: unknown key 'epoch'; did you mean 'epochs'?"),
+    ("ppo.lr=0.01", "ppo.lr: unknown key 'lr'; did you mean 'learning_rate'?"),
+    ("ppo.epochs=0", "ppo.epochs: must be >= 1, got number 0"),
+    ("ppo=3", "ppo: expected a mapping, got number 3"),
     ("ppo.epochs", "expected FIELD=VALUE"),
     ("=3", "expected FIELD=VALUE"),
     ("ppo..epochs=3", "expected FIELD=VALUE"),
