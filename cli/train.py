@@ -24,6 +24,7 @@ from gaitspec.overrides import OverrideError, apply_overrides
 # On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
 CPU_NUM_ENVS = 16
 CPU_ITERATIONS = 3
+LOGGERS = ("tensorboard", "wandb")
 
 
 def new_run_dir(name: str, root: Path = Path("runs")) -> Path:
@@ -52,6 +53,7 @@ def train(
     force: Annotated[bool, typer.Option(help="overwrite an existing run folder")] = False,
     checkpoint_every: Annotated[Optional[int], typer.Option(min=1, help="iterations between checkpoints")] = None,
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
+    loggers: Annotated[Optional[list[str]], typer.Option("--logger", help="tensorboard (default) or wandb (Weights & Biases: pip install 'hgait[wandb]'; WANDB_PROJECT, WANDB_MODE=offline apply); repeatable")] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
     gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
     cuda_graph: Annotated[bool, typer.Option("--cuda-graph/--no-cuda-graph",
@@ -62,14 +64,14 @@ def train(
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
     try:
         _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
-               max_time, gpus, cuda_graph, overrides)  # fmt: skip
+               max_time, gpus, cuda_graph, overrides, loggers)  # fmt: skip
     except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
         err.print("[yellow]interrupted while starting; nothing was written[/]")
         raise typer.Exit(INTERRUPTED) from None
 
 
 def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
-           max_time, gpus, cuda_graph, overrides) -> None:  # fmt: skip
+           max_time, gpus, cuda_graph, overrides, loggers=None) -> None:  # fmt: skip
     load_heavy_modules()
     from hgait_warp import distributed
 
@@ -84,12 +86,22 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
         spec = apply_overrides(spec, overrides or [])
     except OverrideError as exc:
         fail(str(exc))
+    loggers = loggers or ["tensorboard"]
+    unknown = [name for name in loggers if name not in LOGGERS]
+    if unknown:
+        fail(f"--logger {unknown[0]}: use one of {', '.join(LOGGERS)}")
+    if "wandb" in loggers:
+        import importlib.util
+
+        if importlib.util.find_spec("wandb") is None:
+            fail("--logger wandb needs the wandb package: pip install 'hgait[wandb]'")
+    no_tensorboard = no_tensorboard or "tensorboard" not in loggers
     dev = resolve_device_or_exit(device)
     if distributed.launched() and gpus not in (1, distributed.env_world_size()):
         fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
     if gpus > 1 and not distributed.launched():
         _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
-                checkpoint_every, no_tensorboard, max_time, cuda_graph, overrides or [])  # fmt: skip
+                checkpoint_every, no_tensorboard, max_time, cuda_graph, overrides or [], loggers)  # fmt: skip
     budget = {}
     # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
     demo_iterations = iterations is None and max_time is None
@@ -129,7 +141,8 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
-                              tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=cuda_graph)  # fmt: skip
+                              tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=cuda_graph,
+                              wandb=_wandb_options(spec) if "wandb" in loggers else None)  # fmt: skip
     except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
     except Interrupted as exc:
@@ -153,8 +166,16 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     )
 
 
+def _wandb_options(spec) -> dict:
+    """wandb.init arguments: the project from WANDB_PROJECT (else hgait), the resolved spec as config."""
+    import os
+
+    return {"project": os.environ.get("WANDB_PROJECT", "hgait"), "config": spec.model_dump(mode="json"),
+            "tags": [spec.name, spec.controller]}  # fmt: skip
+
+
 def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out, resume, force, checkpoint_every,
-            no_tensorboard, max_time, cuda_graph, overrides) -> None:  # fmt: skip
+            no_tensorboard, max_time, cuda_graph, overrides, loggers=()) -> None:  # fmt: skip
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
     from hgait_warp import distributed
@@ -176,5 +197,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
     args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)
     for override in overrides:
         args += ["--set", override]
+    for name in loggers:
+        args += ["--logger", name]
     err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")
     distributed.launch(gpus, args)

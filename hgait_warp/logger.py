@@ -69,7 +69,7 @@ class TrainLogger:
             for key, value in scalars.items():
                 self.writer.add_scalar(key, value, s.iteration)
         if self.wandb_run is not None:
-            self.wandb_run.log({**scalars, "env_steps": s.env_steps}, step=s.iteration)
+            self.wandb_run.log({**scalars, "env_steps": s.env_steps}, step=s.iteration, commit=True)
         if self.first is None:
             self.first = s.iteration - 1
             self.progress.reset(self.task, total=self.total, completed=self.first)

@@ -205,14 +205,16 @@ def _trim_metrics(path: Path, iteration: int) -> None:
 def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = False, force: bool = False,
           console: Console | None = None, tensorboard: bool = True, export: bool = True,
           max_time: float | None = None, cuda_graph: bool = True, *, iterations: int | None = None,
-          num_envs: int | None = None, checkpoint_every: int | None = None) -> TrainResult:  # fmt: skip
+          num_envs: int | None = None, checkpoint_every: int | None = None,
+          wandb: dict | None = None) -> TrainResult:  # fmt: skip
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
 
     ``device``: ``auto`` (the first GPU, else the CPU), ``cpu``, ``cuda`` or ``cuda:N``, checked before
     anything is written. ``iterations``, ``num_envs``, ``checkpoint_every``: the budget, in place of the
     spec's ``train`` fields (checked as the spec checks them). ``cuda_graph``: replay the rollout and the
-    updates as CUDA graphs on a GPU (see ``Runner``). One process writes a run folder at a time
+    updates as CUDA graphs on a GPU (see ``Runner``). ``wandb``: ``wandb.init`` arguments to log to
+    Weights & Biases too (``TrainLogger``). One process writes a run folder at a time
     (``RunDirLocked`` for a second); a new run stopped before its first checkpoint leaves no folder.
 
     Example::
@@ -245,7 +247,8 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = Fa
     spec, run_dir = hd.on_main(open_folder)
     progress = _Progress()
     try:
-        return _train(spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress)
+        return _train(spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress,
+                      wandb)
     except BaseException:
         if main and not resume and not progress.saved and not progress.trained:
             _remove_unstarted(run_dir)
@@ -256,7 +259,8 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = Fa
 
 
 def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Console, tensorboard: bool,
-           export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress) -> TrainResult:  # fmt: skip
+           export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress,
+           wandb: dict | None = None) -> TrainResult:  # fmt: skip
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.env import GaitEnv
     from hgait_warp.export import export_controller, export_onnx_beside
@@ -297,7 +301,8 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
     start = time.perf_counter()
     interrupted: Interrupted | None = None
     try:
-        logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard) if main else None
+        logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard,
+                             wandb=wandb) if main else None  # fmt: skip
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
             progress.trained = True

@@ -79,3 +79,33 @@ def test_eta_from_the_pace_of_this_process(tmp_path, monkeypatch):
     elapsed, remaining = logger.timing(15)
     assert (elapsed, remaining) == (10.0, pytest.approx(10.0 / 5 * 15))
     logger.close()
+
+
+def test_wandb_logs_the_same_scalars_offline(tmp_path, monkeypatch):
+    wandb = pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    logger = TrainLogger(tmp_path, 5, console=Console(file=io.StringIO()), tensorboard=False,
+                         wandb={"project": "hgait-test", "config": {"spec": "t"}})  # fmt: skip
+    run = logger.wandb_run
+    for i in (1, 2):
+        logger(stats(i))
+    summary = dict(run.summary)
+    logger.close()
+    assert summary["train/reward"] == pytest.approx(0.0123) and summary["high/period_mean"] == 0.25
+    assert summary["env_steps"] == 2 * 4096
+    assert run.config["spec"] == "t" and run.name == tmp_path.name
+    assert list((tmp_path / "wandb").glob("offline-run-*/run-*.wandb"))  # the offline run, to `wandb sync`
+    assert wandb.run is None  # finished
+
+
+def test_cli_unknown_logger_is_a_one_line_error():
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    spec = Path(__file__).resolve().parents[1] / "specs" / "trot.yaml"
+    result = CliRunner().invoke(app, ["train", str(spec), "--device", "cpu", "--logger", "mlflow"])
+    assert result.exit_code == 2 and "--logger mlflow" in result.output
