@@ -333,21 +333,38 @@ def _blend(image: np.ndarray, overlay: np.ndarray) -> np.ndarray:
     return np.clip(np.round(mixed), 0, 255).astype(np.uint8)
 
 
+STRIP_COLUMNS = 4  # frames per row of a strip: 8 frames of 640 x 360 read as a 2 x 4 grid, not a 5120 px row
+
+
+def strip_grid(count: int, columns: int = STRIP_COLUMNS) -> tuple[int, int]:
+    """(rows, columns) of a strip of ``count`` frames: at most ``columns`` a row, filled row by row."""
+    cols = max(1, min(count, columns))
+    return -(-count // cols), cols
+
+
 def strip_image(rec: Recording, frames: np.ndarray, indices) -> np.ndarray:
-    """The frames side by side, (height, F * width, 3), with the title and each frame's time (and gait)."""
+    """The frames in a grid (``strip_grid``: row by row, (rows * height, columns * width, 3)), with
+    the title and each frame's time (and gait); an empty cell of the last row stays dark."""
     count, height, width, _ = frames.shape
-    strip = np.concatenate(list(frames), axis=1)
-    for i in range(1, count):  # a thin dark line between frames
-        strip[:, i * width - 1 : i * width + 1] = (40, 40, 40)
+    rows, cols = strip_grid(count)
+    strip = np.full((rows * height, cols * width, 3), 40, dtype=frames.dtype)
+    for i, frame in enumerate(frames):
+        r, c = divmod(i, cols)
+        strip[r * height : (r + 1) * height, c * width : (c + 1) * width] = frame
+    for c in range(1, cols):  # thin dark lines between frames
+        strip[:, c * width - 1 : c * width + 1] = (40, 40, 40)
+    for r in range(1, rows):
+        strip[r * height - 1 : r * height + 1] = (40, 40, 40)
     size = max(9.0, height / 24)
     items = [(8, 8, title(rec) + (f" · fell at {rec.fell_at:.2f} s" if rec.fell_at is not None else ""),
               "left", "top", size)]  # fmt: skip
     for i, k in enumerate(indices):
+        r, c = divmod(i, cols)
         label = f"t = {k * rec.dt:.2f} s"
         gait = rec.gait_name(k)
-        items.append(((i + 1) * width - 8, height - 8, f"{label} · {gait}" if gait else label, "right", "bottom",
-                      size * 0.8))  # fmt: skip
-    return _blend(strip, _text_overlay(height, strip.shape[1], items))
+        items.append(((c + 1) * width - 8, (r + 1) * height - 8, f"{label} · {gait}" if gait else label, "right",
+                      "bottom", size * 0.8))  # fmt: skip
+    return _blend(strip, _text_overlay(strip.shape[0], strip.shape[1], items))
 
 
 def save_strip(rec: Recording, frames: np.ndarray, indices, path: Path) -> np.ndarray:

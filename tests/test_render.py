@@ -19,7 +19,7 @@ from hgait_warp import render as rd
 
 wp.config.quiet = True
 SPECS = Path(__file__).resolve().parents[1] / "specs"
-W, H, FRAMES = 160, 96, 4
+W, H, FRAMES = 160, 96, 6  # 6 frames: a 2 x 4 grid with two empty cells
 
 
 def invoke(*args):
@@ -65,13 +65,17 @@ def test_png_strip_of_half_a_second(controller, gl_backend, tmp_path):
     from matplotlib.image import imread
 
     image = imread(out)
-    assert image.shape[:2] == (H, FRAMES * W)
+    rows, cols = rd.strip_grid(FRAMES)
+    assert image.shape[:2] == (rows * H, cols * W)  # a grid, at most STRIP_COLUMNS frames a row
     rgb = (image[..., :3] * 255).round().astype(np.uint8)
-    for k in range(FRAMES):  # every frame drew a scene: floor, sky and robot, not one flat colour
-        frame = rgb[:, k * W : (k + 1) * W].reshape(-1, 3)
+    cells = [rgb[(k // cols) * H : (k // cols + 1) * H, (k % cols) * W : (k % cols + 1) * W] for k in range(FRAMES)]
+    for cell in cells:  # every frame drew a scene: floor, sky and robot, not one flat colour
+        frame = cell.reshape(-1, 3)
         assert frame.std(axis=0).max() > 20
         assert len(np.unique(frame, axis=0)) > 50
-    assert not np.array_equal(rgb[:, :W], rgb[:, -W:])  # the robot moved (or fell) between first and last
+    assert not np.array_equal(cells[0], cells[-1])  # the robot moved (or fell) between first and last
+    empty = rgb[(rows - 1) * H + 2 : rows * H - 2, (FRAMES % cols) * W + 2 :]  # the last row's unused cells
+    assert (empty == 40).all()
 
 
 def test_gif_video(controller, gl_backend, tmp_path):
@@ -89,6 +93,10 @@ def test_gif_video(controller, gl_backend, tmp_path):
         with Image.open(out) as gif:
             assert gif.size == (64, 48) and gif.n_frames == 4  # t = 0, 0.1, 0.2, 0.3 s
     assert out.stat().st_size > 0
+
+
+def test_strip_grid_rows_of_at_most_four():
+    assert [rd.strip_grid(n) for n in (1, 3, 4, 5, 8, 9)] == [(1, 1), (1, 3), (1, 4), (2, 4), (2, 4), (3, 4)]
 
 
 def test_default_output_is_named_after_controller_and_command(tmp_path):
