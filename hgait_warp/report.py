@@ -271,28 +271,34 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def plot_tracking_error(evals, labels, colors, paper, path: Path) -> Path:
-    """Tracking error vs command velocity: ours solid (± std over envs), the paper's dashed."""
-    fig = Figure(figsize=(7.5, 4.8))
+    """Tracking error vs command velocity: ours solid (± std over envs), the paper's dashed. The legend
+    names each controller once (its colour) and the two line styles once, beside the axes."""
+    from matplotlib.lines import Line2D
+
+    fig = Figure(figsize=(8.6, 4.8))
     ax = fig.add_subplot()
     drawn_paper: set[str] = set()
     handles = []
     for ev, label, color in zip(evals, labels, colors):
         x, y, s = _column(ev, "command"), _column(ev, "tracking_error"), _column(ev, "tracking_error_std")
-        h = ax.errorbar(x, y, yerr=np.where(np.isnan(s), 0.0, s), color=color, marker="o", capsize=3, lw=1.8, label=label)
-        handles.append(h)
+        ax.errorbar(x, y, yerr=np.where(np.isnan(s), 0.0, s), color=color, marker="o", capsize=3, lw=1.8)
+        handles.append(Line2D([], [], color=color, lw=6, label=label))
         key = paper_key(ev, paper)
         if key is not None and key not in drawn_paper:
             drawn_paper.add(key)
             pt = paper_tracking(paper, key)
             px = sorted(pt)
-            (h,) = ax.plot(px, [pt[c] for c in px], color=color, ls="--", marker="x", lw=1.2, alpha=0.8, label=f"paper: {key}")
-            handles.append(h)
+            ax.plot(px, [pt[c] for c in px], color=color, ls="--", marker="x", lw=1.2, alpha=0.8)
+    handles.append(Line2D([], [], color="gray", marker="o", lw=1.8, label="ours (± std over envs)"))
+    if drawn_paper:
+        handles.append(Line2D([], [], color="gray", ls="--", marker="x", lw=1.2, label="paper"))
     ax.set_xlabel("command velocity (m/s)")
     ax.set_ylabel("tracking error mean |v − v_cmd| (m/s)")
-    ax.set_title("Velocity tracking error by command (ours solid ± std over envs, paper dashed)")
+    ax.set_title("Velocity tracking error by command")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(handles=handles, fontsize=8, ncol=2)
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              frameon=False)  # fmt: skip
     return _save(fig, path)
 
 
@@ -316,8 +322,8 @@ def plot_energy(evals, labels, colors, path: Path) -> Path | None:
         ax_p.plot(b["center"], b["power"], color=color, marker="o", lw=1.8, label=label)
         ax_c.plot(b["center"], b["cot"], color=color, marker="o", lw=1.8, label=label)
     for ax, ylabel, title in (
-        (ax_p, "mean mechanical power Σ|τ·q̇| (W)", "Energy by measured speed"),
-        (ax_c, "cost of transport P/(m·g·v) (–)", "Cost of transport by measured speed"),
+        (ax_p, "mean mechanical power Σ|τ·q̇| (W)", "Mechanical power"),
+        (ax_c, "cost of transport P/(m·g·v) (–)", "Cost of transport"),
     ):
         ax.set_xlabel(f"measured speed, {ENERGY_BIN_WIDTH:g} m/s bins (bin centre, m/s)")
         ax.set_ylabel(ylabel)
@@ -326,27 +332,31 @@ def plot_energy(evals, labels, colors, path: Path) -> Path | None:
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Empty bins are left out (no env ran at that speed); the paper gives these only as a figure")
+    fig.suptitle(f"Energy by measured speed ({ENERGY_BIN_WIDTH:g} m/s bins)")
+    fig.text(0.5, -0.02, "Empty bins are left out (no env ran at that speed); the paper gives these only as a figure.",
+             ha="center", va="top", fontsize=8, style="italic", color="0.35")  # fmt: skip
     return _save(fig, path)
 
 
 def plot_cpg_period(evals, labels, colors, path: Path) -> Path | None:
-    """The CPG period the high level chose vs command (solid), and the measured stride (dotted)."""
+    """The CPG period the high level chose vs command (solid line, dots), and the measured stride
+    (open rings on top: a ring around a dot is a stride that kept the CPG's period)."""
     fig = Figure(figsize=(7.5, 4.8))
     ax = fig.add_subplot()
     any_line = any_stride = False
     for ev, label, color in zip(evals, labels, colors):
         x, period, stride = _column(ev, "command"), _column(ev, "period"), _column(ev, "stride_period")
         if np.isfinite(period).any():
-            ax.plot(x, period, color=color, marker="o", lw=1.8, label=label)
+            ax.plot(x, period, color=color, marker="o", ms=5, lw=1.8, label=label, zorder=2)
             any_line = True
             if np.isfinite(stride).any():
-                ax.plot(x, stride, color=color, marker=".", ls=":", lw=1.2)
+                ax.plot(x, stride, ls="none", marker="o", ms=11, mfc="none", mec=color, mew=1.5, zorder=3)
                 any_stride = True
     if not any_line:
         return None
     if any_stride:
-        ax.plot([], [], color="gray", ls=":", marker=".", label="dotted: measured stride (FR touchdowns)")
+        ax.plot([], [], ls="none", marker="o", ms=11, mfc="none", mec="gray", mew=1.5,
+                label="rings: measured stride (FR touchdowns)")  # fmt: skip
     ax.set_xlabel("command velocity (m/s)")
     ax.set_ylabel("period (s)")
     ax.set_title("CPG period chosen by the high level vs command")

@@ -212,3 +212,50 @@ def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_pa
     assert "## multigait over 3 seeds (1, 2, 3)" in text and "trot over" not in text
     row = next(line for line in text.splitlines() if line.startswith("| 0.3 | 0.040 [0.020–0.060]"))
     assert row.rstrip(" |").split(" | ")[2:5] == ["0.054", "2/3", "200.0 [100.0–300.0]"]
+
+
+@pytest.fixture
+def figures(evals, paper, tmp_path, monkeypatch):
+    """Every figure make_report draws, by file name (the Figure objects, before they are saved)."""
+    from hgait_warp import report as rp
+
+    drawn = {}
+    save = rp._save
+
+    def keep(fig, path):
+        drawn[Path(path).name] = fig
+        return save(fig, path)
+
+    monkeypatch.setattr(rp, "_save", keep)
+    make_report(evals, tmp_path, paper)
+    return drawn
+
+
+def test_tracking_legend_names_each_controller_once_beside_the_axes(figures, evals):
+    fig = figures["tracking_error.png"]
+    ax = fig.axes[0]
+    legend = ax.get_legend()
+    texts = [t.get_text() for t in legend.get_texts()]
+    labels = controller_labels(evals)
+    assert texts == [*labels, "ours (± std over envs)", "paper"]  # not one entry per line drawn
+    fig.canvas.draw()
+    box, axes_box = legend.get_window_extent(), ax.get_window_extent()
+    assert box.x0 >= axes_box.x1  # outside the plot area: it hides no data
+
+
+def test_cpg_period_stride_rings_are_drawn_over_the_period_line(figures):
+    ax = figures["cpg_period.png"].axes[0]
+    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata())]
+    period = [ln for ln in lines if ln.get_linestyle() == "-"]
+    rings = [ln for ln in lines if ln.get_linestyle() == "None"]
+    assert period and len(rings) == len(period)
+    for ring, line in zip(rings, period):
+        assert ring.get_markerfacecolor() == "none" and ring.get_markersize() > line.get_markersize()
+        assert ring.get_zorder() > line.get_zorder()
+
+
+def test_energy_title_is_a_title_and_the_note_a_footnote(figures):
+    fig = figures["energy.png"]
+    assert fig._suptitle.get_text().startswith("Energy by measured speed")
+    notes = [t for t in fig.texts if t is not fig._suptitle]
+    assert len(notes) == 1 and "Empty bins" in notes[0].get_text() and notes[0].get_position()[1] < 0.1
