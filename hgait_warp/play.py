@@ -213,14 +213,16 @@ COMPARED = ("tracking_error", "speed", "power", "period", "fall_rate", "gait")
 def sim_to_sim(player: Player, commands: Sequence[float], seconds: float, warmup: float = 2.0,
                sweep_seconds: float = 0.0) -> dict:  # fmt: skip
     """Per command (and through the 0.3 → 1.5 m/s sweep when ``sweep_seconds``) what the robot did in
-    the C engine, with the eval's windowing: the first ``warmup`` s left out of every mean."""
+    the C engine, with the eval's windowing: the first ``warmup`` s left out of every per-command mean
+    (the sweep, as the eval's, counts every step)."""
     spec = player.spec
-    traj = _stack([rollout(player, c, seconds) for c in commands])
-    warmup_steps = int(round(warmup / player.robot.control_dt))
-    phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
-    per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
-                                               gait_names=spec.gait_names or None)  # fmt: skip
-    result = {"per_command": per_command}
+    result: dict = {"per_command": []}
+    if commands:
+        traj = _stack([rollout(player, c, seconds) for c in commands])
+        warmup_steps = int(round(warmup / player.robot.control_dt))
+        phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
+        result["per_command"] = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
+                                                             gait_names=spec.gait_names or None)  # fmt: skip
     if sweep_seconds > 0:
         sweep = rollout(player, sweep_profile(sweep_seconds), sweep_seconds)
         result["sweep"] = {"tracking_error": metrics.sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),

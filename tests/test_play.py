@@ -273,3 +273,10 @@ def test_cli_bad_options_are_one_line_errors():
         out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), *args],
                              capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
         assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
+
+
+def test_headless_sweep_alone(multigait):
+    controller, spec = multigait
+    result = pl.sim_to_sim(pl.Player(controller, spec), [], 3.0, sweep_seconds=3.0)
+    assert result["per_command"] == []
+    assert result["sweep"]["falls"] == 0 and 0 < result["sweep"]["tracking_error"] < 0.3
