@@ -4,6 +4,7 @@ in the viewer with the command on the keyboard, or headless as a sim-to-sim repo
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -69,6 +70,8 @@ def play(
     if headless:
         _headless(pl, player, path, velocities, profile, seconds or 6.0, warmup, as_json, eval_json, perturbation)
         return
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        fail("the viewer needs a display and none is set (DISPLAY): use --headless, or run under xvfb-run")
     profile_fn = pl.sweep_profile(seconds or 12.0) if profile == "sweep" else pl.steps_profile(velocities, hold)
     control = pl.CommandControl(profile_fn, lo, hi)
     try:

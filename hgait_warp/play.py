@@ -171,12 +171,24 @@ class Player:
         return names[code] if 0 <= code < len(names) else "—"
 
 
-def status_line(player: Player, rec: StepRecord, speed: float) -> str:
-    """One line: time, measured (smoothed) speed, command, gait and CPG period."""
-    parts = [f"t {rec.t:6.1f} s", f"v {speed:5.2f} m/s", f"v* {rec.command:4.2f} m/s"]
+def status_fields(player: Player, rec: StepRecord, speed: float) -> list[tuple[str, str]]:
+    """(label, value) of the status: time, measured (smoothed) speed, command, gait and CPG period."""
+    fields = [("t", f"{rec.t:6.1f} s"), ("v", f"{speed:5.2f} m/s"), ("v*", f"{rec.command:4.2f} m/s")]
     if player.hierarchical:
-        parts += [f"gait {player.gait_name(rec.gait)}", f"T {rec.period:.3f} s"]
-    return " · ".join(parts)
+        fields += [("gait", player.gait_name(rec.gait)), ("T", f"{rec.period:.3f} s")]
+    return fields
+
+
+def status_line(fields: list[tuple[str, str]]) -> str:
+    """The status on one line (the terminal's)."""
+    return " · ".join(f"{label} {value}" for label, value in fields)
+
+
+def overlay(fields: list[tuple[str, str]]) -> tuple[str, str]:
+    """The viewer's two text columns (labels, values), with the keys under them."""
+    labels = [label for label, _ in fields] + ["up/down, +/-"]  # MuJoCo's overlay font is ASCII
+    values = [value.strip() for _, value in fields] + ["command ± 0.1 m/s"]
+    return "\n".join(labels), "\n".join(values)
 
 
 # --------------------------------------------------------------------------- headless: sim-to-sim
@@ -282,9 +294,10 @@ def run_viewer(player: Player, control: CommandControl, *, launch=None, realtime
                 if rec.fell:
                     player.reset(control.at(t))
             t, steps = t + dt, steps + 1
-            line = status_line(player, rec, speed(rec.velocity))
-            if hasattr(viewer, "set_texts"):
-                viewer.set_texts((None, None, "hgait play", line.replace(" · ", "\n")))
+            fields = status_fields(player, rec, speed(rec.velocity))
+            line = status_line(fields)
+            if hasattr(viewer, "set_texts"):  # mujoco >= 3.3
+                viewer.set_texts((None, None, *overlay(fields)))
             if on_status is not None and steps % max(1, round(0.2 / dt)) == 0:
                 on_status(line)
             viewer.sync()

@@ -220,8 +220,9 @@ def test_viewer_loop_with_a_stand_in_viewer_takes_keys(multigait):
     assert steps == 30
     assert seen[:10] == [0.6] * 10
     assert seen[10:20] == [pytest.approx(0.7)] * 10 and seen[20:] == [pytest.approx(0.8)] * 10
-    overlay = viewers[0].texts[-1][3]
-    assert "v* 0.80 m/s" in overlay and "gait pace" in overlay and "T 0." in overlay
+    _, _, labels, values = viewers[0].texts[-1]
+    shown = dict(zip(labels.splitlines(), values.splitlines()))
+    assert shown["v*"] == "0.80 m/s" and shown["gait"] == "pace" and shown["T"].startswith("0.")
     assert lines and "v* " in lines[-1]
 
 
@@ -267,7 +268,11 @@ def test_cli_headless_json_is_the_whole_stdout(tmp_path):
 
 
 def test_cli_bad_options_are_one_line_errors():
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PYTHONPATH"] = str(ROOT)
+    out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT)], capture_output=True, text=True,
+                         env=env, timeout=120)  # fmt: skip
+    assert out.returncode == 2 and "--headless" in out.stderr and "xvfb-run" in out.stderr
     for args, needle in ((["--profile", "zigzag"], "--profile"), (["--command", "fast"], "--command"),
                          (["--json"], "--json needs --headless")):  # fmt: skip
         out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), *args],
