@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -62,11 +63,9 @@ class CommandControl:
             self.manual = round(float(np.clip(base + delta, self.lo, self.hi)), 6)
 
 
-def load(path) -> tuple[object, GaitSpec, "Path"]:
+def load(path: str | Path) -> tuple[object, GaitSpec, Path]:
     """The controller to play, its spec and its file: a run folder or ``controller.pt`` (TorchScript),
     or a ``.onnx`` file (run by onnxruntime, its spec from its metadata)."""
-    from pathlib import Path
-
     from hgait_warp import evaluate
 
     path = Path(path)
@@ -78,7 +77,7 @@ def load(path) -> tuple[object, GaitSpec, "Path"]:
         try:
             controller = OnnxController(path)
             return controller, controller.spec(), path
-        except Exception as exc:  # onnxruntime's own errors for a foreign or broken file
+        except Exception as exc:  # noqa: BLE001 - onnxruntime's own errors for a foreign or broken file
             raise evaluate.ControllerNotFound(f"{path}: not an hgait ONNX controller ({type(exc).__name__})") from None
     path = evaluate.resolve_controller(path)
     controller, spec = evaluate.load(path, "cpu")

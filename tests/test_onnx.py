@@ -17,7 +17,12 @@ import torch
 from gaitspec.io import load_spec, spec_from_yaml
 from hgait_warp import robot as R
 from hgait_warp.export import Controller, Normalizer, load_controller
-from hgait_warp.onnx_export import STATE, OnnxController, controller_from_file, export_onnx
+from hgait_warp.onnx_export import (
+    STATE,
+    OnnxController,
+    controller_from_file,
+    export_onnx,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ATOL = 1e-5

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from gaitspec.models import GaitSpec, Robot
+from hgait_warp import play as pl
 from hgait_warp import robot as R
 from hgait_warp.mujoco_loop import MujocoLaikago, pd_control_step, pd_torque, robot_obs
-from hgait_warp import play as pl
 
 ROOT = Path(__file__).resolve().parents[1]
 MULTIGAIT = ROOT / "results" / "multigait"
