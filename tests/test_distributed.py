@@ -298,7 +298,7 @@ def test_two_rank_training_run(two_rank_run):
     assert not torch.equal(ranks[0]["low"]["generator"], ranks[1]["low"]["generator"])
     # rank 0 alone writes and prints: one set of files, one line per iteration
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["latest.pt"]
-    files = {"spec.yaml", "metrics.jsonl", "checkpoints", "controller.pt", "provenance.json"}
+    files = {"spec.yaml", "metrics.jsonl", "checkpoints", "controller.pt", "controller.onnx", "provenance.json"}
     assert {p.name for p in run_dir.iterdir()} == files
     lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [x["iteration"] for x in lines] == [1, 2, 3]
