@@ -285,3 +285,31 @@ def test_headless_sweep_alone(multigait):
     result = pl.sim_to_sim(pl.Player(controller, spec), [], 3.0, sweep_seconds=3.0)
     assert result["per_command"] == []
     assert result["sweep"]["falls"] == 0 and 0 < result["sweep"]["tracking_error"] < 0.3
+
+
+def _readme_block(needle: str) -> str:
+    import re
+
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    (block,) = [b for b in blocks if needle in b]
+    return block
+
+
+def test_readme_mujoco_loop_walks(monkeypatch):
+    monkeypatch.chdir(ROOT)
+    scope: dict = {}
+    exec(compile(_readme_block("robot_obs(model, data)"), "README.md", "exec"), scope)
+    data = scope["data"]
+    assert data.qpos[2] > 0.3 and data.qpos[0] > 2.0  # standing, and 5 s at 0.8 m/s went forward
+
+
+def test_readme_onnxruntime_example_runs(tmp_path, monkeypatch):
+    from hgait_warp.onnx_export import export_file
+
+    (tmp_path / "results" / "multigait").mkdir(parents=True)
+    export_file(MULTIGAIT / "controller.pt", tmp_path / "results" / "multigait" / "controller.onnx")
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {}
+    exec(compile(_readme_block("onnxruntime as ort"), "README.md", "exec"), scope)
+    assert scope["targets"].shape == (1, 8) and scope["state"]["n"].tolist() == [1]
+    assert json.loads(scope["meta"]["joint_names"])[0] == "FR_thigh_joint"
