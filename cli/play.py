@@ -44,8 +44,8 @@ def play(
     eval_json: Annotated[Optional[Path], typer.Option("--eval", help="MuJoCo Warp eval to compare with (default RUN/eval.json)")] = None,
     friction: Annotated[Optional[float], typer.Option(min=0.0, help="sliding friction of every geom (spec: robot.friction)")] = None,
     mass_scale: Annotated[float, typer.Option(min=0.01, help="trunk mass and inertia × this")] = 1.0,
-    push: Annotated[float, typer.Option(min=0.0, help="sideways impulse on the robot, N·s, every --push-every s")] = 0.0,
-    push_every: Annotated[float, typer.Option(min=0.05, help="seconds between pushes")] = 2.0,
+    push: Annotated[float, typer.Option(min=0.0, help="sideways impulse on the robot, N·s, every --push-interval s (its velocity change: N·s / robot mass)")] = 0.0,
+    push_interval: Annotated[float, typer.Option(min=0.05, help="seconds between pushes (as hgait eval's)")] = 3.0,
 ) -> None:
     """Run a trained controller on one Laikago in MuJoCo's C engine, with our joint PD and control
     rate. The viewer: up/down arrows (or +/-) change the command by 0.1 m/s; a fall resets the robot;
@@ -65,8 +65,10 @@ def play(
         fail(str(exc))
     lo, hi = spec.command.velocity
     player = pl.Player(policy, spec, friction=friction, mass_scale=mass_scale,
-                       pushes=pl.Pushes(push, push_every))  # fmt: skip
-    perturbation = {"friction": friction, "mass_scale": mass_scale, "push": push, "push_every": push_every if push else None}
+                       pushes=pl.Pushes(push, push_interval))  # fmt: skip
+    perturbation = {"friction": friction, "mass_scale": mass_scale, "push": push,
+                    "push_velocity": push / player.robot.mass if push else None,  # m/s: hgait eval's --push
+                    "push_interval": push_interval if push else None}  # fmt: skip
     if headless:
         _headless(pl, player, path, velocities, profile, seconds or 6.0, warmup, as_json, eval_json, perturbation)
         return
