@@ -96,6 +96,13 @@ def _tensors(record: _Record, prefix: str = "") -> dict[str, torch.Tensor]:
 def read_controller(path: Path) -> tuple[torch.nn.Module, str]:
     """The controller in ``path`` rebuilt from its tensors and spec (TorchScript of this package's code),
     and the spec YAML it was trained with. ``ControllerFileError`` for anything else."""
+    controller, spec_yaml = read_controller_module(path)
+    return torch.jit.script(controller), spec_yaml
+
+
+def read_controller_module(path: Path) -> tuple[torch.nn.Module, str]:
+    """``read_controller`` before scripting: the in-process ``export.Controller`` (what the ONNX export
+    traces) and the spec YAML."""
     try:
         with zipfile.ZipFile(path) as archive:
             pickles = [n for n in archive.namelist() if n.count("/") == 1 and n.endswith("/data.pkl")]
@@ -118,7 +125,7 @@ def read_controller(path: Path) -> tuple[torch.nn.Module, str]:
     except (AttributeError, TypeError, ValueError, RuntimeError) as exc:  # a record that is not a controller's
         raise ControllerFileError(f"{path}: not an hgait controller of its own spec ({str(exc).splitlines()[0]})") from None
     controller.requires_grad_(False)  # as export_controller scripts it
-    return torch.jit.script(controller.eval()), spec_yaml
+    return controller.eval(), spec_yaml
 
 
 def _rebuild(spec, root: _Record) -> torch.nn.Module:

@@ -58,10 +58,6 @@ class Controller(nn.Module):
         self.cpg_decimation = k.cpg_decimation
         self.smooth = k.smooth
         self.max_step = k.phase_rate_step
-        # float64 constants of the CPG arithmetic as tensors: the ONNX exporter writes a Python number
-        # in an op as a float32 constant, and 2π, π, dt in float32 move the phase (and the wrap's tie at ±π)
-        for name, value in (("two_pi", 2.0 * math.pi), ("pi", math.pi), ("dt64", k.control_dt), ("max_step64", k.phase_rate_step)):
-            self.register_buffer(name, torch.tensor(value, dtype=torch.float64), persistent=False)
         self.amplitude_mode = k.amplitude
         self.metadata = metadata
 
@@ -108,24 +104,30 @@ class Controller(nn.Module):
             return targets, {"n": state["n"] + 1, "freq": state["freq"], "psi": state["psi"],
                              "offset": state["offset"], "gait": state["gait"]}  # fmt: skip
         n, freq, psi, offset, gait = state["n"], state["freq"], state["psi"], state["offset"], state["gait"]
-        t = n.double() * self.dt64
+        # The CPG's float64 constants as float64 tensors, made here (not buffers: a file holds only the
+        # tensors it always held): the ONNX exporter writes a Python number in an op as a float32
+        # constant, and 2π, π, dt rounded to float32 move the phase and break the wrap's tie at ±π.
+        two_pi = torch.tensor(2.0 * math.pi, dtype=torch.float64, device=psi.device)
+        pi = torch.tensor(math.pi, dtype=torch.float64, device=psi.device)
+        max_step = torch.tensor(self.max_step, dtype=torch.float64, device=psi.device)
+        t = n.double() * torch.tensor(self.dt, dtype=torch.float64, device=psi.device)
         # synchronizer, when the high level acts
         due = n % self.cpg_decimation == 0
         period = self.act_high(command.unsqueeze(1)).squeeze(1)
         freq_new = ((2.0 * math.pi) / period).double()
-        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, self.two_pi), psi)
+        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, two_pi), psi)
         freq = torch.where(due, freq_new, freq)
         # gait selection and transition
         code = self.gait_code(command)
         target = self.phase_table[code]
         if self.smooth:
             delta = target - offset
-            delta = delta - self.two_pi * torch.ceil((delta - self.pi) / self.two_pi)
-            offset = offset + torch.clamp(delta, -self.max_step64, self.max_step64)
+            delta = delta - two_pi * torch.ceil((delta - pi) / two_pi)
+            offset = offset + torch.clamp(delta, -max_step, max_step)
         else:
             offset = torch.where((code != gait).unsqueeze(1), target, offset)
-        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, self.two_pi)
-        parts = [robot_obs, (self.two_pi / freq).float().unsqueeze(1), (theta / self.two_pi).float()]
+        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, two_pi)
+        parts = [robot_obs, (two_pi / freq).float().unsqueeze(1), (theta / two_pi).float()]
         if self.one_hot:
             parts.append(nn.functional.one_hot(code, self.num_gaits).float())
         action = self.act_low(torch.cat(parts, 1))

@@ -32,7 +32,7 @@ from torch import Tensor, nn
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec, spec_from_yaml
 from hgait_warp.checkpoint import atomic_write_bytes
-from hgait_warp.export import Controller, Normalizer, load_controller
+from hgait_warp.export import Controller
 
 STATE = ("n", "freq", "psi", "offset", "gait")
 INPUTS = ("robot_obs", "command", *STATE)
@@ -41,37 +41,12 @@ OPSET = 18
 
 
 def controller_from_file(path: Path) -> tuple[Controller, GaitSpec]:
-    """The in-process (eager) ``Controller`` of an exported ``controller.pt`` and its spec: the
-    scripted file's weights and normaliser statistics in freshly built modules."""
-    from hgait_warp.gait.constants import gait_constants
+    """The in-process (eager) ``Controller`` of an exported ``controller.pt`` and its spec, rebuilt
+    from the file's tensors (``controller_file.py``: nothing in the file runs)."""
+    from hgait_warp.controller_file import read_controller_module
 
-    scripted, spec_yaml = load_controller(Path(path))
-    spec = spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
-    k = gait_constants(spec)
-    low_actor = _mlp_like(scripted.low_actor, spec.policy.low.activation)
-    low_norm = _normalizer_like(scripted.low_norm)
-    high_actor = high_norm = None
-    if k.hierarchical:
-        high_actor = _mlp_like(scripted.high_actor, spec.policy.high.activation)
-        high_norm = _normalizer_like(scripted.high_norm)
-    controller = Controller(k, low_actor, low_norm, high_actor, high_norm, str(scripted.metadata))
-    for name in ("phase_table", "band_hi", "band_code", "q0"):  # the file's own values, bit for bit
-        getattr(controller, name).copy_(getattr(scripted, name))
-    return controller.requires_grad_(False).eval(), spec
-
-
-def _mlp_like(scripted: nn.Module, activation: str) -> nn.Sequential:
-    from hgait_warp.ppo.modules import mlp
-
-    state = {k: v.detach().clone() for k, v in scripted.state_dict().items()}
-    weights = [state[k] for k in sorted((k for k in state if k.endswith(".weight")), key=lambda k: int(k.split(".")[0]))]
-    net = mlp(weights[0].shape[1], [w.shape[0] for w in weights[:-1]], weights[-1].shape[0], activation, 1.0)
-    net.load_state_dict(state)
-    return net
-
-
-def _normalizer_like(scripted: nn.Module) -> Normalizer:
-    return Normalizer(scripted.mean, scripted.std, float(scripted.clip))
+    controller, spec_yaml = read_controller_module(Path(path))
+    return controller, spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
 
 
 class ControllerGraph(nn.Module):

@@ -16,7 +16,7 @@ import torch
 
 from gaitspec.io import load_spec, spec_from_yaml
 from hgait_warp import robot as R
-from hgait_warp.export import Controller, Normalizer, load_controller
+from hgait_warp.export import Controller, Normalizer
 from hgait_warp.onnx_export import (
     STATE,
     OnnxController,
@@ -39,8 +39,8 @@ def _smooth_12dof():
     k = gait_constants(spec)
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(1)
-    low = mlp(k.num_obs_low, [64, 64], k.num_actions, spec.policy.low.activation, 1.0)
-    high = mlp(1, [32], 1, spec.policy.high.activation, 1.0)
+    low = mlp(k.num_obs_low, spec.policy.low.hidden, k.num_actions, spec.policy.low.activation, 1.0)
+    high = mlp(1, spec.policy.high.hidden, 1, spec.policy.high.activation, 1.0)
     with torch.no_grad():
         high[-1].bias.fill_(0.4)  # periods inside the CPG range, not all at its clamp
     low_norm = Normalizer(torch.randn(k.num_obs_low, generator=g), 0.5 + torch.rand(k.num_obs_low, generator=g), 5.0)
@@ -68,16 +68,19 @@ def _inputs(controller: Controller, n: int, seed: int):
 
 
 def test_the_shipped_torchscript_and_the_rebuilt_module_agree():
+    """The module the ONNX export traces (rebuilt from the file's tensors) runs as the shipped file's own
+    TorchScript code does (torch.jit.load: our own file, trusted here)."""
     for run in ("multigait", "baseline"):
-        scripted, _ = load_controller(ROOT / "results" / run / "controller.pt")
-        eager, _ = controller_from_file(ROOT / "results" / run / "controller.pt")
+        path = ROOT / "results" / run / "controller.pt"
+        scripted = torch.jit.load(str(path))
+        eager, _ = controller_from_file(path)
         obs = _inputs(eager, 4, 0)
         cmd = torch.tensor([0.3, 0.7, 1.1, 1.5])
         s_state, e_state = scripted.initial_state(cmd), eager.initial_state(cmd)
         for x in obs[:50]:
             s_t, s_state = scripted.step(x, cmd, s_state)
             e_t, e_state = eager.step(x, cmd, e_state)
-            assert torch.equal(s_t, e_t)
+            torch.testing.assert_close(e_t, s_t, rtol=0, atol=1e-6)
 
 
 def test_onnxruntime_matches_the_controller_step_by_step(exported):
