@@ -104,30 +104,24 @@ class Controller(nn.Module):
             return targets, {"n": state["n"] + 1, "freq": state["freq"], "psi": state["psi"],
                              "offset": state["offset"], "gait": state["gait"]}  # fmt: skip
         n, freq, psi, offset, gait = state["n"], state["freq"], state["psi"], state["offset"], state["gait"]
-        # The CPG's float64 constants as float64 tensors, made here (not buffers: a file holds only the
-        # tensors it always held): the ONNX exporter writes a Python number in an op as a float32
-        # constant, and 2π, π, dt rounded to float32 move the phase and break the wrap's tie at ±π.
-        two_pi = torch.tensor(2.0 * math.pi, dtype=torch.float64, device=psi.device)
-        pi = torch.tensor(math.pi, dtype=torch.float64, device=psi.device)
-        max_step = torch.tensor(self.max_step, dtype=torch.float64, device=psi.device)
-        t = n.double() * torch.tensor(self.dt, dtype=torch.float64, device=psi.device)
+        t = n.double() * self.dt
         # synchronizer, when the high level acts
         due = n % self.cpg_decimation == 0
         period = self.act_high(command.unsqueeze(1)).squeeze(1)
         freq_new = ((2.0 * math.pi) / period).double()
-        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, two_pi), psi)
+        psi = torch.where(due, torch.remainder(psi + (freq - freq_new) * t, (2.0 * math.pi)), psi)
         freq = torch.where(due, freq_new, freq)
         # gait selection and transition
         code = self.gait_code(command)
         target = self.phase_table[code]
         if self.smooth:
             delta = target - offset
-            delta = delta - two_pi * torch.ceil((delta - pi) / two_pi)
-            offset = offset + torch.clamp(delta, -max_step, max_step)
+            delta = delta - (2.0 * math.pi) * torch.ceil((delta - math.pi) / (2.0 * math.pi))
+            offset = offset + torch.clamp(delta, -self.max_step, self.max_step)
         else:
             offset = torch.where((code != gait).unsqueeze(1), target, offset)
-        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, two_pi)
-        parts = [robot_obs, (two_pi / freq).float().unsqueeze(1), (theta / two_pi).float()]
+        theta = torch.remainder((freq * t + psi).unsqueeze(1) + offset, (2.0 * math.pi))
+        parts = [robot_obs, ((2.0 * math.pi) / freq).float().unsqueeze(1), (theta / (2.0 * math.pi)).float()]
         if self.one_hot:
             parts.append(nn.functional.one_hot(code, self.num_gaits).float())
         action = self.act_low(torch.cat(parts, 1))

@@ -118,13 +118,14 @@ def export_onnx(controller: Controller, spec: GaitSpec, path: Path) -> Path:
     quiet = logging.getLogger("torch.onnx")
     level = quiet.level
     quiet.setLevel(logging.ERROR)  # "torchvision is not installed" and other notes of the exporter
-    with warnings.catch_warnings(), torch.no_grad(), _restore_level(quiet, level), _float64_scalars():
+    with warnings.catch_warnings(), torch.no_grad(), _restore_level(quiet, level):
         warnings.simplefilter("ignore")
         program = torch.onnx.export(
             graph, example, input_names=list(INPUTS), output_names=list(OUTPUTS), opset_version=OPSET,
             dynamic_shapes=tuple({0: batch} for _ in INPUTS), dynamo=True, verbose=False,
         )  # fmt: skip
     model = program.model_proto
+    _exact_float64_constants(model, controller)
     for key, value in metadata(spec, controller).items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
@@ -135,17 +136,32 @@ def export_onnx(controller: Controller, spec: GaitSpec, path: Path) -> Path:
     return Path(path)
 
 
-@contextlib.contextmanager
-def _float64_scalars():
-    """The exporter turns a Python number in an op into a tensor of the default dtype: float64 keeps
-    the CPG's float64 arithmetic exact (with float32, 2π and π lose digits and the phase wrap breaks
-    its tie at ±π the other way); float32 ops still see the number rounded to float32, as in torch."""
-    previous = torch.get_default_dtype()
-    torch.set_default_dtype(torch.float64)
-    try:
-        yield
-    finally:
-        torch.set_default_dtype(previous)
+def _exact_float64_constants(model, controller: Controller) -> int:
+    """The exporter writes a Python number in a float64 op as a float32 value cast to float64: 2π, π, dt
+    and the transition's step lose digits, which moves the CPG phase and breaks the phase wrap's tie at
+    ±π the other way. Put the exact numbers back (every float64 scalar constant that is one of them
+    rounded to float32); returns how many were replaced."""
+    from onnx import numpy_helper
+
+    exact = [2.0 * math.pi, math.pi, controller.dt, controller.max_step, (2.0 * math.pi) / controller.period_init]
+    rounded = {float(np.float32(sign * c)): sign * c for c in exact for sign in (1.0, -1.0)}
+    tensors = list(model.graph.initializer) + [a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute
+                                               if a.name == "value"]  # fmt: skip
+    replaced = 0
+    for t in tensors:
+        if t.data_type != onnx_double() or int(np.prod(t.dims)) != 1:
+            continue
+        value = float(numpy_helper.to_array(t).reshape(()))
+        if value in rounded and rounded[value] != value:
+            t.CopyFrom(numpy_helper.from_array(np.array(rounded[value], dtype=np.float64).reshape(tuple(t.dims)), t.name))
+            replaced += 1
+    return replaced
+
+
+def onnx_double() -> int:
+    import onnx
+
+    return onnx.TensorProto.DOUBLE
 
 
 @contextlib.contextmanager

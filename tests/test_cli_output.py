@@ -37,21 +37,21 @@ def test_verbose_logger_passes_everything():
     assert out.getvalue().splitlines() == ["Module a load (cached)", "d", "Warp Error: boom"]
 
 
-def _eval(tmp_path, *flags):
+def _eval(tmp_path, out: str, *flags):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("HGAIT_VERBOSE", None)
     args = [sys.executable, "-m", "cli", *flags, "eval", str(ROOT / "results" / "baseline"), "--device", "cpu",
-            "--envs", "1", "--seconds", "1", "--warmup", "0.5", "--sweep", "0", "--json", "--out", str(tmp_path / "e.json")]  # fmt: skip
+            "--envs", "1", "--seconds", "1", "--warmup", "0.5", "--sweep", "0", "--json", "--out", str(tmp_path / out)]  # fmt: skip
     return subprocess.run(args, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
 
 
 @pytest.mark.slow
 def test_eval_json_stdout_parses_and_verbose_goes_to_stderr(tmp_path):
-    quiet = _eval(tmp_path)
+    quiet = _eval(tmp_path, "quiet.json")
     assert quiet.returncode == 0, quiet.stderr[-2000:]
     assert json.loads(quiet.stdout)["controller"] == "baseline"  # the whole of stdout is the JSON
     assert "Module " not in quiet.stderr and "initialized" not in quiet.stderr
-    loud = _eval(tmp_path, "--verbose")
+    loud = _eval(tmp_path, "loud.json", "--verbose")
     assert loud.returncode == 0, loud.stderr[-2000:]
     assert json.loads(loud.stdout)["controller"] == "baseline"
     assert "Module " in loud.stderr and "initialized" in loud.stderr
