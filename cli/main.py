@@ -46,7 +46,10 @@ app.command("export")(export.export)
 
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # Ctrl-C while typer builds the commands, before any command's own handler
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":
