@@ -36,10 +36,16 @@ def export(
         fail(f"--out {target}: exists (pass --force to overwrite)")
     if not target.parent.is_dir():
         fail(f"--out {target}: no folder {target.parent}")
+    from gaitspec.io import SpecError
+    from hgait_warp.controller_file import ControllerFileError
     from hgait_warp.onnx_export import export_file
 
     try:
         export_file(source, target, format)
+    except ControllerFileError as exc:  # a foreign file, or one that would run code
+        fail(str(exc))
+    except SpecError as exc:  # the spec.yaml inside it does not validate
+        fail(f"{source}: not an hgait controller (its spec.yaml: {exc})")
     except (RuntimeError, ValueError, KeyError) as exc:
         fail(f"{source}: export failed ({type(exc).__name__}: {exc})", FAILURE)
     print(target)

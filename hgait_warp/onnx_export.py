@@ -180,11 +180,12 @@ def _cpg_obs(controller: Controller) -> int:
 
 
 def export_file(source: Path, out: Path, fmt: str = "onnx") -> Path:
-    """Re-export an exported ``controller.pt`` as ONNX, or copy it as TorchScript."""
+    """Re-export an exported ``controller.pt`` as ONNX, or copy it as TorchScript (either only once
+    the file has been read as a controller: ``ControllerFileError`` otherwise)."""
+    controller, spec = controller_from_file(source)
     if fmt == "torchscript":
         atomic_write_bytes(Path(out), Path(source).read_bytes())
         return Path(out)
-    controller, spec = controller_from_file(source)
     return export_onnx(controller, spec, out)
 
 

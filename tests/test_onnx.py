@@ -159,6 +159,18 @@ def test_cli_export_onnx_and_refuses_to_overwrite(tmp_path):
     assert bad.returncode == 2 and "--format" in bad.stderr
 
 
+
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+def test_cli_export_refuses_a_file_that_is_not_a_controller(tmp_path, fmt):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    foreign = tmp_path / "controller.pt"
+    foreign.write_bytes(b"not a zip archive")
+    out = tmp_path / "out.bin"
+    cmd = [sys.executable, "-m", "cli", "export", str(foreign), "--format", fmt, "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 2 and "not an hgait controller" in " ".join(done.stderr.split()), done.stderr[-2000:]
+    assert "Traceback" not in done.stderr and not out.exists()
+
 def test_play_drives_the_onnx_controller_like_the_torchscript_one(exported):
     name, controller, spec, path = exported
     if name != "multigait":
