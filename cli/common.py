@@ -57,6 +57,24 @@ def check_number(option: str, value: float | None, lo: float | None = None, hi: 
         fail(f"{option} {value:g}: must be a finite number{low}{' and' if low and high else ''}{high}")
 
 
+MAX_COMMAND = 10.0  # m/s: several times what a Laikago can run
+
+
+def parse_commands(option: str, text: str) -> list[float]:
+    """Comma-separated command velocities (m/s); exit 2 unless each is a finite number in (0, MAX_COMMAND]."""
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        fail(f"{option} {text!r}: expected comma-separated velocities such as 0.3,0.6,0.9")
+    if not values or not all(math.isfinite(v) and 0 < v <= MAX_COMMAND for v in values):
+        fail(f"{option} {text!r}: every command velocity must be a finite number in (0, {MAX_COMMAND:g}] m/s")
+    return values
+
+
+def fmt(value, spec: str) -> str:
+    """``value`` formatted by ``spec``, or a dash where there is none."""
+    return "—" if value is None else format(value, spec)
+
 def check_output_file(option: str, path: Path, force: bool = True) -> None:
     """Exit 2 before any work if ``path`` cannot be written: a folder, a file that exists (unless
     ``force``), a parent that is a file or is not writable. Creates the missing parent folders."""

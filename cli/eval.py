@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -16,27 +15,14 @@ from cli.common import (
     check_number,
     check_output_file,
     fail,
+    fmt,
     load_heavy_modules,
+    parse_commands,
     resolve_device_or_exit,
 )
 
-MAX_COMMAND = 10.0  # m/s: several times what a Laikago can run
 MAX_SECONDS = 600.0  # per rollout: its records are (steps, envs) arrays on the device
 MAX_ENVS = 1 << 20  # all commands' envs together, as train.num_envs
-
-
-def _commands(text: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        fail(f"--commands {text!r}: expected comma-separated velocities such as 0.3,0.6,0.9")
-    if not values or not all(math.isfinite(v) and 0 < v <= MAX_COMMAND for v in values):
-        fail(f"--commands {text!r}: every command velocity must be a finite number in (0, {MAX_COMMAND:g}] m/s")
-    return values
-
-
-def _fmt(value, spec: str) -> str:
-    return "—" if value is None else format(value, spec)
 
 
 def evaluate(
@@ -68,7 +54,7 @@ def evaluate(
     check_number("--period", period, 0.01, 100.0)
     if warmup >= seconds:
         fail(f"--warmup {warmup} must be shorter than --seconds {seconds}")
-    velocities = _commands(commands)
+    velocities = parse_commands("--commands", commands)
     if envs is not None and envs * len(velocities) > MAX_ENVS:
         fail(f"--envs {envs}: {envs} × {len(velocities)} commands is more than {MAX_ENVS:,} envs")
     condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
@@ -114,16 +100,16 @@ def evaluate(
         phases = row.get("footfall_phase") or []
         duty = row.get("duty_factor") or []
         table.add_row(
-            f"{row['command']:.2f}", f"{_fmt(row.get('tracking_error'), '.3f')} ± {_fmt(row.get('tracking_error_std'), '.3f')}",
-            _fmt(row.get("speed"), ".2f"), _fmt(row.get("power"), ".0f"), _fmt(row.get("cot"), ".2f"),
-            _fmt(row.get("period"), ".2f"), _fmt(row.get("fall_rate"), ".0%"), str(row.get("gait") or "—"),
-            "/".join(_fmt(p, ".2f") for p in phases), _fmt(row.get("fidelity_error_max"), ".2f"),
-            "/".join(_fmt(d, ".1f") for d in duty),
+            f"{row['command']:.2f}", f"{fmt(row.get('tracking_error'), '.3f')} ± {fmt(row.get('tracking_error_std'), '.3f')}",
+            fmt(row.get("speed"), ".2f"), fmt(row.get("power"), ".0f"), fmt(row.get("cot"), ".2f"),
+            fmt(row.get("period"), ".2f"), fmt(row.get("fall_rate"), ".0%"), str(row.get("gait") or "—"),
+            "/".join(fmt(p, ".2f") for p in phases), fmt(row.get("fidelity_error_max"), ".2f"),
+            "/".join(fmt(d, ".1f") for d in duty),
         )  # fmt: skip
     console = Console(width=max(Console().width, 140))
     console.print(table)
     if "sweep" in result:
-        console.print(f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {_fmt(result['sweep'].get('tracking_error'), '.3f')} m/s")
+        console.print(f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s")
     if "robustness" in result:
         _robustness_table(console, result["robustness"])
     console.print(f"written to {target}")
@@ -166,8 +152,8 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
 def _progress(axis: str, value: float, row: dict) -> None:
     from cli.common import err
 
-    err.print(f"robustness {axis} = {value:g}: |v−v*| {_fmt(row.get('tracking_error'), '.3f')} m/s, "
-              f"falls {_fmt(row.get('fall_rate'), '.0%')}")  # fmt: skip
+    err.print(f"robustness {axis} = {value:g}: |v−v*| {fmt(row.get('tracking_error'), '.3f')} m/s, "
+              f"falls {fmt(row.get('fall_rate'), '.0%')}")  # fmt: skip
 
 
 def _robustness_table(console: Console, robustness: dict) -> None:
@@ -178,7 +164,7 @@ def _robustness_table(console: Console, robustness: dict) -> None:
         table.add_column(col, justify="right")
     for axis, rows in robustness["axes"].items():
         for row in rows:
-            table.add_row(AXIS_UNITS.get(axis, axis), f"{row['value']:g}", _fmt(row.get("tracking_error"), ".3f"),
-                          _fmt(row.get("fall_rate"), ".0%"))  # fmt: skip
+            table.add_row(AXIS_UNITS.get(axis, axis), f"{row['value']:g}", fmt(row.get("tracking_error"), ".3f"),
+                          fmt(row.get("fall_rate"), ".0%"))  # fmt: skip
     console.print(table)
 

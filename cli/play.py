@@ -13,23 +13,9 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.common import fail
+from cli.common import check_number, fail, fmt, parse_commands
 
 PROFILES = ("steps", "sweep")
-
-
-def _commands(text: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        fail(f"--command {text!r}: expected comma-separated velocities such as 0.3,1.5")
-    if not values or min(values) <= 0:
-        fail(f"--command {text!r}: every command velocity must be a positive number")
-    return values
-
-
-def _fmt(value, spec: str) -> str:
-    return "—" if value is None else format(value, spec)
 
 
 def play(
@@ -51,11 +37,15 @@ def play(
     rate. The viewer: up/down arrows (or +/-) change the command by 0.1 m/s; a fall resets the robot;
     the status line shows speed, command, gait and CPG period. --headless: a sim-to-sim report per
     command (tracking error, power, falls) beside the run's MuJoCo Warp eval.json."""
+    for option, value, lo in (("--hold", hold, 0.1), ("--seconds", seconds, 0.1), ("--warmup", warmup, 0.0),
+                              ("--friction", friction, 0.0), ("--mass-scale", mass_scale, 0.01), ("--push", push, 0.0),
+                              ("--push-interval", push_interval, 0.05)):  # fmt: skip
+        check_number(option, value, lo)  # typer's min lets inf and nan through
     if profile not in PROFILES:
         fail(f"--profile {profile!r}: use one of {', '.join(PROFILES)}")
     if as_json and not headless:
         fail("--json needs --headless")
-    velocities = _commands(command)
+    velocities = parse_commands("--command", command)
     from hgait_warp import play as pl
     from hgait_warp.evaluate import ControllerNotFound
 
@@ -127,15 +117,15 @@ def _print_table(report: dict) -> None:
     for row in report["per_command"]:
         m, w, d = row["mujoco"], row["warp"] or {}, row["difference"] or {}
         table.add_row(
-            f"{row['command']:.2f}", _fmt(m["tracking_error"], ".4f"), _fmt(w.get("tracking_error"), ".4f"),
-            _fmt(d.get("tracking_error"), "+.4f"), _fmt(m["speed"], ".3f"), _fmt(m["power"], ".0f"),
-            _fmt(w.get("power"), ".0f"), _fmt(m["period"], ".3f"), _fmt(m["fall_rate"], ".0%"), str(m["gait"] or "—"),
+            f"{row['command']:.2f}", fmt(m["tracking_error"], ".4f"), fmt(w.get("tracking_error"), ".4f"),
+            fmt(d.get("tracking_error"), "+.4f"), fmt(m["speed"], ".3f"), fmt(m["power"], ".0f"),
+            fmt(w.get("power"), ".0f"), fmt(m["period"], ".3f"), fmt(m["fall_rate"], ".0%"), str(m["gait"] or "—"),
         )  # fmt: skip
     if report["per_command"]:
         console.print(table)
     if "sweep" in report:
         s = report["sweep"]
-        console.print(f"sweep 0.3 → 1.5 m/s: |v − v*| C {_fmt(s['mujoco']['tracking_error'], '.4f')} · "
-                      f"Warp {_fmt(s['warp']['tracking_error'], '.4f')} · falls {s['mujoco']['falls']}")  # fmt: skip
+        console.print(f"sweep 0.3 → 1.5 m/s: |v − v*| C {fmt(s['mujoco']['tracking_error'], '.4f')} · "
+                      f"Warp {fmt(s['warp']['tracking_error'], '.4f')} · falls {s['mujoco']['falls']}")  # fmt: skip
     if report["eval"] is None:
         console.print("no eval.json beside the controller: MuJoCo (C) numbers only")
