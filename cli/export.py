@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from cli.common import FAILURE, fail
+from cli.common import FAILURE, check_output_file, fail
 
 FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
 
@@ -32,10 +32,7 @@ def export(
     target = out if out is not None else source.with_suffix(FORMATS[format])
     if target.resolve() == source.resolve():
         fail(f"--out {target}: that is the controller being exported; name another file")
-    if target.exists() and not force:
-        fail(f"--out {target}: exists (pass --force to overwrite)")
-    if not target.parent.is_dir():
-        fail(f"--out {target}: no folder {target.parent}")
+    check_output_file("--out", target, force)
     from gaitspec.io import SpecError
     from hgait_warp.controller_file import ControllerFileError
     from hgait_warp.onnx_export import export_file
