@@ -4,7 +4,7 @@ the spec's PPO settings by ``rsl_rl_train_cfg``, the same cost curriculum). Repo
 and tracking error (5-iteration means at 25 / 50 / 75 / 100 % of the budget), median [min–max] over seeds.
 
     python tools/compare_rsl_rl.py specs/baseline.yaml --num-envs 128 --iterations 120 --seeds 1,2,3 \\
-        --learner rsl_rl --learner hgait --learner 'std-clamp=hgait policy.low.std_param=clamp' \\
+        --learner rsl_rl --learner hgait --learner 'scalar-std=hgait policy.low.std_type=scalar' \\
         --out compare.jsonl
 
 ``--learner``: ``rsl_rl``, ``hgait``, or ``NAME=hgait FIELD=VALUE ...`` (hgait with ``--set``-style spec
@@ -25,8 +25,10 @@ from pathlib import Path
 
 import torch
 
+from cli.side_by_side import SweepFileError, parse_seeds
 from gaitspec.io import load_spec
 from gaitspec.overrides import OverrideError, apply_overrides
+from hgait_warp.seeds import Spread
 
 QUARTERS = (0.25, 0.5, 0.75, 1.0)
 WINDOW = 5  # iterations averaged at each quarter
@@ -106,9 +108,8 @@ def summarise(runs: list[dict]) -> dict[str, dict[str, list[tuple[float, float, 
         out[name] = {"seeds": [r["seed"] for r in mine]}
         for metric in ("reward", "tracking"):
             per_run = [quarter_means(r[metric]) for r in mine]
-            out[name][metric] = [
-                (statistics.median(col), min(col), max(col)) for col in zip(*per_run)
-            ]
+            spreads = [Spread.of(col) for col in zip(*per_run)]
+            out[name][metric] = [(s.median, s.min, s.max) for s in spreads]
     return out
 
 
@@ -133,7 +134,7 @@ def main() -> int:
     parser.add_argument("spec")
     parser.add_argument("--num-envs", type=int, default=128)
     parser.add_argument("--iterations", type=int, default=120)
-    parser.add_argument("--seeds", default="1,2,3")
+    parser.add_argument("--seeds", default="1,2,3", help="e.g. 1,2,3 or 1-5 (as hgait sweep --seeds)")
     parser.add_argument("--learner", action="append", help="rsl_rl, hgait or NAME=hgait FIELD=VALUE ...")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="a spec override for every learner (as hgait train --set)")
@@ -146,10 +147,10 @@ def main() -> int:
         return 0
     try:
         learners = [parse_learner(text) for text in (args.learner or ["rsl_rl", "hgait"])]
-        seeds = [int(s) for s in args.seeds.split(",")]
+        seeds = parse_seeds(args.seeds)
         base = apply_overrides(load_spec(args.spec), args.set)
         specs = {name: apply_overrides(base, overrides) for name, _, overrides in learners}
-    except (ValueError, OSError, OverrideError) as exc:
+    except (ValueError, OSError, OverrideError, SweepFileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
