@@ -121,7 +121,8 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
     import yaml
     from pydantic import ValidationError
 
-    from hgait_warp.robustness import conditions, one_line
+    from gaitspec.models import error_summary
+    from hgait_warp.robustness import conditions
 
     base = None
     if randomization is not None:
@@ -144,7 +145,7 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
         field = str(loc[0]) if loc else ""
         option, value = {"friction": ("--friction", friction), "trunk_mass_scale": ("--mass-scale", mass_scale),
                          "pushes": ("--push", push), "latency": ("--latency", latency)}.get(field, ("", None))  # fmt: skip
-        fail(f"{option if value is not None else '--randomization'}: {one_line(exc, prefix='randomization')}")
+        fail(f"{option if value is not None else '--randomization'}: {error_summary(exc, prefix='randomization')}")
     parts = [f"{k}{v:g}" for k, v in given.items() if v is not None] + (["randomized"] if base else [])
     return condition, "-".join(parts)
 

@@ -558,9 +558,11 @@ def _at_v1(model: BaseModel) -> set[str]:
 
 
 def error_summary(exc: ValidationError, prefix: str = "") -> str:
-    """pydantic's errors on one line, each as ``field.path: message`` (under ``prefix``; ``spec`` for the whole)."""
+    """pydantic's errors on one line, each as ``field.path: message`` (under ``prefix``; ``spec`` for the whole),
+    without pydantic's 'Value error, ' tag on a validator's own message."""
     return "; ".join(
-        f"{'.'.join(str(p) for p in ((prefix,) if prefix else ()) + tuple(e['loc'])) or 'spec'}: {e['msg']}"
+        f"{'.'.join(str(p) for p in ((prefix,) if prefix else ()) + tuple(e['loc'])) or 'spec'}: "
+        f"{e['msg'].removeprefix('Value error, ')}"
         for e in exc.errors()
     )
 

@@ -55,12 +55,7 @@ def under(spec: GaitSpec, condition: Randomization | None) -> GaitSpec:
     try:
         return GaitSpec.model_validate(data)
     except ValidationError as exc:
-        raise ValueError(one_line(exc)) from None
-
-
-def one_line(exc: ValidationError, prefix: str = "") -> str:
-    """pydantic's errors as ``field.path: message``, without its 'Value error, ' tags."""
-    return error_summary(exc, prefix=prefix).replace("Value error, ", "")
+        raise ValueError(error_summary(exc)) from None
 
 
 def axis_condition(axis: str, value: float) -> Randomization:
