@@ -188,14 +188,14 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         },
     }
     if sweep_seconds > 0:
-        lo, hi = 0.3, 1.5
         sweep_envs = max(4, min(envs_per_command, 32))
+        profile = metrics.sweep_profile(sweep_seconds)
 
-        def ramp(step: int) -> float:  # hold 1 s, ramp, hold 1 s
-            return float(np.clip(lo + (hi - lo) * (step * spec.timing.control_dt - 1.0) / (sweep_seconds - 2.0), lo, hi))
+        def ramp(step: int) -> float:
+            return profile(step * spec.timing.control_dt)
 
-        sweep = rollout(controller, spec, np.full(sweep_envs, lo), sweep_seconds, device, command_schedule=ramp,
-                        period=period)  # fmt: skip
+        sweep = rollout(controller, spec, np.full(sweep_envs, metrics.SWEEP[0]), sweep_seconds, device,
+                        command_schedule=ramp, period=period)  # fmt: skip
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     if robustness:
         def measure(conditioned: GaitSpec) -> list[dict]:

@@ -142,6 +142,15 @@ def fall_rate(alive: Any) -> float:
     return float(f.mean()) if f.size else math.nan
 
 
+SWEEP = (0.3, 1.5)  # m/s: the eval's sweep holds 1 s at 0.3, ramps, and holds 1 s at 1.5
+
+
+def sweep_profile(seconds: float, lo: float = SWEEP[0], hi: float = SWEEP[1]):
+    """The sweep's command at time t (s): ``lo`` for 1 s, a linear ramp to ``hi`` over ``seconds - 2`` s,
+    then ``hi`` (a sweep of 2 s or less steps from ``lo`` to ``hi`` at 1 s)."""
+    span = max(seconds - 2.0, 1e-9)
+    return lambda t: float(np.clip(lo + (hi - lo) * (t - 1.0) / span, lo, hi))
+
 def sweep_tracking_error(command: Any, velocity: Any, alive: Any = None, warmup_steps: int = 0) -> float:
     """Tracking error through a velocity sweep, m/s: mean |v − v_cmd| over all (alive) steps
     from ``warmup_steps`` on, pooled over envs when the arrays are (T, N)."""

@@ -20,9 +20,9 @@ import torch
 
 from gaitspec import GaitSpec
 from hgait_warp import metrics
+from hgait_warp.metrics import sweep_profile
 from hgait_warp.mujoco_loop import MujocoLaikago
 
-SWEEP = (0.3, 1.5)  # the eval's sweep: hold 1 s at 0.3 m/s, ramp, hold 1 s at 1.5 m/s
 KEY_STEP = 0.1  # m/s per key press
 # GLFW key codes (what mujoco.viewer's key_callback receives)
 KEY_UP, KEY_DOWN, KEY_EQUAL, KEY_MINUS, KEY_KP_ADD, KEY_KP_SUBTRACT = 265, 264, 61, 45, 334, 333
@@ -35,12 +35,6 @@ def steps_profile(values: Sequence[float], hold: float) -> Callable[[float], flo
     """Each value held ``hold`` s in turn, then around again."""
     values = [float(v) for v in values]
     return lambda t: values[int(t // hold) % len(values)]
-
-
-def sweep_profile(seconds: float, lo: float = SWEEP[0], hi: float = SWEEP[1]) -> Callable[[float], float]:
-    """``lo`` for 1 s, a linear ramp to ``hi`` over ``seconds - 2`` s, then ``hi`` (the eval's sweep)."""
-    span = max(seconds - 2.0, 1e-9)
-    return lambda t: float(np.clip(lo + (hi - lo) * (t - 1.0) / span, lo, hi))
 
 
 class CommandControl:

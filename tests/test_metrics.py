@@ -248,3 +248,16 @@ def test_sweep_and_contact_traces_are_jsonable():
     ct = m.contact_trace(traj, env=1, start=10, steps=50)
     assert len(ct["contact"]) == 50 and ct["dt"] == DT
     json.dumps(m.summary_to_jsonable({"sweep": sw, "contacts": {"trot": ct}}), allow_nan=False)
+
+
+@pytest.mark.parametrize("seconds", [12.0, 2.0, 1.0])
+def test_sweep_profile_holds_then_rises_for_any_length(seconds):
+    # hgait eval and hgait play share this schedule; a sweep of 2 s or less used to divide by zero
+    # (2 s) or ramp downwards (under 2 s) in the eval's own copy
+    f = m.sweep_profile(seconds)
+    times = np.linspace(0.0, seconds, 101)
+    values = [f(t) for t in times]
+    assert values[0] == 0.3 and f(seconds + 1.0) == 1.5
+    assert all(b >= a for a, b in zip(values, values[1:]))
+    if seconds > 2.0:
+        assert f(1.0 + (seconds - 2.0) / 2) == pytest.approx(0.9)  # halfway up the ramp
