@@ -12,7 +12,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.common import FAILURE, err, fail, resolve_device_or_exit
+from cli.common import FAILURE, check_number, err, fail, resolve_device_or_exit
+from cli.eval import MAX_SECONDS
 from cli.side_by_side import (
     SweepFileError,
     expand_seeds,
@@ -40,6 +41,9 @@ def sweep(
 ) -> None:
     """Train a sweep file's runs side by side, evaluate each, and print their tracking errors (over seeds:
     the median and range of each line's runs)."""
+    check_number("--max-time", max_time, lo=1.0)  # before hours of training, not after them
+    check_number("--eval-seconds", eval_seconds, 0.5, MAX_SECONDS)
+    check_number("--sweep", sweep_seconds, 0.0, MAX_SECONDS)
     try:
         runs = read_sweep_file(file)
         if seeds is not None:

@@ -48,6 +48,9 @@ NUMERIC_CASES = [
     ("render {run} --device cpu --command nan", "--command"),
     ("render {run} --device cpu --seconds nan", "--seconds"),
     ("render {run} --device cpu --out {a_dir}.png", "is a folder"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --eval-seconds inf", "--eval-seconds"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --sweep nan", "--sweep"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --max-time inf", "--max-time"),
     ("play {run} --headless --command inf", "--command"),
     ("play {run} --headless --command 0.5,nan", "--command"),
     ("play {run} --headless --friction inf", "--friction"),
@@ -77,6 +80,7 @@ def numeric_files(tmp_path_factory):
     f["a_dir"].mkdir()
     f["a_file"].write_text("x\n")
     save_spec(tiny("trot"), f["spec"])
+    f["sweep_file"] = RESULTS.parent / "tools" / "sweeps" / "recipe-a.txt"
     ev = json.loads((RESULTS / "trot" / "eval.json").read_text())
     ev["per_command"][0]["command"] = -1e308
     f["bad_eval"].write_text(json.dumps(ev))
