@@ -19,9 +19,9 @@ from cli.common import (
     load_spec_or_exit,
     resolve_device_or_exit,
 )
+from gaitspec.models import MAX_ENVS
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml"
-MAX_ENVS = 1 << 20  # as train.num_envs
 
 
 def _env_counts(text: str) -> list[int]:

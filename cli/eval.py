@@ -20,9 +20,9 @@ from cli.common import (
     parse_commands,
     resolve_device_or_exit,
 )
+from gaitspec.models import MAX_ENVS
 
 MAX_SECONDS = 600.0  # per rollout: its records are (steps, envs) arrays on the device
-MAX_ENVS = 1 << 20  # all commands' envs together, as train.num_envs
 
 
 def evaluate(

@@ -34,6 +34,7 @@ RATIO_TOL = 1e-6
 FLOAT32_MAX = 3.4028234663852886e38
 FLOAT32_TINY = 1.1754943508222875e-38  # the smallest normal float32: anything positive below it is ~0 there
 INT32_MAX = 2**31 - 1
+MAX_ENVS = 1 << 20  # worlds in one process (train.num_envs; hgait eval's and bench's counts too)
 MIN_SIM_DT = 1e-5  # s: MuJoCo Warp integrates in float32; a smaller step is lost in the time and the state
 
 
@@ -390,7 +391,7 @@ class Ppo(Strict):
 
 
 class Train(Strict):
-    num_envs: Annotated[int, Field(ge=1, le=1 << 20)] = 4096
+    num_envs: Annotated[int, Field(ge=1, le=MAX_ENVS)] = 4096
     iterations: Annotated[int, Field(ge=1)] = 1500
     rollout_steps: Annotated[int, Field(ge=1, le=100000)] = Field(
         50, description="low-level steps per env per iteration (a multiple of the CPG decimation)"
