@@ -198,11 +198,12 @@ class OnnxController:
 
         options = ort.SessionOptions()
         options.log_severity_level = 3
+        self.path = Path(path)
         self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.meta = dict(self.session.get_modelmeta().custom_metadata_map)
 
     def spec(self) -> GaitSpec:
-        return spec_from_yaml(self.meta["spec_yaml"], source="controller.onnx:spec_yaml")
+        return spec_from_yaml(self.meta["spec_yaml"], source=f"{self.path}:spec_yaml")
 
     def initial_state(self, command: Tensor) -> dict[str, Tensor]:
         return {k: torch.from_numpy(v) for k, v in zero_state(command.shape[0]).items()}
