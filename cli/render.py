@@ -10,6 +10,7 @@ from rich.console import Console
 
 from cli.common import (
     FAILURE,
+    MAX_COMMAND,
     check_number,
     check_output_file,
     fail,
@@ -22,7 +23,7 @@ SUFFIXES = (".png", ".gif", ".mp4")
 
 def render(
     controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder or controller.pt")],
-    command: Annotated[float, typer.Option(min=0.0, max=10.0, help="command velocity held fixed, m/s")] = 0.8,
+    command: Annotated[float, typer.Option(min=0.0, max=MAX_COMMAND, help="command velocity held fixed, m/s")] = 0.8,
     seconds: Annotated[float, typer.Option(min=0.05, max=120.0, help="seconds simulated")] = 3.0,
     fps: Annotated[float, typer.Option(min=1.0, max=100.0, help="video frames per second")] = 30.0,
     frames: Annotated[int, typer.Option(min=1, max=64, help="frames in a .png strip")] = 8,
@@ -35,7 +36,7 @@ def render(
     """Roll out one robot with the controller at a fixed command velocity and render it offscreen
     (MuJoCo's renderer, EGL or OSMesa; MUJOCO_GL picks another) from a side camera that follows the
     trunk: a strip of frames as one PNG, or a GIF / MP4 video."""
-    check_number("--command", command, 0.0, 10.0, lo_open=True)
+    check_number("--command", command, 0.0, MAX_COMMAND, lo_open=True)
     for option, value in (("--seconds", seconds), ("--fps", fps)):
         check_number(option, value)
     if out is not None and out.suffix.lower() not in SUFFIXES:
