@@ -221,3 +221,14 @@ def test_max_time_alone_on_the_cpu_keeps_the_specs_iterations(cli, tmp_path):
 
     assert load_spec(run / "spec.yaml").train.iterations == 2
     assert load_checkpoint(run / "checkpoints" / "latest.pt")["iteration"] == 2
+
+
+def test_train_budget_beyond_the_spec_is_one_line_naming_the_field(cli, numeric_files):
+    # The CLI's budget is validated as the spec validates train.*: the message is --set's (field: reason),
+    # not pydantic's several lines with a documentation link.
+    result = cli("train", numeric_files["spec"], "--device", "cpu", "--num-envs", "2000000",
+                 "--out", numeric_files["a_dir"] / "too-many")  # fmt: skip
+    out = " ".join(result.output.split())
+    assert result.exit_code == 2, out
+    assert "train.num_envs: must be <= 1048576" in out and "errors.pydantic.dev" not in out, out
+    assert not (numeric_files["a_dir"] / "too-many").exists()
