@@ -46,7 +46,10 @@ app.command("export")(export.export)
 
 
 def main() -> None:
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # Ctrl-C while typer builds the command line, before a command runs (exit as Ctrl-C)
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":
