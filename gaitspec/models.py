@@ -34,6 +34,7 @@ RATIO_TOL = 1e-6
 FLOAT32_MAX = 3.4028234663852886e38
 FLOAT32_TINY = 1.1754943508222875e-38  # the smallest normal float32: anything positive below it is ~0 there
 INT32_MAX = 2**31 - 1
+MAX_ENVS = 1 << 20  # worlds in one process (train.num_envs; hgait eval's and bench's counts too)
 MIN_SIM_DT = 1e-5  # s: MuJoCo Warp integrates in float32; a smaller step is lost in the time and the state
 
 
@@ -390,7 +391,7 @@ class Ppo(Strict):
 
 
 class Train(Strict):
-    num_envs: Annotated[int, Field(ge=1, le=1 << 20)] = 4096
+    num_envs: Annotated[int, Field(ge=1, le=MAX_ENVS)] = 4096
     iterations: Annotated[int, Field(ge=1)] = 1500
     rollout_steps: Annotated[int, Field(ge=1, le=100000)] = Field(
         50, description="low-level steps per env per iteration (a multiple of the CPG decimation)"
@@ -558,9 +559,11 @@ def _at_v1(model: BaseModel) -> set[str]:
 
 
 def error_summary(exc: ValidationError, prefix: str = "") -> str:
-    """pydantic's errors on one line, each as ``field.path: message`` (under ``prefix``; ``spec`` for the whole)."""
+    """pydantic's errors on one line, each as ``field.path: message`` (under ``prefix``; ``spec`` for the whole),
+    without pydantic's 'Value error, ' tag on a validator's own message."""
     return "; ".join(
-        f"{'.'.join(str(p) for p in ((prefix,) if prefix else ()) + tuple(e['loc'])) or 'spec'}: {e['msg']}"
+        f"{'.'.join(str(p) for p in ((prefix,) if prefix else ()) + tuple(e['loc'])) or 'spec'}: "
+        f"{e['msg'].removeprefix('Value error, ')}"
         for e in exc.errors()
     )
 

@@ -180,11 +180,12 @@ def _cpg_obs(controller: Controller) -> int:
 
 
 def export_file(source: Path, out: Path, fmt: str = "onnx") -> Path:
-    """Re-export an exported ``controller.pt`` as ONNX, or copy it as TorchScript."""
+    """Re-export an exported ``controller.pt`` as ONNX, or copy it as TorchScript (either only once
+    the file has been read as a controller: ``ControllerFileError`` otherwise)."""
+    controller, spec = controller_from_file(source)
     if fmt == "torchscript":
         atomic_write_bytes(Path(out), Path(source).read_bytes())
         return Path(out)
-    controller, spec = controller_from_file(source)
     return export_onnx(controller, spec, out)
 
 
@@ -197,11 +198,12 @@ class OnnxController:
 
         options = ort.SessionOptions()
         options.log_severity_level = 3
+        self.path = Path(path)
         self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.meta = dict(self.session.get_modelmeta().custom_metadata_map)
 
     def spec(self) -> GaitSpec:
-        return spec_from_yaml(self.meta["spec_yaml"], source="controller.onnx:spec_yaml")
+        return spec_from_yaml(self.meta["spec_yaml"], source=f"{self.path}:spec_yaml")
 
     def initial_state(self, command: Tensor) -> dict[str, Tensor]:
         return {k: torch.from_numpy(v) for k, v in zero_state(command.shape[0]).items()}

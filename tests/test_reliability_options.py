@@ -48,6 +48,14 @@ NUMERIC_CASES = [
     ("render {run} --device cpu --command nan", "--command"),
     ("render {run} --device cpu --seconds nan", "--seconds"),
     ("render {run} --device cpu --out {a_dir}.png", "is a folder"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --eval-seconds inf", "--eval-seconds"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --sweep nan", "--sweep"),
+    ("sweep {sweep_file} --device cpu --out {a_dir}/sweep --max-time inf", "--max-time"),
+    ("play {run} --headless --command inf", "--command"),
+    ("play {run} --headless --command 0.5,nan", "--command"),
+    ("play {run} --headless --friction inf", "--friction"),
+    ("play {run} --headless --push inf", "--push"),
+    ("play {run} --headless --seconds inf", "--seconds"),
     ("train {spec} --device cpu --max-time inf", "--max-time"),
     ("train {spec} --device cpu --max-time nan", "--max-time"),
     ("train {spec} --device cpu --resume {run} --out {a_dir}", "--resume"),
@@ -72,6 +80,7 @@ def numeric_files(tmp_path_factory):
     f["a_dir"].mkdir()
     f["a_file"].write_text("x\n")
     save_spec(tiny("trot"), f["spec"])
+    f["sweep_file"] = RESULTS.parent / "tools" / "sweeps" / "recipe-a.txt"
     ev = json.loads((RESULTS / "trot" / "eval.json").read_text())
     ev["per_command"][0]["command"] = -1e308
     f["bad_eval"].write_text(json.dumps(ev))
@@ -212,3 +221,14 @@ def test_max_time_alone_on_the_cpu_keeps_the_specs_iterations(cli, tmp_path):
 
     assert load_spec(run / "spec.yaml").train.iterations == 2
     assert load_checkpoint(run / "checkpoints" / "latest.pt")["iteration"] == 2
+
+
+def test_train_budget_beyond_the_spec_is_one_line_naming_the_field(cli, numeric_files):
+    # The CLI's budget is validated as the spec validates train.*: the message is --set's (field: reason),
+    # not pydantic's several lines with a documentation link.
+    result = cli("train", numeric_files["spec"], "--device", "cpu", "--num-envs", "2000000",
+                 "--out", numeric_files["a_dir"] / "too-many")  # fmt: skip
+    out = " ".join(result.output.split())
+    assert result.exit_code == 2, out
+    assert "train.num_envs: must be <= 1048576" in out and "errors.pydantic.dev" not in out, out
+    assert not (numeric_files["a_dir"] / "too-many").exists()
