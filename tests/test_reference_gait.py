@@ -351,10 +351,16 @@ def test_cost_terms_hand_made(trot):
     a, a_prev = np.array([[0, 0.3, 0.4, 0, 0]]), np.zeros((1, 5))
     g = np.zeros((1, 4), int)
     G = np.array([[1, 1, 1, 1]])
-    c = ref.cost_terms(s, a, a_prev, G, g, np.array([1.0]), 0.5, trot)[0]
+    def with_c2(form):  # the paper's Eq. 13 (full) or its code's (forward, what specs/trot.yaml takes)
+        return trot.model_copy(update={"costs": trot.costs.model_copy(update={"linear_velocity_error": form})})
+
+    c = ref.cost_terms(s, a, a_prev, G, g, np.array([1.0]), 0.5, with_c2("full"))[0]
     k = lambda x: 1 / (math.exp(x) + 2 + math.exp(-x))  # noqa: E731
     expect = [-k(0.2), -k(0.4) - k(4.0), 2.5, 2.5, 2.5, 0, 0, 0.5 * math.sqrt(0.4), 0.25, 0.0]
     np.testing.assert_allclose(c, expect, rtol=1e-13, atol=1e-15)
+    # forward: |0.8 − 1| = 0.2, c2 = −κ(0.2) − κ(2); the other terms as above
+    c = ref.cost_terms(s, a, a_prev, G, g, np.array([1.0]), 0.5, with_c2("forward"))[0]
+    np.testing.assert_allclose(c, [expect[0], -k(0.2) - k(2.0), *expect[2:]], rtol=1e-13, atol=1e-15)
 
 
 def test_reward_sign_rule(trot):

@@ -149,7 +149,9 @@ def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess
 def test_resume_through_the_cli_is_bit_identical(tmp_path):
     # The CLI takes the budget from flags; the spec file fixes the (tiny) rollout.
     spec_file = tmp_path / "trot-small.yaml"
-    save_spec(make_spec("trot", train={"rollout_steps": 10}), spec_file)
+    # The paper's per-iteration curriculum: under schedule "budget" k_c's rate depends on the iteration
+    # budget, which this test changes on resume (2, then 4), so only the same budget could resume exactly.
+    save_spec(make_spec("trot", train={"rollout_steps": 10}, curriculum={"schedule": "iteration"}), spec_file)
     common = ("--device", "cpu", "--num-envs", "8", "--no-tensorboard")
     full, split = run_cli(
         ("train", str(spec_file), *common, "--iterations", "4", "--out", str(tmp_path / "full")),
