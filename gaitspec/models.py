@@ -266,6 +266,11 @@ class Costs(Strict):
         description="c4's sum over the joints: 'squared' = sum qd^2 (the paper's Eq. 15); 'abs' = sum |qd| (the paper's "
         "public code, whose weight 0.02/clip(2.5v - 4, 0.1, 1) is 0.2 over the whole command range)",
     )
+    torque_norm: Literal["l2", "power"] = Field(
+        "l2",
+        description="c3: 'l2' = ||tau|| (the paper); 'power' = sum |tau * qd| over the joints, the mechanical power in W "
+        "that the paper's energy figures measure (our design: it prices what the evaluation reports)",
+    )
     time_scale: Positive = Field(0.0025, description="every step's cost is multiplied by this (the paper's sim dt)")
     termination_penalty: NonNegative = Field(10.0, description="reward -penalty on a fall (non-foot ground contact)")
 
@@ -525,7 +530,8 @@ class GaitSpec(Strict):
         ppo = _at_v1(self.ppo)
         if ppo:
             exclude["ppo"] = ppo
-        unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"))
+        unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"),
+                                                          ("torque_norm", "l2"))
                        if getattr(self.costs, name) == old}  # fmt: skip
         if unset_costs:
             exclude["costs"] = unset_costs

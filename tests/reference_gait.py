@@ -299,8 +299,9 @@ def cost_terms(state, action, prev_action, G, g, v, k_c, spec) -> np.ndarray:
     if c.linear_velocity_error == "forward":
         velocity_error = velocity_error[:, :1]
     c2 = K_linear(np.sum(velocity_error, axis=1), c.linear_kernel_sharpness)
-    c3 = k_c * _norm(_f64(state["tau"]))
     qd = _f64(state["qd"])
+    tau = _f64(state["tau"])
+    c3 = k_c * (np.sum(np.abs(tau * qd), axis=1) if c.torque_norm == "power" else _norm(tau))
     c4 = k_c * np.sum(np.abs(qd) if c.joint_speed_norm == "abs" else qd**2, axis=1)
     c5 = k_c * np.sum(fv[:, :, 2] ** 2, axis=1)
     c6 = k_c * np.sum(swing * np.maximum(0.0, c.foot_clearance.target_height - fp[:, :, 2]) ** 2 * v_xy, axis=1)

@@ -336,3 +336,10 @@ def test_costs_with_the_codes_joint_speed_norm_match_reference():
     spec = load_spec(SPECS[0])
     spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"joint_speed_norm": "abs"})})
     check_costs(spec, np.random.default_rng(11))
+
+
+def test_costs_with_the_power_torque_norm_match_reference():
+    # costs.torque_norm = power: c3 on sum |tau * qd|, the mechanical power the evaluation reports
+    spec = load_spec(SPECS[0])
+    spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"torque_norm": "power"})})
+    check_costs(spec, np.random.default_rng(13))

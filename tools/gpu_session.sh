@@ -6,6 +6,8 @@
 #   bash tools/gpu_session.sh sweep SECS ENVS FILE  # the variants of FILE (name spec [--set ...] per line)
 #   bash tools/gpu_session.sh budget CAP FILE [SEEDS]  # FILE's runs at their specs' own budgets (iterations, envs;
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
+#   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
+#                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
@@ -79,5 +81,12 @@ case "$phase" in
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | all TOTAL ENVS" >&2; exit 2 ;;
+  next)
+    cap=${1:?CAP seconds} controller=${2:?CONTROLLER} seeds=${3:?SEEDS e.g. 2,3}
+    cp runs/sweep.json "$OUT/previous-sweep.json"
+    python3 tools/pick_variant.py runs/sweep.json "$controller" --seeds "$seeds" ${4:+--with "$4" "$5"} > /tmp/next.txt
+    cat /tmp/next.txt
+    budget_runs "$cap" /tmp/next.txt
+    ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac

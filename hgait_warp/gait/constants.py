@@ -53,6 +53,7 @@ class GaitConstants:
     linear_sharpness: tuple[float, float]
     linear_forward_only: bool  # c2 on |v_x - v_cmd| alone, not the l1 norm over x, y, z
     joint_speed_abs: bool  # c4 = sum |qd| (the paper's code), not sum qd^2
+    torque_power: bool  # c3 = sum |tau * qd| (mechanical power), not ||tau||
     clearance_height: float
     contact_height: float
     time_scale: float
@@ -125,6 +126,7 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),
         linear_forward_only=c.linear_velocity_error == "forward",
         joint_speed_abs=c.joint_speed_norm == "abs",
+        torque_power=c.torque_norm == "power",
         clearance_height=float(c.foot_clearance.target_height),
         contact_height=float(c.contact_height),
         time_scale=float(c.time_scale),

@@ -40,6 +40,7 @@ def make_costs(k: GaitConstants):
     a_lin1, a_lin2 = k.linear_sharpness
     forward_only = k.linear_forward_only
     joint_speed_abs = k.joint_speed_abs
+    torque_power = k.torque_power
     h_clear, h_contact = k.clearance_height, k.contact_height
     time_scale, penalty = k.time_scale, k.termination_penalty
     hierarchical = k.hierarchical
@@ -73,16 +74,20 @@ def make_costs(k: GaitConstants):
         if not forward_only:
             e1 += wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
         c2 = -logistic_kernel(a_lin1 * e1) - logistic_kernel(a_lin2 * e1)
-        # c3, c4: ||τ||, Σ q̇² (or Σ |q̇|, costs.joint_speed_norm)
+        # c3, c4: ||τ|| (or Σ |τ q̇|, costs.torque_norm), Σ q̇² (or Σ |q̇|, costs.joint_speed_norm)
         tau2 = float(0.0)
+        power = float(0.0)
         qd2 = float(0.0)
         for j in range(nj):
             tau2 += tau[i, j] * tau[i, j]
+            power += wp.abs(tau[i, j] * qd[i, j])
             if joint_speed_abs:
                 qd2 += wp.abs(qd[i, j])
             else:
                 qd2 += qd[i, j] * qd[i, j]
         c3 = kc * wp.sqrt(tau2)
+        if torque_power:
+            c3 = kc * power
         c4 = kc * qd2
         # c5, c6, c7, c10 over the feet
         c5 = float(0.0)
