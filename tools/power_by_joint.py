@@ -1,0 +1,72 @@
+"""Where a controller's mechanical power goes: Σ|τ·q̇| per joint in plain MuJoCo, at fixed commands.
+
+    python tools/power_by_joint.py results/multigait [--commands 0.3,0.6,0.9,1.2,1.5] [--seconds 5] [--warmup 2]
+
+One Laikago on MuJoCo's C engine (``hgait_warp.play.Player``, the loop of ``hgait play``), the joint PD
+at the physics rate as in training; prints per command the measured speed, the CPG period, the total
+power and each joint's share (W).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import mujoco
+import numpy as np
+import torch
+
+from hgait_warp import play
+from hgait_warp.mujoco_loop import pd_torque
+from hgait_warp.robot import joint_names
+
+
+def power_by_joint(player: play.Player, command: float, seconds: float, warmup: float) -> dict:
+    """Mean power per joint (W), speed (m/s) and CPG period (s) over ``seconds`` after ``warmup``."""
+    player.reset(command)
+    robot, ctrl = player.robot, player.controller
+    m, d = robot.model, robot.data
+    steps, skip = round((warmup + seconds) / robot.control_dt), round(warmup / robot.control_dt)
+    per_joint = np.zeros(len(robot.tau))
+    speed, n = [], 0
+    for k in range(steps):
+        obs = torch.from_numpy(robot.observe()).unsqueeze(0)
+        with torch.inference_mode():
+            targets, player.state = ctrl.step(obs, torch.tensor([command]), player.state)
+        target = targets[0].double().numpy()
+        for _ in range(robot.decimation):  # the PD of mujoco_loop, with the power kept per joint
+            q, qd = d.qpos[robot._qadr], d.qvel[robot._dadr]
+            tau = pd_torque(q, qd, target, robot.kp, robot.kd, robot.limit)
+            if k >= skip:
+                per_joint += np.abs(tau * qd)
+                n += 1
+            d.ctrl[robot._act] = tau
+            mujoco.mj_step(m, d)
+        if k >= skip:
+            speed.append(float(d.qvel[robot._free_dof]))
+    freq = player.state.get("freq") if isinstance(player.state, dict) else None
+    return {"command": command, "speed": float(np.mean(speed)), "power": per_joint / n,
+            "period": 2 * math.pi / float(freq[0]) if freq is not None else math.nan}  # fmt: skip
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("controller", help="run folder or controller.pt")
+    ap.add_argument("--commands", default="0.3,0.6,0.9,1.2,1.5")
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--warmup", type=float, default=2.0)
+    args = ap.parse_args()
+    controller, spec, _ = play.load(args.controller)
+    player = play.Player(controller, spec)
+    names = [n.removesuffix("_joint") for n in joint_names(spec.robot)]
+    print(f"| v* | v | period | power | {' | '.join(names)} |")
+    print("|" + "---|" * (4 + len(names)))
+    for command in (float(c) for c in args.commands.split(",")):
+        r = power_by_joint(player, command, args.seconds, args.warmup)
+        cells = " | ".join(f"{p:.0f}" for p in r["power"])
+        print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {cells} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
