@@ -58,7 +58,7 @@ def bench(
     load_heavy_modules()
     dev = resolve_device_or_exit(device)
     counts = _env_counts(num_envs or ("4096,16384,65536" if dev.startswith("cuda") else "8"))
-    from hgait_warp import bench as lib
+    from hgait_warp.analysis import bench as lib
 
     console = Console(stderr=as_json, width=max(Console().width, 150))
     table = Table(title=f"hgait bench · {spec.name} · {dev}")
@@ -87,7 +87,7 @@ def bench(
         fail(f"benchmark failed: {exc}", FAILURE)
     text = json.dumps(result, indent=2)
     if out is not None:
-        from hgait_warp.checkpoint import atomic_write_bytes
+        from hgait_warp.training.checkpoint import atomic_write_bytes
 
         atomic_write_bytes(out, (text + "\n").encode())
     if plot is not None:

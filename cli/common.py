@@ -36,7 +36,7 @@ def load_spec_or_exit(path: Path):
 
 
 def resolve_device_or_exit(name: str) -> str:
-    from hgait_warp.device import resolve_device
+    from hgait_warp.sim.device import resolve_device
 
     try:
         return resolve_device(name)

@@ -60,13 +60,13 @@ def evaluate(
     condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
     load_heavy_modules()
     dev = resolve_device_or_exit(device)
-    from hgait_warp.checkpoint import atomic_write_bytes
-    from hgait_warp.evaluate import (
+    from hgait_warp.training.checkpoint import atomic_write_bytes
+    from hgait_warp.analysis.evaluate import (
         ControllerNotFound,
         default_envs_per_command,
         resolve_controller,
     )
-    from hgait_warp.evaluate import evaluate as run_eval
+    from hgait_warp.analysis.evaluate import evaluate as run_eval
 
     try:
         path = resolve_controller(controller)
@@ -122,7 +122,7 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
     from pydantic import ValidationError
 
     from gaitspec.models import error_summary
-    from hgait_warp.robustness import conditions
+    from hgait_warp.analysis.robustness import conditions
 
     base = None
     if randomization is not None:
@@ -158,7 +158,7 @@ def _progress(axis: str, value: float, row: dict) -> None:
 
 
 def _robustness_table(console: Console, robustness: dict) -> None:
-    from hgait_warp.robustness import AXIS_UNITS
+    from hgait_warp.analysis.robustness import AXIS_UNITS
 
     table = Table(title=f"robustness (pushes every {robustness['push_interval']:g} s)")
     for col in ("axis", "value", "|v−v*| m/s", "falls"):

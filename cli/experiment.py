@@ -66,8 +66,8 @@ def experiment(
     else:
         controllers = [_train_one(name, dev, out, budget, max_time, force) for name in names]
 
-    from hgait_warp.evaluate import default_envs_per_command, evaluate
-    from hgait_warp.report import make_report
+    from hgait_warp.analysis.evaluate import default_envs_per_command, evaluate
+    from hgait_warp.analysis.report import make_report
 
     evals = []
     for name, controller in zip(names, controllers):
@@ -82,8 +82,8 @@ def experiment(
 
 
 def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> Path:
-    from hgait_warp.checkpoint import CheckpointError
-    from hgait_warp.train import RunDirExists, train
+    from hgait_warp.training.checkpoint import CheckpointError
+    from hgait_warp.training.train import RunDirExists, train
 
     spec = load_spec_or_exit(SPECS / f"{name}.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})

@@ -23,7 +23,7 @@ def export(
     outputs, and the joint order, PD gains, action scale, time steps and spec in its metadata."""
     if format not in FORMATS:
         fail(f"--format {format!r}: use onnx or torchscript")
-    from hgait_warp.evaluate import ControllerNotFound, resolve_controller
+    from hgait_warp.analysis.evaluate import ControllerNotFound, resolve_controller
 
     try:
         source = resolve_controller(controller)
@@ -34,8 +34,8 @@ def export(
         fail(f"--out {target}: that is the controller being exported; name another file")
     check_output_file("--out", target, force)
     from gaitspec.io import SpecError
-    from hgait_warp.controller_file import ControllerFileError
-    from hgait_warp.onnx_export import export_file
+    from hgait_warp.training.controller_file import ControllerFileError
+    from hgait_warp.training.onnx_export import export_file
 
     try:
         export_file(source, target, format)

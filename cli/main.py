@@ -27,7 +27,7 @@ def options(
     verbose: Annotated[bool, typer.Option("--verbose", help="Warp's own messages (greeting, module loads) on stderr; also HGAIT_VERBOSE=1")] = False,
 ) -> None:
     """Learn multiple quadruped gaits with hierarchical RL on MuJoCo Warp."""
-    from hgait_warp.warp_log import configure
+    from hgait_warp.sim.warp_log import configure
 
     configure(verbose or os.environ.get("HGAIT_VERBOSE", "") not in ("", "0"))
 

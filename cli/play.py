@@ -46,8 +46,8 @@ def play(
     if as_json and not headless:
         fail("--json needs --headless")
     velocities = parse_commands("--command", command)
-    from hgait_warp import play as pl
-    from hgait_warp.evaluate import ControllerNotFound
+    from hgait_warp.analysis import play as pl
+    from hgait_warp.analysis.evaluate import ControllerNotFound
 
     try:
         policy, spec, path = pl.load(controller)

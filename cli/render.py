@@ -44,8 +44,8 @@ def render(
     load_heavy_modules()
     dev = resolve_device_or_exit(device)
 
-    from hgait_warp import render as rd
-    from hgait_warp.evaluate import ControllerNotFound, load, resolve_controller
+    from hgait_warp.analysis import render as rd
+    from hgait_warp.analysis.evaluate import ControllerNotFound, load, resolve_controller
 
     try:
         path = resolve_controller(controller)

@@ -23,23 +23,18 @@ def report(
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the PNGs and summary.md.")] = Path("report"),
     paper: Annotated[
         Optional[Path],
-        typer.Option("--paper", help="The paper's numbers (default: results/paper.json of this repository)."),
+        typer.Option("--paper", help="The paper's numbers (default: the paper's numbers shipped with hgait)."),
     ] = None,
 ) -> None:
     """Figures (tracking error, energy and COT by speed, CPG period, velocity sweep, contact
     diagrams) and summary.md comparing our numbers with the paper's."""
-    from hgait_warp.report import DEFAULT_PAPER, ReportError, load_eval_file, load_paper, make_report
+    from hgait_warp.analysis.report import ReportError, load_eval_file, load_paper, make_report
 
     if not evals:
         _usage_error("give at least one eval.json file or folder")
     try:
         results = [ev for path in evals for ev in load_eval_file(path)]
-        if paper is not None:
-            paper_data = load_paper(paper)
-        elif DEFAULT_PAPER.is_file():
-            paper_data = load_paper(DEFAULT_PAPER)
-        else:
-            paper_data = None
+        paper_data = load_paper(paper)
         written = make_report(results, out, paper_data)
     except ReportError as exc:
         _usage_error(str(exc).replace("\n", " "))

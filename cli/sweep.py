@@ -22,7 +22,7 @@ from cli.side_by_side import (
     read_sweep_file,
     run_side_by_side,
 )
-from hgait_warp.seeds import Spread, spread
+from hgait_warp.analysis.seeds import Spread, spread
 
 
 def sweep(

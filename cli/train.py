@@ -73,7 +73,7 @@ def train(
 def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
            max_time, gpus, cuda_graph, overrides, loggers=None) -> None:  # fmt: skip
     load_heavy_modules()
-    from hgait_warp import distributed
+    from hgait_warp.training import distributed
 
     distributed.quiet_unless_main(err)  # under torchrun, ranks > 0 print nothing
     spec = load_spec_or_exit(spec_path)
@@ -135,9 +135,9 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
         fail(f"options do not fit the spec: {'; '.join(error_messages(exc))}")
     except ValueError as exc:
         fail(f"options do not fit the spec: {exc}")
-    from hgait_warp.checkpoint import CheckpointError
-    from hgait_warp.train import Interrupted, RunDirExists
-    from hgait_warp.train import train as run_training
+    from hgait_warp.training.checkpoint import CheckpointError
+    from hgait_warp.training.train import Interrupted, RunDirExists
+    from hgait_warp.training.train import train as run_training
 
     # A folder made here for a run that never starts is removed again.
     made = resume is None and (out is None or not out.exists())
@@ -184,7 +184,7 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
             no_tensorboard, max_time, cuda_graph, overrides, loggers=()) -> None:  # fmt: skip
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
-    from hgait_warp import distributed
+    from hgait_warp.training import distributed
 
     if dev.startswith("cuda"):
         import torch

@@ -176,7 +176,7 @@ class Timing(Strict):
 
 
 class Sim(Strict):
-    """MuJoCo Warp's buffer sizes; None (the default) sizes them from the model (hgait_warp/sim.py)."""
+    """MuJoCo Warp's buffer sizes; None (the default) sizes them from the model (hgait_warp/sim/world.py)."""
 
     njmax: Annotated[int, Field(ge=1, le=1 << 16)] | None = Field(
         None,

@@ -1,5 +1,8 @@
-"""hgait_warp: the batched Laikago simulation (MuJoCo Warp) and the gait kernels that run on it.
+"""hgait_warp: learn quadruped gaits with hierarchical RL on batched MuJoCo Warp worlds.
 
-Kept light on purpose: importing the package loads neither Warp, MuJoCo nor torch. Import the
-modules you need (``hgait_warp.sim``, ``hgait_warp.robot``, ...).
+Three jobs, three subpackages: ``sim`` (the robot and its batched worlds), ``training`` (hierarchical
+PPO and the controller it produces), ``analysis`` (evaluation, the paper's measures, reports). The
+gait itself (the CPG, the costs, the episode) is ``gait``, compiled into Warp kernels; PPO is ``ppo``.
+
+Kept light on purpose: importing the package loads neither Warp, MuJoCo nor torch.
 """

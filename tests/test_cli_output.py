@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hgait_warp.warp_log import COMPILE_NOTICE, WarpLogger
+from hgait_warp.sim.warp_log import COMPILE_NOTICE, WarpLogger
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,7 +21,7 @@ def test_quiet_logger_says_compiling_once_and_nothing_else():
     out = io.StringIO()
     log = WarpLogger(verbose=False, stream=out)
     log.info("Warp 1.19.0 initialized:\n   Devices: ...")
-    log.info("Module hgait_warp.sim dbceacc load on device 'cpu' took 0.74 ms  (cached)")
+    log.info("Module hgait_warp.sim.world dbceacc load on device 'cpu' took 0.74 ms  (cached)")
     log.info("Module a 1234567 load on device 'cpu' took 3962.79 ms  (compiled)")
     log.info("Module b 7654321 load on device 'cpu' took 3000.00 ms  (compiled)")
     log.debug("details")

@@ -25,7 +25,7 @@ import torch
 import torch.multiprocessing as mp
 
 from gaitspec.models import Policy, Ppo
-from hgait_warp import distributed as hd
+from hgait_warp.training import distributed as hd
 from hgait_warp.ppo import PPO, ActorCritic, Batch, EmpiricalNormalization
 from hgait_warp.ppo.modules import gaussian_log_prob
 
@@ -227,9 +227,9 @@ def tiny_spec(**train):
 def _train_worker(rank: int, port: int, spec_yaml: str, run_dir: str, out_dir: str, resume: bool) -> None:
     from rich.console import Console
 
-    import hgait_warp.runner as runner_module
+    import hgait_warp.training.runner as runner_module
     from gaitspec.io import spec_from_yaml
-    from hgait_warp.train import Interrupted, train
+    from hgait_warp.training.train import Interrupted, train
 
     import warp as wp
 
@@ -339,9 +339,9 @@ def test_resume_on_another_number_of_processes(two_rank_run, tmp_path):
     import warp as wp
     from rich.console import Console
 
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
-    from hgait_warp.train import train
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
+    from hgait_warp.training.train import train
 
     wp.config.log_level = wp.LOG_WARNING
     run_dir, ranks = two_rank_run

@@ -12,15 +12,15 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from gaitspec.io import load_spec
-from hgait_warp.report import make_report, validate_eval
+from hgait_warp.analysis.report import make_report, validate_eval
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 
 
 def _controller(name: str, folder: Path) -> Path:
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / f"{name}.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})
@@ -33,7 +33,7 @@ def multigait(tmp_path_factory) -> Path:
 
 
 def test_rollout_holds_each_envs_command(multigait):
-    from hgait_warp.evaluate import load, rollout
+    from hgait_warp.analysis.evaluate import load, rollout
 
     controller, spec = load(multigait, "cpu")
     commands = np.array([0.3, 0.3, 1.2, 1.2], dtype=np.float32)
@@ -51,7 +51,7 @@ def test_rollout_holds_each_envs_command(multigait):
 
 
 def test_a_fixed_period_bypasses_the_high_level(multigait, tmp_path):
-    from hgait_warp.evaluate import load, rollout
+    from hgait_warp.analysis.evaluate import load, rollout
 
     controller, spec = load(multigait, "cpu")
     r = rollout(controller, spec, np.array([0.3, 1.2], dtype=np.float32), seconds=0.2, device="cpu", period=0.3)

@@ -15,9 +15,9 @@ import torch
 import warp as wp
 
 from gaitspec.io import load_spec, spec_from_yaml
-from hgait_warp.env import GaitEnv
-from hgait_warp.export import export_controller, load_controller
-from hgait_warp.runner import Runner
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.export import export_controller, load_controller
+from hgait_warp.training.runner import Runner
 
 wp.config.quiet = True
 SPECS = Path(__file__).resolve().parents[1] / "specs"

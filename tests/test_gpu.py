@@ -16,7 +16,7 @@ SPECS = Path(__file__).resolve().parents[1] / "specs"
 @cuda
 def test_graph_replay_equals_plain_launches():
     from gaitspec.io import load_spec
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     spec = load_spec(SPECS / "multigait.yaml")
     graphed = GaitEnv(spec, 256, device="cuda:0", seed=3)
@@ -49,7 +49,7 @@ def test_a_graph_freed_by_the_collector_does_not_break_a_capture():
 
     import warp as wp
 
-    from hgait_warp.device import capture_launches
+    from hgait_warp.sim.device import capture_launches
     from hgait_warp.ppo.graph import Graphed
 
     class Learner:  # a graph in a reference cycle, as PPO and Runner hold theirs
@@ -82,7 +82,7 @@ def deterministic_physics(monkeypatch):
     nothing about the graph."""
     import mujoco
 
-    from hgait_warp import robot
+    from hgait_warp.sim import robot
 
     build = robot.laikago_model
 
@@ -99,8 +99,8 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
     """Two runners of one seed, one replaying the rollout graph: the same storages, logged sums and
     generator states (the graph draws the noise the eager ops draw), and each replay draws anew."""
     from gaitspec.io import load_spec
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
@@ -139,8 +139,8 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
     """Whole iterations (rollout and both updates) with and without the graphs: the same parameters,
     learning rates, generator states and logged numbers."""
     from gaitspec.io import load_spec
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
@@ -238,8 +238,8 @@ def test_update_steps_never_sync_with_the_host(cuda_graph, options):
 @pytest.mark.parametrize("cuda_graph", [False, True], ids=["op-by-op", "rollout-graph"])
 def test_rollout_never_syncs_with_the_host(cuda_graph):
     from gaitspec.io import load_spec
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 512, "rollout_steps": 20})})
@@ -259,8 +259,8 @@ def test_rollout_never_syncs_with_the_host(cuda_graph):
 def test_resume_of_a_cuda_run(tmp_path):
     """A checkpoint written on the GPU loads back on the GPU (a generator state must stay on the CPU)."""
     from gaitspec.io import load_spec
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})

@@ -9,8 +9,8 @@ import json
 import pytest
 from rich.console import Console
 
-from hgait_warp.logger import TrainLogger
-from hgait_warp.runner import IterationStats
+from hgait_warp.training.logger import TrainLogger
+from hgait_warp.training.runner import IterationStats
 
 
 def stats(iteration: int) -> IterationStats:
@@ -73,7 +73,7 @@ def test_log_file_gets_one_unwrapped_line_per_iteration(tmp_path):
 
 def test_eta_from_the_pace_of_this_process(tmp_path, monkeypatch):
     clock = iter([100.0, 110.0])  # logger start, then 10 s later after 5 iterations of a resumed run
-    monkeypatch.setattr("hgait_warp.logger.time.perf_counter", lambda: next(clock))
+    monkeypatch.setattr("hgait_warp.training.logger.time.perf_counter", lambda: next(clock))
     logger = TrainLogger(tmp_path, 30, console=Console(file=io.StringIO()), tensorboard=False)
     logger.first = 10  # resumed at iteration 10
     elapsed, remaining = logger.timing(15)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from hgait_warp import metrics as m
+from hgait_warp.analysis import metrics as m
 
 PI = math.pi
 TROT = [PI, 0.0, 0.0, PI]

@@ -15,9 +15,9 @@ import pytest
 import torch
 
 from gaitspec.io import load_spec, spec_from_yaml
-from hgait_warp import robot as R
-from hgait_warp.export import Controller, Normalizer
-from hgait_warp.onnx_export import (
+from hgait_warp.sim import robot as R
+from hgait_warp.training.export import Controller, Normalizer
+from hgait_warp.training.onnx_export import (
     STATE,
     OnnxController,
     controller_from_file,
@@ -175,7 +175,7 @@ def test_play_drives_the_onnx_controller_like_the_torchscript_one(exported):
     name, controller, spec, path = exported
     if name != "multigait":
         pytest.skip("one shipped controller is enough")
-    from hgait_warp import play as pl
+    from hgait_warp.analysis import play as pl
 
     onnx_ctrl, onnx_spec, _ = pl.load(path)
     assert onnx_spec == spec

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from gaitspec.models import GaitSpec, Robot
-from hgait_warp import play as pl
-from hgait_warp import robot as R
-from hgait_warp.mujoco_loop import MujocoLaikago, pd_control_step, pd_torque, robot_obs
+from hgait_warp.analysis import play as pl
+from hgait_warp.sim import robot as R
+from hgait_warp.sim.mujoco_loop import MujocoLaikago, pd_control_step, pd_torque, robot_obs
 
 ROOT = Path(__file__).resolve().parents[1]
 MULTIGAIT = ROOT / "results" / "multigait"
@@ -105,7 +105,7 @@ def test_c_engine_loop_matches_mujoco_warp_world(dof):
     states agree to float32 precision over a few control steps, and robot_obs is the Warp kernel's."""
     import torch
 
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     spec = _spec(dof)
     env = GaitEnv(spec, 1, device="cpu")
@@ -157,7 +157,7 @@ def test_sweep_profile_holds_ramps_holds():
 # --------------------------------------------------------------------------- the shipped controller
 @pytest.fixture(scope="module")
 def multigait():
-    from hgait_warp.evaluate import load
+    from hgait_warp.analysis.evaluate import load
 
     return load(MULTIGAIT, "cpu")
 
@@ -238,7 +238,7 @@ def _display_or_skip() -> dict:
 def test_real_viewer_opens_under_a_display():
     how = _display_or_skip()
     code = (
-        "import sys; from hgait_warp.evaluate import load; from hgait_warp import play as pl;"
+        "import sys; from hgait_warp.analysis.evaluate import load; from hgait_warp.analysis import play as pl;"
         f"c, s = load({str(MULTIGAIT)!r}, 'cpu'); p = pl.Player(c, s);"
         "k = pl.CommandControl(pl.steps_profile([0.6], 10.0), *s.command.velocity);"
         "n = pl.run_viewer(p, k, seconds=0.3, realtime=False); print('steps', n)"
@@ -304,7 +304,7 @@ def test_readme_mujoco_loop_walks(monkeypatch):
 
 
 def test_readme_onnxruntime_example_runs(tmp_path, monkeypatch):
-    from hgait_warp.onnx_export import export_file
+    from hgait_warp.training.onnx_export import export_file
 
     (tmp_path / "results" / "multigait").mkdir(parents=True)
     export_file(MULTIGAIT / "controller.pt", tmp_path / "results" / "multigait" / "controller.onnx")

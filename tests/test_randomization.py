@@ -16,9 +16,9 @@ import warp as wp
 from gaitspec.io import SpecError, dump_spec, load_spec, spec_from_yaml
 from gaitspec.models import GaitSpec
 from gaitspec.randomization import Randomization
-from hgait_warp import robot as R
-from hgait_warp.randomization import SAMPLED
-from hgait_warp.sim import LaikagoWorld
+from hgait_warp.sim import robot as R
+from hgait_warp.sim.randomization import SAMPLED
+from hgait_warp.sim.world import LaikagoWorld
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = "name: r\ngaits: {trot: {phase: [pi, 0, 0, pi]}}\n"
@@ -268,7 +268,7 @@ def test_a_push_adds_the_drawn_kick_to_the_trunk_velocity():
 
 @pytest.mark.slow
 def test_env_pushes_on_its_interval():
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     spec = make_spec({"pushes": {"interval": 0.02, "velocity": [0.5, 0.5]}})
     env = GaitEnv(spec, 2)
@@ -281,7 +281,7 @@ def test_env_pushes_on_its_interval():
 # --------------------------------------------------------------------------- observation noise
 @pytest.mark.slow
 def test_observation_noise_has_the_stated_spread():
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     noise = {"base_height": 0.01, "up": 0.05, "joint_pos": 0.02, "lin_vel": 0.1, "ang_vel": 0.2, "joint_vel": 1.5}
     spec = make_spec({"observation_noise": noise})
@@ -313,7 +313,7 @@ def test_observation_noise_has_the_stated_spread():
 # --------------------------------------------------------------------------- the hot loop, checkpoints
 @pytest.mark.slow
 def test_randomised_env_step_never_reads_back_and_resumes_exactly(monkeypatch):
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     spec = make_spec({**WIDE, "pushes": {"interval": 0.02, "velocity": [0.2, 0.4]}, "observation_noise": {"joint_vel": 0.5}})
     env = GaitEnv(spec, 3)

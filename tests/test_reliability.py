@@ -22,10 +22,10 @@ import torch
 import warp as wp
 
 from gaitspec.io import load_spec, save_spec
-from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from hgait_warp.env import GaitEnv
-from hgait_warp.runner import Runner
-from hgait_warp.train import RunDirExists, train
+from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.runner import Runner
+from hgait_warp.training.train import RunDirExists, train
 
 wp.config.quiet = True
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,7 +173,7 @@ CASES = [
 @pytest.mark.parametrize("line, code, needle", CASES, ids=[c[0].replace(" ", "_")[:60] for c in CASES])
 def test_bad_input_gets_one_clear_message_and_an_exit_code(cli, files, line, code, needle):
     # Protection: the CLI's checks (cli/common.py fail(), CheckpointError/RunDirExists handling, the
-    # run-folder and resume checks in hgait_warp/train.py). Without one, the case raises (a traceback,
+    # run-folder and resume checks in hgait_warp/training/train.py). Without one, the case raises (a traceback,
     # exception set below) or exits 0.
     command = line.split()[0]
     if command not in cli.commands:
@@ -348,7 +348,7 @@ def test_a_nan_loss_skips_the_step_and_is_reported(runner, monkeypatch):
 def test_a_contact_buffer_overflow_names_the_size_to_set(cli, files, monkeypatch, tmp_path):
     # Protection: the runner's check_overflow (on the first iteration, then every 10, and at the end
     # of a run). Without it a run with dropped contacts finishes silently with exit code 0.
-    import hgait_warp.sim as sim
+    import hgait_warp.sim.world as sim
 
     sizes = sim.default_sizes
     monkeypatch.setattr(sim, "default_sizes", lambda mjm: (1, sizes(mjm)[1]))  # one contact per world
@@ -420,7 +420,7 @@ def test_sigint_and_sigterm_save_a_checkpoint_exit_cleanly_and_resume(files, tmp
 
 WRITER = """
 import sys, torch
-from hgait_warp.checkpoint import save_checkpoint
+from hgait_warp.training.checkpoint import save_checkpoint
 path, i = sys.argv[1], int(sys.argv[2])
 while True:
     save_checkpoint(path, {"format": "hgait-checkpoint-1", "i": i, "data": torch.full((4_000_000,), float(i))})

@@ -16,7 +16,7 @@ import time
 import pytest
 
 from gaitspec.io import save_spec
-from hgait_warp.checkpoint import load_checkpoint
+from hgait_warp.training.checkpoint import load_checkpoint
 from tests.test_reliability import PROC_ENV, ROOT, make_spec, tiny
 from tests.test_reliability_round2 import RESULTS, _spec_file
 
@@ -139,7 +139,7 @@ def test_default_run_folders_are_unique_within_a_second(monkeypatch, tmp_path):
 def test_a_run_stopped_before_its_first_iteration_leaves_no_folder(cli, monkeypatch, tmp_path):
     # Protection: train() removes a new run's files when it stops before its first iteration (here a Ctrl-C
     # while the env is built). Before: a folder with spec.yaml that "--out" refused and "--resume" could not use.
-    from hgait_warp import env
+    from hgait_warp.sim import env
 
     def ctrl_c(*args, **kwargs):
         raise KeyboardInterrupt
@@ -187,7 +187,7 @@ def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
 def test_train_checks_the_device_and_budget_before_making_a_folder(tmp_path):
     # Protection: train() resolves the device (Warp's raw "Invalid device identifier" before) and validates
     # the budget through the spec model before prepare_run_dir.
-    from hgait_warp.train import train
+    from hgait_warp.training.train import train
 
     for kwargs, needle in (({"device": "nonsense"}, "nonsense"), ({"device": "cpu", "iterations": 0}, "train.iterations"),
                            ({"device": "cpu", "num_envs": -1}, "train.num_envs"),
@@ -199,7 +199,7 @@ def test_train_checks_the_device_and_budget_before_making_a_folder(tmp_path):
 
 @pytest.mark.slow
 def test_train_on_auto_with_a_budget_in_keywords(tmp_path):
-    from hgait_warp.train import train
+    from hgait_warp.training.train import train
 
     spec = make_spec("trot", train={"rollout_steps": 10})  # the spec's own budget: 4096 envs, 1500 iterations
     result = train(spec, tmp_path / "run", device="auto", iterations=1, num_envs=4, tensorboard=False, export=False)

@@ -22,7 +22,7 @@ import pytest
 import torch
 
 from gaitspec.io import save_spec
-from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from tests.test_reliability import PROC_ENV, ROOT, SPECS, make_spec, tiny
 
 RESULTS = ROOT / "results"
@@ -121,7 +121,7 @@ def test_a_controller_whose_pickle_runs_code_is_refused_and_runs_nothing(cli, tm
 def test_a_controller_read_safely_acts_as_torch_jit_load_of_the_same_file(name):
     # Protection: read_controller rebuilds the exported controller exactly (architecture, normalisers,
     # constants from the file's spec); the reference is TorchScript's own load of our shipped file.
-    from hgait_warp.export import load_controller
+    from hgait_warp.training.export import load_controller
 
     path = RESULTS / name / "controller.pt"
     safe, spec_yaml = load_controller(path)
@@ -143,7 +143,7 @@ def test_a_controller_read_safely_acts_as_torch_jit_load_of_the_same_file(name):
 def test_a_second_writer_of_a_run_folder_is_refused_and_changes_nothing(cli, tmp_path):
     # Protection: prepare_run_dir's RunLock (an flock on the folder), taken before anything in the folder
     # changes. Without it --force deletes the first writer's files under it, and a second --resume is accepted.
-    from hgait_warp.run_lock import RunLock
+    from hgait_warp.training.run_lock import RunLock
 
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
@@ -164,12 +164,12 @@ def test_a_second_writer_of_a_run_folder_is_refused_and_changes_nothing(cli, tmp
 
 def test_the_lock_dies_with_its_process(tmp_path):
     # Protection: an flock, not a pid file: a writer killed with SIGKILL leaves no stale lock.
-    from hgait_warp.run_lock import RunLock
-    from hgait_warp.train import RunDirLocked, _lock
+    from hgait_warp.training.run_lock import RunLock
+    from hgait_warp.training.train import RunDirLocked, _lock
 
     run = tmp_path / "run"
     run.mkdir()
-    code = "import sys, time; from hgait_warp.run_lock import RunLock; lock = RunLock(sys.argv[1]); print('held', flush=True); time.sleep(60)"
+    code = "import sys, time; from hgait_warp.training.run_lock import RunLock; lock = RunLock(sys.argv[1]); print('held', flush=True); time.sleep(60)"
     proc = subprocess.Popen([sys.executable, "-c", code, str(run)], cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "held"
@@ -222,7 +222,7 @@ def test_a_world_over_njmax_is_flagged_diverged_alone_and_training_goes_on():
     # Before: nothing was flagged and check_overflow raised for any overflow.
     import math
 
-    from hgait_warp.sim import LaikagoWorld, standing_rows
+    from hgait_warp.sim.world import LaikagoWorld, standing_rows
 
     spec = make_spec("trot")
     world = LaikagoWorld(spec, 2, njmax=16)
@@ -243,7 +243,7 @@ def test_a_world_over_njmax_is_flagged_diverged_alone_and_training_goes_on():
 def test_a_contact_pool_overflow_resets_every_world_instead_of_stopping():
     import math
 
-    from hgait_warp.sim import LaikagoWorld
+    from hgait_warp.sim.world import LaikagoWorld
 
     world = LaikagoWorld(make_spec("trot"), 2, nconmax=4)  # room for both robots standing, not one lying
     world.torch.qpos[0, 3:7] = torch.tensor([math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0])
@@ -272,7 +272,7 @@ def test_training_with_diverging_worlds_resets_and_counts_them(cli, tmp_path):
 
 @pytest.mark.slow
 def test_njmax_and_nconmax_are_spec_fields_the_world_uses():
-    from hgait_warp.sim import LaikagoWorld
+    from hgait_warp.sim.world import LaikagoWorld
 
     spec = make_spec("trot", sim={"njmax": 64, "nconmax": 8})
     assert spec.hash() != make_spec("trot").hash()  # a non-default size is part of the experiment's record
@@ -284,7 +284,7 @@ def test_njmax_and_nconmax_are_spec_fields_the_world_uses():
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     """A finished tiny run (4 envs, 1 iteration), copied by the tests that change it."""
-    from hgait_warp.train import train
+    from hgait_warp.training.train import train
 
     run = tmp_path_factory.mktemp("round2") / "run"
     train(tiny("trot"), run, device="cpu", tensorboard=False)
@@ -295,7 +295,7 @@ def finished_run(tmp_path_factory):
 def test_resume_with_another_env_count(finished_run, tmp_path):
     # Protection: PPO.load_noise_state draws afresh when the held-noise buffer's env count differs.
     # Before: "The size of tensor a (8) must match the size of tensor b (4)".
-    from hgait_warp.train import train
+    from hgait_warp.training.train import train
 
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
@@ -311,7 +311,7 @@ def test_resume_with_another_env_count(finished_run, tmp_path):
 @pytest.mark.slow
 def test_a_second_resume_of_a_run_being_written_is_refused(cli, finished_run, tmp_path):
     # The issue's case: --resume of a run that is still training (its writer holds the lock).
-    from hgait_warp.run_lock import RunLock
+    from hgait_warp.training.run_lock import RunLock
 
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
@@ -329,7 +329,7 @@ def test_a_second_resume_of_a_run_being_written_is_refused(cli, finished_run, tm
 # --------------------------------------------------------------------------- 6. signals during the export
 def _signal_during_export(monkeypatch, signals: int):
     """export_controller, with ``signals`` SIGINTs sent to this process as it starts (Ctrl-C pressed then)."""
-    from hgait_warp import export
+    from hgait_warp.training import export
 
     real = export.export_controller
 

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from gaitspec.io import load_spec
-from hgait_warp import render as rd
+from hgait_warp.analysis import render as rd
 
 wp.config.quiet = True
 SPECS = Path(__file__).resolve().parents[1] / "specs"
@@ -37,9 +37,9 @@ def clean_exit(result, code: int) -> str:
 @pytest.fixture(scope="module")
 def controller(tmp_path_factory) -> Path:
     """An untrained trot controller, exported like a finished run's."""
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "trot.yaml")
     data = spec.model_dump()

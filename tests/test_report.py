@@ -12,8 +12,8 @@ import typer
 from typer.testing import CliRunner
 
 from cli.report import report
-from hgait_warp import metrics as m
-from hgait_warp.report import ReportError, controller_labels, load_paper, make_report, validate_eval
+from hgait_warp.analysis import metrics as m
+from hgait_warp.analysis.report import ReportError, controller_labels, load_paper, make_report, validate_eval
 
 PI = math.pi
 PHASES = {"trot": [PI, 0, 0, PI], "pace": [PI, 0, PI, 0], "bound": [PI, PI, 0, 0]}
@@ -217,7 +217,7 @@ def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_pa
 @pytest.fixture
 def figures(evals, paper, tmp_path, monkeypatch):
     """Every figure make_report draws, by file name (the Figure objects, before they are saved)."""
-    from hgait_warp import report as rp
+    from hgait_warp.analysis import report as rp
 
     drawn = {}
     save = rp._save
@@ -259,3 +259,8 @@ def test_energy_title_is_a_title_and_the_note_a_footnote(figures):
     assert fig._suptitle.get_text().startswith("Energy by measured speed")
     notes = [t for t in fig.texts if t is not fig._suptitle]
     assert len(notes) == 1 and "Empty bins" in notes[0].get_text() and notes[0].get_position()[1] < 0.1
+
+
+def test_the_packaged_paper_numbers_are_results_paper_json():
+    # the package ships its own copy (a non-editable install has no results/); the two must not drift
+    assert load_paper() == load_paper(PAPER_JSON)

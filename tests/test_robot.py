@@ -1,4 +1,4 @@
-"""The Laikago MJCF (hgait_warp.robot) against laikago.md, in plain MuJoCo (no Warp)."""
+"""The Laikago MJCF (hgait_warp.sim.robot) against laikago.md, in plain MuJoCo (no Warp)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gaitspec.models import LEGS, GaitSpec, JointTriple, Robot
-from hgait_warp import robot as R
+from hgait_warp.sim import robot as R
 
 TOTAL_MASS = 25.433  # laikago.md: 13.733 + 4 * (1.096 + 1.528 + 0.241 + 0.06)
 

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 from cli.main import app
 from gaitspec.io import load_spec
 from gaitspec.randomization import Randomization
-from hgait_warp import robustness as robust
-from hgait_warp.report import ReportError, make_report
+from hgait_warp.analysis import robustness as robust
+from hgait_warp.analysis.report import ReportError, make_report
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 
@@ -80,9 +80,9 @@ def test_malformed_curves_are_a_report_error(tmp_path):
 # --------------------------------------------------------------------------- on a controller (MuJoCo Warp)
 @pytest.fixture(scope="module")
 def robust_controller(tmp_path_factory) -> Path:
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait-robust.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})
@@ -109,8 +109,8 @@ def test_eval_under_a_condition_gets_a_file_of_its_own(robust_controller):
 
 @pytest.mark.slow
 def test_rollout_runs_the_conditioned_robot(robust_controller):
-    from hgait_warp import robot as R
-    from hgait_warp.evaluate import load, rollout
+    from hgait_warp.sim import robot as R
+    from hgait_warp.analysis.evaluate import load, rollout
 
     controller, spec = load(robust_controller, "cpu")
     mjm = R.laikago_model(spec)
@@ -122,7 +122,7 @@ def test_rollout_runs_the_conditioned_robot(robust_controller):
 
 @pytest.mark.slow
 def test_robustness_curves_in_the_eval_json(robust_controller, monkeypatch, tmp_path):
-    from hgait_warp.evaluate import evaluate
+    from hgait_warp.analysis.evaluate import evaluate
 
     monkeypatch.setattr(robust, "AXES", {"friction": (0.5, 1.0), "push": (0.0, 0.5)})
     seen = []

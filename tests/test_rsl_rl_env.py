@@ -12,7 +12,7 @@ import torch
 pytest.importorskip("rsl_rl")
 
 from gaitspec.io import load_spec
-from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
+from hgait_warp.training.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
 
 SPECS = Path(__file__).resolve().parents[1] / "specs"
 pytestmark = pytest.mark.slow

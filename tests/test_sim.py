@@ -15,8 +15,8 @@ import torch
 import warp as wp
 
 from gaitspec.models import GaitSpec
-from hgait_warp import robot as R
-from hgait_warp.sim import (
+from hgait_warp.sim import robot as R
+from hgait_warp.sim.world import (
     LaikagoWorld,
     SimulationOverflowError,
     default_sizes,

@@ -17,9 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def untrained_pace_controller(path: Path) -> Path:
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller
+    from hgait_warp.training.runner import Runner
 
     spec = load_spec(ROOT / "specs" / "pace.yaml")
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})

@@ -20,10 +20,10 @@ import torch
 import warp as wp
 
 from gaitspec.io import load_spec, save_spec
-from hgait_warp.checkpoint import load_checkpoint
-from hgait_warp.env import GaitEnv
-from hgait_warp.runner import Runner
-from hgait_warp.train import train
+from hgait_warp.training.checkpoint import load_checkpoint
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.runner import Runner
+from hgait_warp.training.train import train
 
 wp.config.quiet = True
 ROOT = Path(__file__).resolve().parents[1]
@@ -303,7 +303,7 @@ def test_the_high_level_learns_with_its_own_ppo_settings():
 def test_the_learners_fit_the_env_they_are_built_without(name):
     """make_learners sizes the learners from the spec alone (tools/bench_update.py builds them without an
     env): the same sizes as the env's observations, actions and CPG rate."""
-    from hgait_warp.learners import make_learners
+    from hgait_warp.training.learners import make_learners
 
     spec = make_spec(name, train={"num_envs": 2, "rollout_steps": 20})
     env = GaitEnv(spec, 2, "cpu")
@@ -321,7 +321,7 @@ def test_the_learners_fit_the_env_they_are_built_without(name):
 def test_the_rollout_graph_is_off_on_the_cpu_and_a_failed_capture_names_the_flag(monkeypatch):
     """The rollout graph itself needs a GPU (tests/test_gpu.py); here: the CPU never tries it, and on a
     GPU a capture that fails stops the run with a message that says how to train without it."""
-    import hgait_warp.runner as runner_module
+    import hgait_warp.training.runner as runner_module
 
     spec = make_spec("multigait", train={"num_envs": 2, "rollout_steps": 10})
     r = Runner(spec, GaitEnv(spec, 2, "cpu"), cuda_graph=True)

@@ -16,7 +16,7 @@ import time
 import torch
 
 from gaitspec.io import load_spec
-from hgait_warp.learners import make_learners
+from hgait_warp.training.learners import make_learners
 from hgait_warp.ppo import PPO
 
 

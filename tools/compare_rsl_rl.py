@@ -1,5 +1,5 @@
 """Sample efficiency of hgait's learner against rsl_rl's: the same spec, envs, budget and seeds, trained
-with hgait's Runner and with rsl_rl's OnPolicyRunner through ``hgait_warp.rsl_rl_env.GaitVecEnv`` (set to
+with hgait's Runner and with rsl_rl's OnPolicyRunner through ``hgait_warp.training.rsl_rl_env.GaitVecEnv`` (set to
 the spec's PPO settings by ``rsl_rl_train_cfg``, the same cost curriculum). Reports the training reward
 and tracking error (5-iteration means at 25 / 50 / 75 / 100 % of the budget), median [min–max] over seeds.
 
@@ -28,7 +28,7 @@ import torch
 from cli.side_by_side import SweepFileError, parse_seeds
 from gaitspec.io import load_spec
 from gaitspec.overrides import OverrideError, apply_overrides
-from hgait_warp.seeds import Spread
+from hgait_warp.analysis.seeds import Spread
 
 QUARTERS = (0.25, 0.5, 0.75, 1.0)
 WINDOW = 5  # iterations averaged at each quarter
@@ -46,8 +46,8 @@ def parse_learner(text: str) -> tuple[str, str, list[str]]:
 
 
 def train_hgait(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
 
     torch.manual_seed(spec.seed)  # as hgait train does
     runner = Runner(spec, GaitEnv(spec, num_envs, "cpu"), cuda_graph=False)
@@ -62,7 +62,7 @@ def train_hgait(spec, num_envs: int, iterations: int) -> tuple[list[float], list
 def train_rsl_rl(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
     from rsl_rl.runners import OnPolicyRunner
 
-    from hgait_warp.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
+    from hgait_warp.training.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
 
     class Logged(GaitVecEnv):
         """Sums the per-step mean reward and tracking error on the device, as hgait's runner logs them."""

@@ -16,9 +16,9 @@ from torch.profiler import ProfilerActivity, profile
 
 from gaitspec import load_spec
 from gaitspec.overrides import apply_overrides
-from hgait_warp.bench import iteration_split, timed
-from hgait_warp.env import GaitEnv
-from hgait_warp.runner import Runner
+from hgait_warp.analysis.bench import iteration_split, timed
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.runner import Runner
 
 
 def main() -> None:

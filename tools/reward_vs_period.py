@@ -17,7 +17,7 @@ import json
 import numpy as np
 
 from gaitspec.overrides import apply_overrides
-from hgait_warp.evaluate import load, rollout
+from hgait_warp.analysis.evaluate import load, rollout
 from hgait_warp.gait.costs import TERM_NAMES
 
 

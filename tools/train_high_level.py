@@ -16,9 +16,9 @@ import time
 import torch
 
 from gaitspec.overrides import apply_overrides
-from hgait_warp.env import GaitEnv
-from hgait_warp.evaluate import load
-from hgait_warp.runner import Runner
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.analysis.evaluate import load
+from hgait_warp.training.runner import Runner
 
 PROBE = (0.3, 0.6, 0.9, 1.2, 1.5)
 

@@ -66,7 +66,7 @@ def make_observation_noise(k: GaitConstants):
     velocity (3), angular velocity (3), joint velocities (nj)."""
     if not any(s > 0 for s in k.obs_noise_std):
         return None
-    from hgait_warp.randomization import stream  # the one keyed PCG stream of the randomisation
+    from hgait_warp.sim.randomization import stream  # the one keyed PCG stream of the randomisation
 
     count = len(k.obs_noise_std)
     std = wp.constant(wp.types.vector(count, wp.float32)(*k.obs_noise_std))

@@ -17,8 +17,8 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
-from hgait_warp.controller_file import ControllerFileError
-from hgait_warp.export import load_controller
+from hgait_warp.training.controller_file import ControllerFileError
+from hgait_warp.training.export import load_controller
 
 PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
 
@@ -88,7 +88,7 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
     makes of a period it is given (a diagnostic of the hierarchy). ``cost_scale``: the curriculum's
     k_c for the recorded reward (default: its start, ``curriculum.k_c0``)."""
-    from hgait_warp.env import GaitEnv
+    from hgait_warp.sim.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
     cpg = spec.timing.cpg_decimation
@@ -159,9 +159,9 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     in place of the training randomisation: None is the nominal robot. ``robustness``: also the
     robustness curves (``robustness.curves``) at the same commands, under ``result["robustness"]``;
     ``on_condition(axis, value, row)`` hears of each condition as it is measured."""
-    from hgait_warp import metrics
-    from hgait_warp import robustness as robust
-    from hgait_warp.train import device_name, git_commit
+    from hgait_warp.analysis import metrics
+    from hgait_warp.analysis import robustness as robust
+    from hgait_warp.training.train import device_name, git_commit
 
     path = resolve_controller(path)
     controller, spec = load(path, device)

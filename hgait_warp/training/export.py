@@ -19,7 +19,7 @@ import torch
 from torch import Tensor, nn
 
 from gaitspec.io import dump_spec
-from hgait_warp.checkpoint import atomic_write_bytes
+from hgait_warp.training.checkpoint import atomic_write_bytes
 from hgait_warp.gait.constants import GaitConstants
 
 
@@ -176,7 +176,7 @@ def _spec_yaml(spec) -> str:
 def load_controller(path: Path) -> tuple[torch.jit.ScriptModule, str]:
     """The scripted controller and the spec YAML it was trained with: rebuilt from the file's tensors,
     never ``torch.jit.load`` (which can run code from the file; see controller_file.py)."""
-    from hgait_warp.controller_file import read_controller
+    from hgait_warp.training.controller_file import read_controller
 
     return read_controller(Path(path))
 
@@ -186,7 +186,7 @@ def export_onnx_beside(path: Path) -> Path | None:
     file is an extra: if it cannot be made, a warning says why and the run keeps its controller.pt."""
     import warnings
 
-    from hgait_warp.onnx_export import export_file
+    from hgait_warp.training.onnx_export import export_file
 
     target = Path(path).with_suffix(".onnx")
     try:

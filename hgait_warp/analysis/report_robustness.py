@@ -1,7 +1,7 @@
 """The robustness curves of ``hgait report``: tracking error and fall rate against friction, trunk mass,
 push size and latency, one curve per controller, and their table (Matplotlib's Agg canvas only).
 
-An eval result's optional ``robustness`` key (``hgait eval --robustness``, ``hgait_warp/robustness.py``):
+An eval result's optional ``robustness`` key (``hgait eval --robustness``, ``hgait_warp/analysis/robustness.py``):
 ``{"push_interval": s, "axes": {axis: [{"value", "tracking_error" m/s, "fall_rate" in [0, 1],
 "per_command": [{"command", "tracking_error", "fall_rate"}]}, ...]}}`` with axes ``friction``,
 ``trunk_mass_scale``, ``push`` (kick speed, m/s) and ``latency`` (physics steps); the tracking error
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from hgait_warp.robustness import AXIS_UNITS as AXIS_LABELS
+from hgait_warp.analysis.robustness import AXIS_UNITS as AXIS_LABELS
 
 
 def _value(x: Any) -> float:

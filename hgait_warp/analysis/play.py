@@ -19,9 +19,9 @@ import numpy as np
 import torch
 
 from gaitspec import GaitSpec
-from hgait_warp import metrics
-from hgait_warp.metrics import sweep_profile
-from hgait_warp.mujoco_loop import MujocoLaikago
+from hgait_warp.analysis import metrics
+from hgait_warp.analysis.metrics import sweep_profile
+from hgait_warp.sim.mujoco_loop import MujocoLaikago
 
 KEY_STEP = 0.1  # m/s per key press
 # GLFW key codes (what mujoco.viewer's key_callback receives)
@@ -60,13 +60,13 @@ class CommandControl:
 def load(path: str | Path) -> tuple[object, GaitSpec, Path]:
     """The controller to play, its spec and its file: a run folder or ``controller.pt`` (TorchScript),
     or a ``.onnx`` file (run by onnxruntime, its spec from its metadata)."""
-    from hgait_warp import evaluate
+    from hgait_warp.analysis import evaluate
 
     path = Path(path)
     if path.suffix == ".onnx":
         if not path.is_file():
             raise evaluate.ControllerNotFound(f"{path}: no such controller")
-        from hgait_warp.onnx_export import OnnxController
+        from hgait_warp.training.onnx_export import OnnxController
 
         try:
             controller = OnnxController(path)

@@ -31,8 +31,8 @@ from torch import Tensor, nn
 
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec, spec_from_yaml
-from hgait_warp.checkpoint import atomic_write_bytes
-from hgait_warp.export import Controller
+from hgait_warp.training.checkpoint import atomic_write_bytes
+from hgait_warp.training.export import Controller
 
 STATE = ("n", "freq", "psi", "offset", "gait")
 INPUTS = ("robot_obs", "command", *STATE)
@@ -43,7 +43,7 @@ OPSET = 18
 def controller_from_file(path: Path) -> tuple[Controller, GaitSpec]:
     """The in-process (eager) ``Controller`` of an exported ``controller.pt`` and its spec, rebuilt
     from the file's tensors (``controller_file.py``: nothing in the file runs)."""
-    from hgait_warp.controller_file import read_controller_module
+    from hgait_warp.training.controller_file import read_controller_module
 
     controller, spec_yaml = read_controller_module(Path(path))
     return controller, spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
@@ -78,7 +78,7 @@ def zero_state(num: int, dtype=np.float64) -> dict[str, np.ndarray]:
 
 
 def metadata(spec: GaitSpec, controller: Controller) -> dict[str, str]:
-    from hgait_warp import robot as laikago
+    from hgait_warp.sim import robot as laikago
 
     robot, timing = spec.robot, spec.timing
     return {

@@ -37,6 +37,7 @@ What each rank does (the whole contract, implemented in runner.py, ppo/ppo.py an
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import pickle
 import sys
@@ -227,7 +228,7 @@ def launch(nproc: int, cli_args: list[str]) -> NoReturn:
     to the workers (and gives them 30 s to save a checkpoint); the exit status is torchrun's.
     """
     env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[1])  # where the cli package lives (not installed, too)
+    root = str(Path(importlib.util.find_spec("cli").origin).parents[1])  # where cli lives, installed or not
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     env.setdefault("OMP_NUM_THREADS", "1")  # torchrun's own default, without its warning
     argv = torchrun_command(nproc, cli_args)

@@ -37,9 +37,9 @@ import numpy as np
 import warp as wp
 
 from gaitspec.models import GaitSpec
-from hgait_warp import robot as laikago
-from hgait_warp.device import replayed
-from hgait_warp.randomization import DomainRandomization
+from hgait_warp.sim import robot as laikago
+from hgait_warp.sim.device import replayed
+from hgait_warp.sim.randomization import DomainRandomization
 
 NUM_FEET = wp.constant(4)
 

@@ -173,8 +173,8 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     timeout or command resampling inside the window); stops at a fall."""
     import torch
 
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.robustness import under
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.analysis.robustness import under
 
     dt = spec.timing.control_dt
     cpg = spec.timing.cpg_decimation
@@ -226,7 +226,7 @@ def strip_indices(rec: Recording, frames: int) -> np.ndarray:
 # --------------------------------------------------------------------------- rendering
 def _replace_once(text: str, old: str, new: str) -> str:
     if text.count(old) != 1:
-        raise RuntimeError(f"render: the Laikago MJCF changed (expected one {old!r}); update hgait_warp/render.py")
+        raise RuntimeError(f"render: the Laikago MJCF changed (expected one {old!r}); update hgait_warp/analysis/render.py")
     return text.replace(old, new)
 
 
@@ -236,7 +236,7 @@ def visual_model(spec, width: int, height: int, sim_model=None):
     tree is the sim model's (checked against ``sim_model`` when given), so the sim's qpos replays as is."""
     import mujoco
 
-    from hgait_warp.robot import laikago_mjcf
+    from hgait_warp.sim.robot import laikago_mjcf
 
     xml = laikago_mjcf(spec.robot, spec.timing)
     dressing = f"""

@@ -17,7 +17,7 @@ controller. NaN is written as ``null``. Keys (``T`` = steps of a trace, legs [FR
     alike in all three but ``seed`` are one controller's seeds, summarised as median [min–max].
 ``per_command`` (list, required, non-empty)
     One object per command velocity: ``summary_to_jsonable(summarize_by_command(traj, ...))``
-    from :mod:`hgait_warp.metrics`. Keys (all but ``command`` and ``tracking_error`` optional):
+    from :mod:`hgait_warp.analysis.metrics`. Keys (all but ``command`` and ``tracking_error`` optional):
     ``command`` m/s, ``num_envs``, ``tracking_error`` / ``tracking_error_std`` m/s, ``speed``
     m/s, ``power`` W, ``cot``, ``period`` s (null for end-to-end), ``fall_rate`` ∈ [0, 1],
     ``duty_factor`` [4], ``gait`` (name), ``gait_code``, ``footfall_phase`` [4] and
@@ -43,7 +43,7 @@ controller. NaN is written as ``null``. Keys (``T`` = steps of a trace, legs [FR
     How the eval ran (device, commit, envs per command, seconds, warm-up, sweep seconds).
 ``robustness`` (object, optional)
     Tracking error and fall rate per condition of friction, trunk mass, pushes and latency
-    (``hgait eval --robustness``; the layout is in :mod:`hgait_warp.report_robustness`).
+    (``hgait eval --robustness``; the layout is in :mod:`hgait_warp.analysis.report_robustness`).
 
 ``paper`` is ``results/paper.json``: ``{commands: [m/s], tracking_error: {controller: [m/s]}}``.
 """
@@ -55,13 +55,14 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from importlib import resources
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from hgait_warp.metrics import (
+from hgait_warp.analysis.metrics import (
     ENERGY_BIN_CENTERS,
     ENERGY_BIN_WIDTH,
     FIDELITY_TARGET,
@@ -70,10 +71,10 @@ from hgait_warp.metrics import (
     footfall_phases,
     sweep_tracking_error,
 )
-from hgait_warp.report_robustness import plot_robustness, robustness_markdown
-from hgait_warp.seeds import seeds_markdown
+from hgait_warp.analysis.report_robustness import plot_robustness, robustness_markdown
+from hgait_warp.analysis.seeds import seeds_markdown
 
-DEFAULT_PAPER = Path(__file__).resolve().parents[1] / "results" / "paper.json"
+PAPER_DATA = "paper.json"  # package data of hgait_warp.analysis (results/paper.json is the same file)
 MAX_CONTACT_SECONDS = 3.0
 _COLORS = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22",
@@ -183,17 +184,23 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
 
 
 def load_paper(path: Path | None = None) -> dict[str, Any]:
-    """``results/paper.json`` (or ``path``), checked; raises ReportError."""
-    path = Path(path) if path is not None else DEFAULT_PAPER
+    """The paper's numbers shipped with the package (or the file ``path``), checked; raises ReportError."""
+    if path is None:
+        where = f"hgait_warp/analysis/{PAPER_DATA}"
+        text = resources.files("hgait_warp.analysis").joinpath(PAPER_DATA).read_text(encoding="utf-8")
+    else:
+        where = str(path)
+        try:
+            text = Path(path).read_text()
+        except FileNotFoundError:
+            raise ReportError(f"{path}: no such file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ReportError(f"{path}: cannot read: {exc}") from None
     try:
-        paper = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ReportError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReportError(f"{path}: cannot read: {exc}") from None
+        paper = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ReportError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    check_paper(paper, str(path))
+        raise ReportError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    check_paper(paper, where)
     return paper
 
 

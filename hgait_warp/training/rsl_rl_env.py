@@ -24,12 +24,12 @@ import torch
 from tensordict import TensorDict
 
 from gaitspec import GaitSpec
-from hgait_warp.env import GaitEnv
+from hgait_warp.sim.env import GaitEnv
 
 try:
     from rsl_rl.env import VecEnv
 except ImportError as exc:  # an optional extra
-    raise ImportError("hgait_warp.rsl_rl_env needs rsl-rl-lib: pip install 'hgait[rsl]'") from exc
+    raise ImportError("hgait_warp.training.rsl_rl_env needs rsl-rl-lib: pip install 'hgait[rsl]'") from exc
 
 Period = float | Callable[[torch.Tensor], torch.Tensor]
 

@@ -17,7 +17,7 @@ import torch
 import warp as wp
 
 from gaitspec import GaitSpec
-from hgait_warp.device import replayed
+from hgait_warp.sim.device import replayed
 
 
 @dataclass
@@ -167,8 +167,8 @@ def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int
     """Env steps/s (randomised, nominal) of ``spec``'s env step: with its randomisation (or, if it has
     none, ``BENCH_RANDOMIZATION``) and without; ``t_env`` is the step time of ``spec`` as given."""
     from gaitspec.randomization import Randomization
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.robustness import under
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.analysis.robustness import under
 
     randomized = spec.randomization.active
     other = under(spec, None if randomized else Randomization.model_validate(BENCH_RANDOMIZATION))
@@ -180,9 +180,9 @@ def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int
 
 
 def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.runner import Runner
-    from hgait_warp.sim import physics_ceiling
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
+    from hgait_warp.sim.world import physics_ceiling
 
     # Bare mjw.step on a world of its own (freed before the memory figures), reset every 0.1 s so that
     # its contact load is the env's (standing robots; the env resets the fallen). Timed on the env's
@@ -281,7 +281,7 @@ def versions() -> dict[str, str]:
 
 def run_bench(spec: GaitSpec, env_counts: list[int], device: str, repeats: int = 50, train_iterations: int = 3,
               on_row: Callable[[BenchRow], None] | None = None) -> dict:  # fmt: skip
-    from hgait_warp.train import device_name, git_commit
+    from hgait_warp.training.train import device_name, git_commit
 
     rows = []
     for n in env_counts:

@@ -33,14 +33,14 @@ from rich.console import Console
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, load_spec, save_spec
 from gaitspec.models import error_summary
-from hgait_warp import distributed as hd
-from hgait_warp.checkpoint import (
+from hgait_warp.training import distributed as hd
+from hgait_warp.training.checkpoint import (
     CheckpointError,
     atomic_write_bytes,
     load_checkpoint,
     save_checkpoint,
 )
-from hgait_warp.run_lock import RunFolderLocked, RunLock
+from hgait_warp.training.run_lock import RunFolderLocked, RunLock
 
 RUN_FILES = ("spec.yaml", "metrics.jsonl", "controller.pt", "provenance.json")
 RUN_FOLDERS = ("checkpoints", "tensorboard")
@@ -189,7 +189,7 @@ def _trim_metrics(path: Path, iteration: int) -> None:
     but lost with it): they are about to be trained again, and would appear twice."""
     if not path.exists():
         return
-    from hgait_warp.checkpoint import atomic_write_bytes
+    from hgait_warp.training.checkpoint import atomic_write_bytes
 
     keep = []
     for line in path.read_text().splitlines(keepends=True):
@@ -220,12 +220,12 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = Fa
     Example::
 
         from gaitspec import load_spec
-        from hgait_warp.train import train
+        from hgait_warp.training.train import train
 
         result = train(load_spec("specs/trot.yaml"), "runs/trot", iterations=200, num_envs=1024)
         print(result.controller)  # runs/trot/controller.pt
     """
-    from hgait_warp.device import resolve_device
+    from hgait_warp.sim.device import resolve_device
 
     try:
         device = resolve_device(device)
@@ -262,10 +262,10 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
            export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress,
            wandb: dict | None = None) -> TrainResult:  # fmt: skip
     # Heavy imports here: Warp compiles kernels on first use.
-    from hgait_warp.env import GaitEnv
-    from hgait_warp.export import export_controller, export_onnx_beside
-    from hgait_warp.logger import TrainLogger
-    from hgait_warp.runner import Runner
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller, export_onnx_beside
+    from hgait_warp.training.logger import TrainLogger
+    from hgait_warp.training.runner import Runner
 
     main = hd.is_main()
     torch.manual_seed(spec.seed)  # the same initial policies on every rank

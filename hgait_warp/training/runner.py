@@ -26,12 +26,12 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec
-from hgait_warp import distributed as hd
-from hgait_warp.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from hgait_warp.device import capture_graph
-from hgait_warp.env import GaitEnv
+from hgait_warp.training import distributed as hd
+from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.sim.device import capture_graph
+from hgait_warp.sim.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
-from hgait_warp.learners import learner_seed, make_learners
+from hgait_warp.training.learners import learner_seed, make_learners
 from hgait_warp.ppo import PPO, all_reduce_grads
 from hgait_warp.ppo.graph import GraphCaptureError, Graphed
 

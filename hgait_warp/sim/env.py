@@ -16,12 +16,12 @@ import torch
 import warp as wp
 
 from gaitspec import GaitSpec
-from hgait_warp.device import capture_launches, use_shared_stream
+from hgait_warp.sim.device import capture_launches, use_shared_stream
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
-from hgait_warp.randomization import NOISE_SALT, salted_seed
-from hgait_warp.sim import LaikagoWorld
+from hgait_warp.sim.randomization import NOISE_SALT, salted_seed
+from hgait_warp.sim.world import LaikagoWorld
 
 
 class GaitEnv:

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from gaitspec.models import GaitSpec, Robot
-from hgait_warp import robot as laikago
+from hgait_warp.sim import robot as laikago
 
 
 def _free_joint_adr(model: mujoco.MjModel) -> tuple[int, int]:

@@ -23,8 +23,9 @@ from gaitspec.io import spec_from_yaml
 from hgait_warp.gait.constants import gait_constants
 from hgait_warp.ppo.modules import mlp
 
-# TorchScript mangles a class scripted more than once in a process (___torch_mangle_N).
-CONTROLLER_CLASS = re.compile(r"__torch__\.hgait_warp\.export(\.___torch_mangle_\d+)?\.Controller")
+# TorchScript names the class after its module (files from before hgait_warp.training say hgait_warp.export)
+# and mangles a class scripted more than once in a process (___torch_mangle_N).
+CONTROLLER_CLASS = re.compile(r"__torch__\.hgait_warp\.(training\.)?export(\.___torch_mangle_\d+)?\.Controller")
 _STORAGE_DTYPES = {
     "FloatStorage": torch.float32,
     "DoubleStorage": torch.float64,
@@ -129,7 +130,7 @@ def read_controller_module(path: Path) -> tuple[torch.nn.Module, str]:
 
 
 def _rebuild(spec, root: _Record) -> torch.nn.Module:
-    from hgait_warp.export import Controller, Normalizer
+    from hgait_warp.training.export import Controller, Normalizer
 
     k = gait_constants(spec)
 

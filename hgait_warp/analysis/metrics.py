@@ -29,7 +29,7 @@ t_i = (θ* − ψ − C_i)/B, so leg i touches down (C_FR − C_i)/B after FR: a
 
 :func:`summarize_by_command` gives the per-command summaries and :func:`speed_power_pairs` the
 per-env points of the energy plot; :func:`summary_to_jsonable` makes either JSON-safe (NaN → None).
-``hgait_warp/report.py`` documents the eval-result JSON built from them.
+``hgait_warp/analysis/report.py`` documents the eval-result JSON built from them.
 """
 
 from __future__ import annotations
