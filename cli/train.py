@@ -124,16 +124,11 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     base_train = spec.train
     if resume is not None and (resume / "spec.yaml").is_file():
         base_train = load_spec_or_exit(resume / "spec.yaml").train
-    from pydantic import ValidationError
-
-    from gaitspec.io import error_messages
+    from hgait_warp.training.train import with_budget
 
     try:
-        spec = spec.model_validate({**spec.model_dump(), "train": {**base_train.model_dump(), **budget},
-                                    **({"seed": seed} if seed is not None else {})})  # fmt: skip
-    except ValidationError as exc:  # one line naming the field, as --set's errors
-        fail(f"options do not fit the spec: {'; '.join(error_messages(exc))}")
-    except ValueError as exc:
+        spec = with_budget(spec, base_train, seed, **budget)
+    except ValueError as exc:  # one line naming the field, as --set's errors
         fail(f"options do not fit the spec: {exc}")
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import Interrupted, RunDirExists

@@ -316,6 +316,10 @@ class Curriculum(Strict):
             return self.k_d
         return (math.log(self.k_c_final) / math.log(self.k_c0)) ** (1.0 / iterations)
 
+    def advance(self, k_c: float, iterations: int) -> float:
+        """k_c after one more iteration of a run of ``iterations`` iterations."""
+        return k_c ** self.rate(iterations)
+
 
 # --------------------------------------------------------------------------- learning
 class PolicyNet(Strict):

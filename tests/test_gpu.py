@@ -115,10 +115,10 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
         sums = []
         for runner in (graphed, eager):
             runner.env.reset()
-            sums.append(runner._rollout())
+            sums.append(runner.rollout())
         torch.cuda.synchronize()
         assert (graphed._rollout_graph.graph is not None) == (rollout > 0)
-        for a, b in zip(graphed._learners(), eager._learners()):
+        for a, b in zip(graphed.learners(), eager.learners()):
             assert torch.equal(a.generator.get_state(), b.generator.get_state()), rollout
             for name in fields:
                 x, y = getattr(a.storage, name).float(), getattr(b.storage, name).float()
@@ -130,7 +130,7 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics):
             assert not torch.allclose(actions, previous), "a replay reused the previous rollout's noise"
         previous = actions
         for runner in (graphed, eager):
-            for learner in runner._learners():
+            for learner in runner.learners():
                 learner.storage.clear()
 
 
@@ -152,7 +152,7 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
     for iteration in range(4):  # op by op, capture + replay, replay, replay
         stats = [runner.step() for runner in runners]
         assert (graphed.low._optimise_graph.graph is not None) == (iteration > 0)
-        for a, b in zip(graphed._learners(), eager._learners()):
+        for a, b in zip(graphed.learners(), eager.learners()):
             assert torch.equal(a.generator.get_state(), b.generator.get_state()), iteration
             for x, y in zip(a._update_state(), b._update_state()):
                 assert torch.allclose(x, y, atol=1e-5, rtol=1e-5), (iteration, float((x - y).abs().max()))
@@ -250,7 +250,7 @@ def test_rollout_never_syncs_with_the_host(cuda_graph):
     torch.cuda.synchronize()
     torch.cuda.set_sync_debug_mode("error")
     try:
-        runner._rollout()
+        runner.rollout()
     finally:
         torch.cuda.set_sync_debug_mode("default")
 

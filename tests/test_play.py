@@ -126,7 +126,7 @@ def test_c_engine_loop_matches_mujoco_warp_world(dof):
         # robot_obs of the Warp world's own state = the observation kernel's robot part
         d = mujoco.MjData(c.model)
         d.qpos[:], d.qvel[:] = world.torch.qpos[0].numpy(), world.torch.qvel[0].numpy()
-        env._observe()
+        env.observe()
         n = env.constants.num_obs_robot
         np.testing.assert_allclose(robot_obs(c.model, d), env.torch.obs[0, :n].numpy(), atol=1e-5)
 

@@ -294,7 +294,7 @@ def test_observation_noise_has_the_stated_spread():
               "joint_vel": list(range(10 + nj, 10 + 2 * nj))}  # fmt: skip
     diffs = []
     for _ in range(20):
-        env._observe()
+        env.observe()
         noisy = env.torch.obs.clone()
         b, w = env.buf, env.world
         wp.launch(kn.observe_low, dim=n, inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait,

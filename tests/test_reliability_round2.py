@@ -222,7 +222,8 @@ def test_a_world_over_njmax_is_flagged_diverged_alone_and_training_goes_on():
     # Before: nothing was flagged and check_overflow raised for any overflow.
     import math
 
-    from hgait_warp.sim.world import LaikagoWorld, standing_rows
+    from hgait_warp.sim.sizing import standing_rows
+    from hgait_warp.sim.world import LaikagoWorld
 
     spec = make_spec("trot")
     world = LaikagoWorld(spec, 2, njmax=16)

@@ -16,13 +16,9 @@ import warp as wp
 
 from gaitspec.models import GaitSpec
 from hgait_warp.sim import robot as R
-from hgait_warp.sim.world import (
-    LaikagoWorld,
-    SimulationOverflowError,
-    default_sizes,
-    physics_ceiling,
-    world_step_rate,
-)
+from hgait_warp.analysis.bench import physics_ceiling, world_step_rate
+from hgait_warp.sim.sizing import default_sizes
+from hgait_warp.sim.world import LaikagoWorld, SimulationOverflowError
 
 STATE = (
     "base_pos base_height up_b lin_vel_w ang_vel_w lin_vel_b ang_vel_b q qd tau "

@@ -58,16 +58,13 @@ def main() -> None:
 
     controller, spec = load(args.controller, args.device)
     spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
-    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": args.envs})})
+    spec = apply_overrides(spec, [f"train.num_envs={args.envs}", f"curriculum.k_c0={args.cost_scale}"])
     torch.manual_seed(args.seed)  # the high level's initial weights, as hgait train seeds them
-    # op by op: a captured rollout would hold the replaced low learner's generator and storage
-    runner = Runner(spec, GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4), cuda_graph=False)
-    runner.low = FrozenLowLevel(controller)
+    env = GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4)
+    runner = Runner(spec, env, cuda_graph=False, low=FrozenLowLevel(controller), curriculum=lambda k_c: k_c)
     probe = torch.tensor(PROBE, device=args.device).unsqueeze(1)
     start = time.time()
     for it in range(1, args.iterations + 1):
-        runner.cost_scale = args.cost_scale  # held: the runner's curriculum would advance it
-        runner.env.set_cost_scale(args.cost_scale)
         stats = runner.step()
         if it % 10 == 0 or it == args.iterations:
             periods = runner.high.act_inference(probe).squeeze(1).tolist()

@@ -13,11 +13,13 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Callable
 
+import mujoco_warp as mjw
 import torch
 import warp as wp
 
 from gaitspec import GaitSpec
 from hgait_warp.sim.device import replayed
+from hgait_warp.sim.world import LaikagoWorld
 
 
 @dataclass
@@ -94,13 +96,69 @@ def timed(fn: Callable[[], None], device: str, repeats: int, warmup: int = 2) ->
     return (time.perf_counter() - start) / repeats
 
 
+# ---------------------------------------------------------------- the world alone
+BENCH_CHUNK_SECONDS = 0.1  # simulated time between the (untimed) resets of a benchmark
+
+
+def timed_chunks(fn, calls: int, calls_per_chunk: int, reset, device: str) -> float:
+    """Seconds spent in ``calls`` calls of ``fn``, in chunks of ``calls_per_chunk`` that each start
+    from ``reset()`` (untimed), so every chunk measures the same standing, feet-only contact load.
+    On CUDA ``fn`` is captured once as a CUDA graph (after a warm-up call that loads every module)
+    and replayed; on the CPU it is called directly."""
+    dev = wp.get_device(device)
+    with wp.ScopedDevice(dev):
+        run = replayed(fn, device)
+        run()
+        elapsed, done = 0.0, 0
+        while done < calls:
+            k = min(calls_per_chunk, calls - done)
+            reset()
+            wp.synchronize_device(dev)
+            t0 = time.perf_counter()
+            for _ in range(k):
+                run()
+            wp.synchronize_device(dev)
+            elapsed += time.perf_counter() - t0
+            done += k
+        return elapsed
+
+
+def physics_ceiling(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
+    """Physics steps per second (summed over worlds) of bare ``mjw.step`` (graph-captured on CUDA)
+    on the Laikago world: no PD kernel (ctrl stays 0), no state kernels. Every 0.1 s of simulated
+    time the worlds go back to the nominal pose (untimed), so the load is that of a standing robot."""
+    world = LaikagoWorld(spec, num_envs, device=device, **world_options)
+    all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
+    chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
+    elapsed = timed_chunks(lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device)
+    return num_envs * steps / elapsed
+
+
+def world_step_rate(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
+    """Physics steps per second (summed over worlds) of the full control step, ``simulate()`` (PD +
+    decimation x step) then ``update_state()``, holding the nominal targets; reset as in
+    ``physics_ceiling``. ``steps`` physics steps are rounded to whole control steps."""
+    world = LaikagoWorld(spec, num_envs, device=device, **world_options)
+    all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
+
+    def control_step():
+        world.simulate()
+        world.update_state()
+
+    calls = max(1, steps // world.decimation)
+    chunk = max(1, round(BENCH_CHUNK_SECONDS / (world.sim_dt * world.decimation)))
+    elapsed = timed_chunks(control_step, calls, chunk, lambda: world.reset_worlds(all_worlds), world.device)
+    world.check_overflow()
+    return num_envs * calls * world.decimation / elapsed
+
+
 def iteration_split(runner, device: str, iterations: int = 1) -> tuple[float, float]:
     """Seconds of a training iteration's rollout and of its two PPO updates, synced at the boundary
     (mean over ``iterations``; each rollout fills the storage that its update then empties)."""
     rollout = update = 0.0
     for _ in range(iterations):
-        rollout += timed(runner._rollout, device, 1, warmup=0)
-        update += timed(lambda: [learner.update() for learner in runner._learners()], device, 1, warmup=0)
+        rollout += timed(runner.rollout, device, 1, warmup=0)
+        update += timed(lambda: [learner.update() for learner in runner.learners()], device, 1, warmup=0)
     return rollout / iterations, update / iterations
 
 
@@ -182,7 +240,6 @@ def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int
 def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
-    from hgait_warp.sim.world import physics_ceiling
 
     # Bare mjw.step on a world of its own (freed before the memory figures), reset every 0.1 s so that
     # its contact load is the env's (standing robots; the env resets the fallen). Timed on the env's
@@ -197,21 +254,11 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
     env = GaitEnv(spec, num_envs, device=device)
     runner = Runner(spec, env, cuda_graph=True)  # op by op timed beside it (rollout_eager_ms, update_eager_ms)
-    world = env.world
     dec = spec.timing.decimation
 
     t_env = timed(env.step, device, repeats)
 
-    kn, b = env.kernels, env.buf
-
-    def gait_kernels() -> None:
-        env._launch(kn.joint_targets, b.action, b.step, b.freq, b.psi, b.offset, b.theta, b.stance, world.targets)
-        env._launch(kn.costs, b.cost_scale, b.command, world.lin_vel_w, world.ang_vel_w, world.up_b, world.qd,
-                    world.tau, world.foot_pos, world.foot_vel, world.foot_contact, b.stance, b.action,
-                    b.prev_action, world.fell, b.terms, b.reward)  # fmt: skip
-        env._observe()
-
-    t_kernels = timed(replayed(gait_kernels, device), device, repeats)
+    t_kernels = timed(replayed(env.gait_kernels, device), device, repeats)
     t_eager = timed(eager_gait_step(env), device, repeats)
 
     for _ in range(2):  # compile, warm up the update path, capture the rollout graph (CUDA)
@@ -223,7 +270,7 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
     t_rollout, t_update = iteration_split(runner, device)  # where one more iteration's time goes
-    graph_users = [runner, *runner._learners()]  # the graphs' gain, in the same run: one iteration op by op
+    graph_users = [runner, *runner.learners()]  # the graphs' gain, in the same run: one iteration op by op
     graphed = [user.cuda_graph for user in graph_users]
     for user in graph_users:
         user.cuda_graph = False

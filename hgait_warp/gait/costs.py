@@ -47,7 +47,7 @@ def make_costs(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def costs(
-        k_c: wp.array(dtype=wp.float32),
+        cost_scale: wp.array(dtype=wp.float32),
         command: wp.array(dtype=wp.float32),
         lin_vel_w: wp.array2d(dtype=wp.float32),
         ang_vel_w: wp.array2d(dtype=wp.float32),
@@ -65,7 +65,7 @@ def make_costs(k: GaitConstants):
         reward: wp.array(dtype=wp.float32),
     ):
         i = wp.tid()
-        kc = k_c[0]
+        kc = cost_scale[0]
         # c1: K_angular(k_c ||ω − ω̂||²), ω̂ = 0
         w2 = ang_vel_w[i, 0] * ang_vel_w[i, 0] + ang_vel_w[i, 1] * ang_vel_w[i, 1] + ang_vel_w[i, 2] * ang_vel_w[i, 2]
         c1 = -logistic_kernel(a_ang * kc * w2)

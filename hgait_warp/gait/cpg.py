@@ -62,7 +62,7 @@ def make_select_gait(k: GaitConstants):
     def select_gait(
         seed: int,
         reset: wp.array(dtype=wp.int32),
-        n: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int32),
         rng_counter: wp.array(dtype=wp.int32),
         command_fixed: wp.array(dtype=wp.float32),
         command: wp.array(dtype=wp.float32),
@@ -76,14 +76,14 @@ def make_select_gait(k: GaitConstants):
         i = wp.tid()
         fresh = reset[i] != 0
         if fresh:
-            n[i] = 0
+            step[i] = 0
             freq[i] = b_init
             psi[i] = 0.0
             for j in range(na):
                 prev_action[i, j] = 0.0
         if command_fixed[i] >= 0.0:
             command[i] = command_fixed[i]
-        elif n[i] % resample_steps == 0:
+        elif step[i] % resample_steps == 0:
             rng = wp.rand_init(seed, i * 7919 + rng_counter[i] * 104729)
             rng_counter[i] = rng_counter[i] + 1
             command[i] = cmd_lo + cmd_span * wp.randf(rng)
@@ -113,14 +113,14 @@ def make_synchronize(k: GaitConstants):
     @wp.kernel(enable_backward=False, module="unique")
     def synchronize(
         action_high: wp.array2d(dtype=wp.float32),
-        n: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int32),
         freq: wp.array(dtype=wp.float32),
         psi: wp.array(dtype=wp.float32),
     ):
         i = wp.tid()
         period = wp.clamp(action_high[i, 0], t_lo, t_hi)
         b_new = wp.float32(TWO_PI) / period
-        t = wp.float64(n[i]) * wp.float64(dt)
+        t = wp.float64(step[i]) * wp.float64(dt)
         shifted = wp.float64(psi[i]) + (wp.float64(freq[i]) - wp.float64(b_new)) * t
         two_pi = wp.float64(TWO_PI)
         psi[i] = wp.float32(shifted - two_pi * wp.floor(shifted / two_pi))
@@ -142,7 +142,7 @@ def make_joint_targets(k: GaitConstants):
     @wp.kernel(enable_backward=False, module="unique")
     def joint_targets(
         action: wp.array2d(dtype=wp.float32),
-        n: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int32),
         freq: wp.array(dtype=wp.float32),
         psi: wp.array(dtype=wp.float32),
         offset: wp.array2d(dtype=wp.float32),
@@ -154,7 +154,7 @@ def make_joint_targets(k: GaitConstants):
         if hierarchical:
             amp = amplitude(action[i, 0], mode)
             for leg in range(NUM_LEGS):
-                th = leg_phase_angle(freq[i], psi[i], offset[i, leg], n[i], dt)
+                th = leg_phase_angle(freq[i], psi[i], offset[i, leg], step[i], dt)
                 theta[i, leg] = th
                 stance[i, leg] = wp.where(wp.cos(th) > 0.0, 1, 0)
                 base = leg * per_leg

@@ -17,7 +17,7 @@ def make_advance_episode(k: GaitConstants):
         action: wp.array2d(dtype=wp.float32),
         fell: wp.array(dtype=wp.int32),
         diverged: wp.array(dtype=wp.int32),
-        n: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int32),
         prev_action: wp.array2d(dtype=wp.float32),
         terms: wp.array2d(dtype=wp.float32),
         reward: wp.array(dtype=wp.float32),
@@ -38,8 +38,8 @@ def make_advance_episode(k: GaitConstants):
             for m in range(NUM_TERMS):
                 terms[i, m] = 0.0
             wp.atomic_add(diverged_count, 0, 1)
-        steps = n[i] + 1
-        n[i] = steps
+        steps = step[i] + 1
+        step[i] = steps
         fail = bad or fell[i] != 0
         out_of_time = steps >= episode_steps and not fail
         done[i] = wp.where(fail or out_of_time, 1, 0)

@@ -26,7 +26,7 @@ def make_observe_low(k: GaitConstants):
         qpos: wp.array2d(dtype=wp.float32),
         qvel: wp.array2d(dtype=wp.float32),
         command: wp.array(dtype=wp.float32),
-        n: wp.array(dtype=wp.int32),
+        step: wp.array(dtype=wp.int32),
         freq: wp.array(dtype=wp.float32),
         psi: wp.array(dtype=wp.float32),
         offset: wp.array2d(dtype=wp.float32),
@@ -49,7 +49,7 @@ def make_observe_low(k: GaitConstants):
         if hierarchical:
             obs[i, cpg_at] = TWO_PI / freq[i]
             for leg in range(NUM_LEGS):
-                obs[i, cpg_at + 1 + leg] = leg_phase_angle(freq[i], psi[i], offset[i, leg], n[i], dt) / TWO_PI
+                obs[i, cpg_at + 1 + leg] = leg_phase_angle(freq[i], psi[i], offset[i, leg], step[i], dt) / TWO_PI
             if one_hot:
                 for g in range(num_gaits):
                     obs[i, cpg_at + 1 + NUM_LEGS + g] = wp.where(gait[i] == g, 1.0, 0.0)

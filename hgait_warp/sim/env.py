@@ -80,40 +80,67 @@ class GaitEnv:
         self.reset()
 
     # ------------------------------------------------------------------ launches
-    def _launch(self, kernel, *inputs) -> None:
-        wp.launch(kernel, dim=self.num_envs, inputs=list(inputs), device=self.device)
+    def _launch(self, kernel, inputs: list, outputs: list) -> None:
+        wp.launch(kernel, dim=self.num_envs, inputs=inputs, outputs=outputs, device=self.device)
 
     def _select_and_observe(self, reset_mask: wp.array) -> None:
-        b, kn = self.buf, self.kernels
+        b = self.buf
         self._launch(
-            kn.select_gait, self.seed, reset_mask, b.step, b.rng_counter, b.command_fixed, b.command,
-            b.freq, b.psi, b.offset, b.gait, b.prev_action, b.obs_high,
+            self.kernels.select_gait,
+            inputs=[self.seed, reset_mask],
+            outputs=[b.step, b.rng_counter, b.command_fixed, b.command, b.freq, b.psi, b.offset, b.gait,
+                     b.prev_action, b.obs_high],
         )  # fmt: skip
-        self._observe()
+        self.observe()
 
-    def _observe(self) -> None:
+    def observe(self) -> None:
+        """The low level's observation of every world (with its noise, where the spec randomises it)."""
         b, w = self.buf, self.world
         self._launch(
-            self.kernels.observe_low, w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait, b.obs
+            self.kernels.observe_low,
+            inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait],
+            outputs=[b.obs],
         )
         if self.kernels.observation_noise is not None:
-            self._launch(self.kernels.observation_noise, self._noise_seed, b.noise_draws, b.obs)
+            self._launch(self.kernels.observation_noise, inputs=[self._noise_seed], outputs=[b.noise_draws, b.obs])
+
+    def joint_targets(self) -> None:
+        """The CPG's joint targets from the low level's action (``cpg.joint_targets``)."""
+        b = self.buf
+        self._launch(
+            self.kernels.joint_targets,
+            inputs=[b.action, b.step, b.freq, b.psi, b.offset],
+            outputs=[b.theta, b.stance, self.world.targets],
+        )
+
+    def costs(self) -> None:
+        """Cost terms c1-c10 and the low-level reward of the state after the last physics step."""
+        b, w = self.buf, self.world
+        self._launch(
+            self.kernels.costs,
+            inputs=[b.cost_scale, b.command, w.lin_vel_w, w.ang_vel_w, w.up_b, w.qd, w.tau, w.foot_pos, w.foot_vel,
+                    w.foot_contact, b.stance, b.action, b.prev_action, w.fell],
+            outputs=[b.terms, b.reward],
+        )  # fmt: skip
+
+    def gait_kernels(self) -> None:
+        """The gait kernels of one low-level step without the physics (what ``hgait bench`` times)."""
+        self.joint_targets()
+        self.costs()
+        self.observe()
 
     def _low_step(self) -> None:
-        b, kn, w = self.buf, self.kernels, self.world
+        b, w = self.buf, self.world
         w.domain.push(b.step, w.qvel, self.spec.timing.control_dt)
-        self._launch(kn.joint_targets, b.action, b.step, b.freq, b.psi, b.offset, b.theta, b.stance, w.targets)
+        self.joint_targets()
         w.simulate()
         w.update_state()
+        self.costs()
         self._launch(
-            kn.costs, b.cost_scale, b.command, w.lin_vel_w, w.ang_vel_w, w.up_b, w.qd, w.tau,
-            w.foot_pos, w.foot_vel, w.foot_contact, b.stance, b.action, b.prev_action, w.fell,
-            b.terms, b.reward,
-        )  # fmt: skip
-        self._launch(
-            kn.advance_episode, b.action, w.fell, w.diverged, b.step, b.prev_action, b.terms, b.reward,
-            b.done, b.timeout, b.valid, b.high_reward, b.high_alive, b.high_done, b.high_timeout,
-            b.diverged_count,
+            self.kernels.advance_episode,
+            inputs=[b.action, w.fell, w.diverged],
+            outputs=[b.step, b.prev_action, b.terms, b.reward, b.done, b.timeout, b.valid, b.high_reward,
+                     b.high_alive, b.high_done, b.high_timeout, b.diverged_count],
         )  # fmt: skip
         w.reset_worlds(b.done)
         self._select_and_observe(b.done)
@@ -121,9 +148,13 @@ class GaitEnv:
     def _high_step(self) -> None:
         b = self.buf
         if self.hierarchical:
-            self._launch(self.kernels.synchronize, b.action_high, b.step, b.freq, b.psi)
-        self._launch(begin_cpg_window, b.high_reward, b.high_alive, b.high_done, b.high_timeout)
-        self._observe()
+            self._launch(self.kernels.synchronize, inputs=[b.action_high, b.step], outputs=[b.freq, b.psi])
+        self._begin_cpg_window()
+        self.observe()
+
+    def _begin_cpg_window(self) -> None:
+        b = self.buf
+        self._launch(begin_cpg_window, inputs=[], outputs=[b.high_reward, b.high_alive, b.high_done, b.high_timeout])
 
     def _run(self, name: str, launches) -> None:
         """Replay ``launches`` as a CUDA graph (captured on first use); call them directly on the CPU, and
@@ -140,8 +171,7 @@ class GaitEnv:
         """Reset every world to the nominal pose, draw new commands, start a CPG window."""
         self.world.reset_worlds(self.buf.all_envs)
         self._select_and_observe(self.buf.all_envs)
-        b = self.buf
-        self._launch(begin_cpg_window, b.high_reward, b.high_alive, b.high_done, b.high_timeout)
+        self._begin_cpg_window()
 
     def step_high(self, action_high: torch.Tensor | None = None) -> None:
         """The high level acts: its period goes through the synchronizer (hierarchical only)."""
@@ -199,4 +229,4 @@ class GaitEnv:
                 raise ValueError(f"env state {key}: shape {value.shape} does not match {expected}")
             arr.assign(wp.array(value, dtype=arr.dtype, device=self.device))
         if self.kernels.observation_noise is None or "gait.obs" not in state:
-            self._observe()  # (a noisy observation is the saved one: observing again would draw new noise)
+            self.observe()  # (a noisy observation is the saved one: observing again would draw new noise)

@@ -75,9 +75,14 @@ class IterationStats:
 
 class Runner:
     """``cuda_graph``: capture the rollout and each learner's update into CUDA graphs on a CUDA env (see
-    the module docstring); False runs them op by op (what the CPU always does)."""
+    the module docstring); False runs them op by op (what the CPU always does).
 
-    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True):
+    ``low`` takes the low-level learner's place (anything with PPO's act / process_env_step /
+    compute_returns / update, e.g. a trained controller's frozen low level; op by op only), and
+    ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum)."""
+
+    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True, *, low=None,
+                 curriculum: Callable[[float], float] | None = None):  # fmt: skip
         self.spec = spec
         self.env = env
         self.device = env.device
@@ -86,9 +91,14 @@ class Runner:
         self.rank, self.world_size = hd.rank(), hd.world_size()
         reducer = all_reduce_grads if self.world_size > 1 else None
         self.low, self.high = make_learners(spec, n, env.device, self.rank, reducer, self.cuda_graph)
-        hd.broadcast_modules(ppo.actor_critic for ppo in self._learners())  # every rank starts from rank 0's
-        self._rollout_graph = Graphed("the rollout", self._collect, [p.generator for p in self._learners()],
+        hd.broadcast_modules(ppo.actor_critic for ppo in self.learners())  # every rank starts from rank 0's
+        self.curriculum = curriculum or (lambda k_c: self.spec.curriculum.advance(k_c, self.spec.train.iterations))
+        self._rollout_graph = Graphed("the rollout", self._collect, [p.generator for p in self.learners()],
                                       lambda fn, generators: capture_graph(self.device, fn, generators))  # fmt: skip
+        if low is not None:
+            if self.cuda_graph:
+                raise ValueError("a given low-level learner runs op by op: pass cuda_graph=False")
+            self.low = low
         self.iteration = 0
         self.env_steps = 0
         self.cost_scale = spec.curriculum.k_c0
@@ -98,16 +108,16 @@ class Runner:
         self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
         env.set_cost_scale(self.cost_scale)
 
-    def _learners(self) -> list[PPO]:
+    def learners(self) -> list[PPO]:
         return [self.low] + ([self.high] if self.high is not None else [])
 
     # ------------------------------------------------------------------ one iteration
-    def _rollout(self) -> dict[str, torch.Tensor]:
+    def rollout(self) -> dict[str, torch.Tensor]:
         """Collect one rollout into both learners' storages; returns the logged sums (device tensors)."""
         if not self.cuda_graph:
             return self._collect()
         acc = self._rollout_graph()
-        for learner in self._learners():
+        for learner in self.learners():
             learner.storage.mark_written()
         return dict(acc)  # after a replay, the graph's own tensors, which the next replay overwrites
 
@@ -164,15 +174,15 @@ class Runner:
     def step(self) -> IterationStats:
         start = time.perf_counter()
         try:
-            acc = self._rollout()
-            for learner in self._learners():  # multi-GPU: merge every rank's new samples (collective)
+            acc = self.rollout()
+            for learner in self.learners():  # multi-GPU: merge every rank's new samples (collective)
                 if learner.obs_normalizer is not None and self.world_size > 1:
                     learner.obs_normalizer.all_reduce_stats()
             low_stats = self.low.update()
             high_stats = self.high.update() if self.high is not None else {}
         except GraphCaptureError as exc:
             raise RuntimeError(f"{exc}; train with --no-cuda-graph") from exc
-        self.cost_scale = self.cost_scale ** self.spec.curriculum.rate(self.spec.train.iterations)
+        self.cost_scale = self.curriculum(self.cost_scale)
         self.env.set_cost_scale(self.cost_scale)
         diverged = self.env.take_diverged_count()  # the one host sync of the iteration
         if self.iteration % 10 == 0:
@@ -218,7 +228,7 @@ class Runner:
         return {
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
-            "noise_states": [ppo.noise_state() for ppo in self._learners()],
+            "noise_states": [ppo.noise_state() for ppo in self.learners()],
         }
 
     def state_dict(self) -> dict:
@@ -275,12 +285,12 @@ class Runner:
         # above (rank 0's) are re-seeded on ranks > 0 so that no two ranks draw the same noise.
         if payload.get("world_size", 1) != self.world_size:
             if self.rank > 0:
-                for level, ppo in enumerate(self._learners()):
+                for level, ppo in enumerate(self.learners()):
                     ppo.generator.manual_seed(learner_seed(self.spec, self.rank, level))
             return
         own = payload if self.rank == 0 else payload["rank_states"][self.rank - 1]
         if self.rank > 0:
-            for ppo, state in zip(self._learners(), own["noise_states"], strict=True):
+            for ppo, state in zip(self.learners(), own["noise_states"], strict=True):
                 ppo.load_noise_state(state)
         same_envs = payload["num_envs"] == self.env.num_envs
         if same_envs:

@@ -31,8 +31,8 @@ from pydantic import ValidationError
 from rich.console import Console
 
 from gaitspec import GaitSpec
-from gaitspec.io import SpecError, load_spec, save_spec
-from gaitspec.models import error_summary
+from gaitspec.io import SpecError, error_messages, load_spec, save_spec
+from gaitspec.models import Train
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import (
     CheckpointError,
@@ -172,16 +172,19 @@ def _remove_unstarted(run_dir: Path) -> None:
         pass  # the user's own files are in it
 
 
-def with_budget(spec: GaitSpec, **budget: int | None) -> GaitSpec:
-    """``spec`` with the ``train`` fields given (not None) replaced, validated as the spec validates them
-    (ValueError naming the field)."""
+def with_budget(spec: GaitSpec, base: Train | None = None, seed: int | None = None, **budget: int | None) -> GaitSpec:
+    """``spec`` with ``train`` = ``base`` (default: the spec's own) with the fields given (not None)
+    replaced, and ``seed`` if given, validated as the spec validates them (ValueError naming the field)."""
     given = {k: v for k, v in budget.items() if v is not None}
-    if not given:
+    if not given and base is None and seed is None:
         return spec
+    data = {**spec.model_dump(), "train": {**(base or spec.train).model_dump(), **given}}
+    if seed is not None:
+        data["seed"] = seed
     try:
-        return spec.model_validate({**spec.model_dump(), "train": {**spec.train.model_dump(), **given}})
+        return spec.model_validate(data)
     except ValidationError as exc:
-        raise ValueError(error_summary(exc)) from None
+        raise ValueError("; ".join(error_messages(exc))) from None
 
 
 def _trim_metrics(path: Path, iteration: int) -> None:
