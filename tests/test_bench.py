@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from typer.testing import CliRunner
 
 from cli.bench import DEFAULT_SPEC
@@ -58,3 +60,38 @@ def test_bench_rejects_bad_env_counts():
     result = CliRunner().invoke(app, ["bench", "--device", "cpu", "--num-envs", "eight"])
     assert result.exit_code == 2
     assert "Traceback" not in result.output
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],  # the bench's spec as shipped (c2 of the forward error, squared joint speeds, relu amplitude)
+        ["robot.dof=12", "costs.linear_velocity_error=full", "costs.joint_speed_norm=abs",
+         "costs.torque_norm=power", "cpg.amplitude=softplus"],
+    ],
+    ids=["multigait", "every-option"],
+)  # fmt: skip
+def test_the_eager_torch_step_computes_what_the_gait_kernels_compute(overrides):
+    # The bench's kernels-vs-eager figure compares like with like only while both compute the same math.
+    import torch
+
+    from gaitspec.overrides import apply_overrides
+    from hgait_warp.analysis.bench import eager_gait_step
+    from hgait_warp.sim.env import GaitEnv
+
+    spec = apply_overrides(load_spec(DEFAULT_SPEC), overrides)
+    env = GaitEnv(spec, 6, device="cpu", seed=2)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(7):  # a state away from the nominal pose: moving feet, torques, a CPG mid-cycle
+        env.step(torch.randn(6, env.num_actions, generator=gen))
+    env.torch.action.copy_(torch.randn(6, env.num_actions, generator=gen))
+    outputs = ("theta", "stance", "terms", "reward", "obs")
+    env.gait_kernels()
+    kernels = {name: getattr(env.torch, name).clone() for name in outputs}
+    kernels["targets"] = env.world.torch.targets.clone()
+    eager_gait_step(env)()
+    eager = {name: getattr(env.torch, name).clone() for name in outputs}
+    eager["targets"] = env.world.torch.targets.clone()
+    for name, value in kernels.items():
+        torch.testing.assert_close(eager[name], value, rtol=1e-4, atol=1e-5, check_dtype=False, msg=name)

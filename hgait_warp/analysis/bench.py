@@ -163,38 +163,51 @@ def iteration_split(runner, device: str, iterations: int = 1) -> tuple[float, fl
 
 
 def eager_gait_step(env) -> Callable[[], None]:
-    """The gait math of one low-level step — targets, costs c1–c10, reward, observation — as plain
-    eager torch ops on the env's own tensors: the baseline the compiled kernels are measured against
-    (hierarchical 8-DOF specs)."""
+    """The gait math of one low-level step (``GaitEnv.gait_kernels``: joint targets, costs c1-c10 and
+    reward, observation) as plain eager torch ops on the env's own tensors: the baseline the compiled
+    kernels are measured against (hierarchical specs without observation noise; a test holds it to
+    the kernels)."""
     k, t, w = env.constants, env.torch, env.world.torch
-    if not k.hierarchical or k.nj != 8:
-        raise ValueError("the eager-torch comparison covers hierarchical 8-DOF specs")
-    q0 = torch.tensor(k.q0, device=t.action.device)
-    weights = torch.tensor(k.weights, device=t.action.device)
+    if not k.hierarchical or env.kernels.observation_noise is not None:
+        raise ValueError("the eager-torch comparison covers hierarchical specs without observation noise")
+    dev = t.action.device
+    q0 = torch.tensor(k.q0, device=dev)
+    weights = torch.tensor(k.weights, device=dev)
+    e_z = torch.tensor([0.0, 0.0, 1.0], device=dev)
     per_leg = k.nj // 4
+    thigh = per_leg - 2
+    amplitude = (torch.relu, torch.abs, torch.nn.functional.softplus)[k.amplitude]
+
+    def kern(x: torch.Tensor) -> torch.Tensor:  # the logistic kernel of c1 and c2
+        e = torch.exp(-x.abs())
+        return e / (1 + e) ** 2
 
     def step() -> None:
         a = t.action
-        tt = t.step.float() * k.control_dt
-        theta = torch.remainder((t.freq * tt + t.psi).unsqueeze(1) + t.offset, 2 * math.pi)
+        phase = (t.freq.double() * t.step.double() * k.control_dt + t.psi.double()).unsqueeze(1) + t.offset.double()
+        theta = torch.remainder(phase, 2 * math.pi).float()
+        theta = torch.where(theta >= 2 * math.pi, torch.zeros_like(theta), theta)
         stance = torch.cos(theta) > 0
         targets = q0.repeat(a.shape[0], 1).view(-1, 4, per_leg)
-        targets[:, :, per_leg - 2] += k.action_scale * torch.relu(a[:, :1]) * torch.sin(theta)
-        targets[:, :, per_leg - 1] += k.action_scale * a[:, 1:5]
+        targets[:, :, thigh] += k.action_scale * amplitude(a[:, :1]) * torch.sin(theta)
+        targets[:, :, thigh + 1] += k.action_scale * a[:, 1:5]
+        if per_leg == 3:
+            targets[:, :, 0] += k.action_scale * a[:, 5:9]
         kc = t.cost_scale
-        kern = lambda x: torch.exp(-x.abs()) / (1 + torch.exp(-x.abs())) ** 2  # noqa: E731
         c1 = -kern(k.angular_sharpness * kc * (w.ang_vel_w**2).sum(1))
-        err = (w.lin_vel_w - torch.stack([t.command, torch.zeros_like(t.command), torch.zeros_like(t.command)], 1)).abs().sum(1)
+        err = (w.lin_vel_w[:, 0] - t.command).abs()
+        if not k.linear_forward_only:
+            err = err + w.lin_vel_w[:, 1:].abs().sum(1)
         c2 = -kern(k.linear_sharpness[0] * err) - kern(k.linear_sharpness[1] * err)
-        c3 = kc * w.tau.norm(dim=1)
-        c4 = kc * (w.qd**2).sum(1)
+        c3 = kc * ((w.tau * w.qd).abs().sum(1) if k.torque_power else w.tau.norm(dim=1))
+        c4 = kc * (w.qd.abs().sum(1) if k.joint_speed_abs else (w.qd**2).sum(1))
         vz = w.foot_vel[..., 2]
         vt = w.foot_vel[..., :2].norm(dim=2)
         g = (w.foot_contact != 0) & (w.foot_pos[..., 2] < k.contact_height)
         c5 = kc * (vz**2).sum(1)
         c6 = kc * (torch.clamp(k.clearance_height - w.foot_pos[..., 2], min=0) ** 2 * vt * ~g).sum(1)
         c7 = kc * (vt * g).sum(1)
-        c8 = kc * (w.up_b - torch.tensor([0.0, 0.0, 1.0], device=a.device)).norm(dim=1)
+        c8 = kc * (w.up_b - e_z).norm(dim=1)
         c9 = kc * (a - t.prev_action).norm(dim=1)
         c10 = -0.25 * (g == stance).float().sum(1)
         terms = torch.stack([c1, c2, c3, c4, c5, c6, c7, c8, c9, c10], 1)
@@ -203,6 +216,8 @@ def eager_gait_step(env) -> Callable[[], None]:
                  (2 * math.pi / t.freq).unsqueeze(1), theta / (2 * math.pi)]  # fmt: skip
         if k.num_gaits > 1:
             parts.append(torch.nn.functional.one_hot(t.gait.long(), k.num_gaits).float())
+        t.theta.copy_(theta)
+        t.stance.copy_(stance)
         t.reward.copy_(reward)
         t.terms.copy_(terms)
         t.obs.copy_(torch.cat(parts, 1))
