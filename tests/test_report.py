@@ -217,7 +217,7 @@ def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_pa
 @pytest.fixture
 def figures(evals, paper, tmp_path, monkeypatch):
     """Every figure make_report draws, by file name (the Figure objects, before they are saved)."""
-    from hgait_warp.analysis import report as rp
+    from hgait_warp.analysis import report_figures as rp
 
     drawn = {}
     save = rp._save

@@ -1,0 +1,210 @@
+"""The evaluation result: what ``hgait eval --json`` writes (``eval.json``) and ``hgait report`` reads.
+
+One object per controller; NaN is written as ``null``; ``T`` is the number of steps of a trace and legs
+are [FR, FL, RR, RL]. The models check the part the report relies on and keep every other key
+(``extra="allow"``): the report reads the result as the plain JSON object it is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal, Optional
+
+import numpy as np
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
+
+Number = Optional[float]  # JSON null is NaN
+
+
+class ReportError(ValueError):
+    """An eval result or paper file that does not follow the contract; the message says where."""
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class CommandResult(_Open):
+    """The measures at one command velocity (``metrics.summarize_by_command``, made JSON by
+    ``metrics.summary_to_jsonable``). Besides the two required keys: ``num_envs``,
+    ``tracking_error_std`` m/s, ``speed`` m/s, ``power`` W, ``cot``, ``period`` s (null for end-to-end),
+    ``fall_rate`` in [0, 1], ``duty_factor`` [4], ``gait`` (name), ``gait_code``, ``footfall_phase`` [4]
+    and ``footfall_spread`` [4] in cycles, ``footfall_cycles``, ``stride_period`` s,
+    ``expected_footfall_phase`` [4] | null, ``fidelity_error`` [4] | null, ``fidelity_error_max``."""
+
+    command: float = Field(gt=0, le=MAX_COMMAND, strict=True, description="commanded forward velocity, m/s")
+    tracking_error: Number = Field(description="mean |v - v_cmd| over the evaluation window, m/s")
+
+
+class Sweep(_Open):
+    """A 0.3 -> 1.5 m/s ramp (``metrics.sweep_trace``): also ``period`` [T] s (nulls for end-to-end),
+    ``gait`` [T] codes, ``gait_names``, ``alive`` [T] and ``tracking_error`` (else computed: mean
+    |v - v_cmd| over the alive steps)."""
+
+    time: list[Number] = Field(description="[T] s")
+    command: list[Number] = Field(description="[T] m/s")
+    velocity: list[Number] = Field(description="[T] measured forward velocity, m/s")
+
+    @model_validator(mode="after")
+    def _one_length(self) -> Sweep:
+        if not len(self.time) == len(self.command) == len(self.velocity):
+            raise ValueError("sweep.time, sweep.command and sweep.velocity differ in length")
+        return self
+
+
+class ContactTrace(_Open):
+    """Foot contacts over time (``metrics.contact_trace``), drawn as the appendix's contact diagrams."""
+
+    dt: float = Field(gt=0, description="s between rows")
+    contact: list[Any] = Field(description="T x 4 list of 0/1")
+
+    @field_validator("contact")
+    @classmethod
+    def _four_feet(cls, rows: list[Any]) -> list[Any]:
+        if not all(isinstance(r, list) and len(r) == 4 for r in rows):
+            raise ValueError("must be a T×4 list of 0/1")
+        return rows
+
+
+class EvalResult(_Open):
+    """One controller's evaluation. Results with the same ``controller`` are told apart by
+    ``transition``, then ``spec``; results alike in all three but ``seed`` are one controller's seeds
+    (summarised as median [min-max]). ``robustness`` is laid out in ``report_robustness``."""
+
+    controller: str = Field(min_length=1, description="names the curves and tables, and picks the paper's row")
+    spec: Optional[str] = None
+    controller_kind: Optional[Literal["hierarchical", "end_to_end"]] = None
+    transition: Optional[str] = Field(None, description="'jump' or 'smooth': pairs multigait results")
+    seed: Optional[int] = None
+    per_command: list[CommandResult] = Field(min_length=1)
+    speed_power: Optional[list[Any]] = Field(None, description="per env {speed, power, cot, command}")
+    sweep: Optional[Sweep] = None
+    contacts: Optional[dict[str, ContactTrace]] = Field(None, description="{label: contact trace}")
+    gaits: Optional[dict[str, Any]] = Field(None, description="the spec's gaits in code order, {name: [4 phases]}")
+    provenance: Optional[dict[str, Any]] = None
+    evaluation: Optional[dict[str, Any]] = Field(None, description="how the eval ran (device, envs, seconds)")
+    robustness: Optional[dict[str, Any]] = None
+
+
+class Paper(BaseModel):
+    """The paper's numbers (package data ``paper.json``): tracking error per controller and command."""
+
+    model_config = ConfigDict(extra="allow")
+
+    commands: list[float]
+    tracking_error: dict[str, list[Number]]
+
+    @model_validator(mode="after")
+    def _one_value_per_command(self) -> Paper:
+        for name, values in self.tracking_error.items():
+            if len(values) != len(self.commands):
+                raise ValueError(f"tracking_error[{name!r}] must have one value per command")
+        return self
+
+
+def _path(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def _problem(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = _path(tuple(err["loc"]))
+    message = err["msg"].removeprefix("Value error, ")
+    return f"{loc}: {message}" if loc else message
+
+
+def validate_eval(ev: Any, where: str = "eval result") -> dict[str, Any]:
+    """``ev`` checked against ``EvalResult`` and returned as the plain object; ReportError naming the
+    field otherwise."""
+    if not isinstance(ev, dict):
+        raise ReportError(f"{where}: expected a JSON object, got {type(ev).__name__}")
+    try:
+        EvalResult.model_validate(ev)
+    except ValidationError as exc:
+        raise ReportError(f"{where}: {_problem(exc)}") from None
+    return dict(ev)
+
+
+def check_paper(paper: Any, where: str = "paper") -> None:
+    if not isinstance(paper, dict):
+        raise ReportError(f"{where}: expected a JSON object")
+    try:
+        Paper.model_validate(paper)
+    except ValidationError as exc:
+        raise ReportError(f"{where}: {_problem(exc)}") from None
+
+
+def number(x: Any) -> float:
+    """A JSON number (or null) as a float; NaN for null or anything non-numeric."""
+    if isinstance(x, bool) or x is None:
+        return math.nan
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def numbers(x: Any) -> np.ndarray:
+    """A JSON list of numbers/nulls as a float array (null -> NaN)."""
+    if x is None:
+        return np.zeros(0)
+    try:
+        return np.array([np.nan if v is None else v for v in x], dtype=float)
+    except (TypeError, ValueError):
+        return np.zeros(0)
+
+
+def rows_by_command(ev: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    return sorted(ev["per_command"], key=lambda r: number(r["command"]))
+
+
+def column(ev: Mapping[str, Any], key: str) -> np.ndarray:
+    return np.array([number(r.get(key)) for r in rows_by_command(ev)])
+
+
+def controller_labels(evals: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A unique label per eval: its controller name, then ' (transition)', then ' [spec]', then
+    ' #k' where names still collide."""
+    labels = [str(e["controller"]) for e in evals]
+    for extra in (lambda e: f" ({e.get('transition')})" if e.get("transition") else "",
+                  lambda e: f" [{e.get('spec')}]" if e.get("spec") else ""):  # fmt: skip
+        counts = {lbl: labels.count(lbl) for lbl in labels}
+        labels = [lbl + extra(e) if counts[lbl] > 1 else lbl for lbl, e in zip(labels, evals)]
+    seen: dict[str, int] = {}
+    out = []
+    for lbl in labels:
+        if labels.count(lbl) > 1:
+            seen[lbl] = seen.get(lbl, 0) + 1
+            lbl = f"{lbl} #{seen[lbl]}"
+        out.append(lbl)
+    return out
+
+
+def paper_key(ev: Mapping[str, Any], paper: Mapping[str, Any] | None) -> str | None:
+    """The paper's row for this eval: its controller name, else its spec name, else None."""
+    if not paper:
+        return None
+    table = paper.get("tracking_error", {})
+    for key in (ev.get("controller"), ev.get("spec")):
+        if isinstance(key, str) and key in table:
+            return key
+    return None
+
+
+def paper_tracking(paper: Mapping[str, Any] | None, key: str | None) -> dict[float, float]:
+    """{command: paper's tracking error} for one paper row (empty without one)."""
+    if not paper or key is None:
+        return {}
+    return {round(float(c), 6): number(v) for c, v in zip(paper["commands"], paper["tracking_error"][key])}
+
+
+def fmt(x: Any, digits: int = 3) -> str:
+    v = number(x)
+    return "—" if math.isnan(v) else f"{v:.{digits}f}"
