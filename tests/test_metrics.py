@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from hgait_warp.analysis import footfalls as ff
 from hgait_warp.analysis import metrics as m
 
 PI = math.pi
@@ -122,15 +123,15 @@ def test_fall_rate():
 
 
 def test_expected_footfall_phases():
-    np.testing.assert_allclose(m.expected_footfall_phases(TROT), [0, 0.5, 0.5, 0])
-    np.testing.assert_allclose(m.expected_footfall_phases(PACE), [0, 0.5, 0, 0.5])
-    np.testing.assert_allclose(m.expected_footfall_phases(BOUND), [0, 0, 0.5, 0.5])
-    np.testing.assert_allclose(m.expected_footfall_phases(WALK), [0, 0.5, 0.25, 0.75])
+    np.testing.assert_allclose(ff.expected_footfall_phases(TROT), [0, 0.5, 0.5, 0])
+    np.testing.assert_allclose(ff.expected_footfall_phases(PACE), [0, 0.5, 0, 0.5])
+    np.testing.assert_allclose(ff.expected_footfall_phases(BOUND), [0, 0, 0.5, 0.5])
+    np.testing.assert_allclose(ff.expected_footfall_phases(WALK), [0, 0.5, 0.25, 0.75])
 
 
 def test_touchdowns():
     c = np.array([[1, 0], [0, 0], [1, 1], [1, 0], [0, 1]], bool)
-    tds = m.touchdowns(c)
+    tds = ff.touchdowns(c)
     assert tds[0].tolist() == [2] and tds[1].tolist() == [2, 4]
 
 
@@ -141,32 +142,32 @@ def test_touchdowns():
 @pytest.mark.parametrize("shift", [0.0, 0.137])
 def test_synthetic_gait_matches_its_phase_vector(name, phase, period, shift):
     contact = cpg_contact(phase, steps=1000, period=period, duty=0.6, shift=shift)
-    foot = m.footfall_phases(contact, DT)
-    expected = m.expected_footfall_phases(phase)
-    assert m.fidelity_error(foot.phase, expected).max() < 1e-3, (name, foot.phase, expected)
-    np.testing.assert_allclose(m.duty_factor(contact), 0.6, atol=1e-3)
+    foot = ff.footfall_phases(contact, DT)
+    expected = ff.expected_footfall_phases(phase)
+    assert ff.fidelity_error(foot.phase, expected).max() < 1e-3, (name, foot.phase, expected)
+    np.testing.assert_allclose(ff.duty_factor(contact), 0.6, atol=1e-3)
     assert foot.stride_period == pytest.approx(period)
     assert foot.cycles >= 18
     assert np.all(foot.spread < 1e-3)
 
 
 def test_trot_measured_phases_are_exactly_0_half_half_0():
-    foot = m.footfall_phases(cpg_contact(TROT), DT)
+    foot = ff.footfall_phases(cpg_contact(TROT), DT)
     np.testing.assert_allclose(foot.phase, [0, 0.5, 0.5, 0], atol=1e-3)
 
 
 def test_wrong_gait_gives_large_fidelity_error():
     pace = cpg_contact(PACE)
-    foot = m.footfall_phases(pace, DT)
-    err = m.fidelity_error(foot.phase, m.expected_footfall_phases(TROT))
+    foot = ff.footfall_phases(pace, DT)
+    err = ff.fidelity_error(foot.phase, ff.expected_footfall_phases(TROT))
     assert err.max() == pytest.approx(0.5, abs=1e-3)  # RR and RL half a cycle off
     assert err.max() > m.FIDELITY_TARGET
 
 
 def test_circular_distance_wraps():
-    assert m.circular_distance(0.98, 0.02) == pytest.approx(0.04)
-    assert m.circular_distance(0.0, 0.5) == pytest.approx(0.5)
-    assert m.circular_mean([0.99, 0.01]) == pytest.approx(0.0, abs=1e-9)
+    assert ff.circular_distance(0.98, 0.02) == pytest.approx(0.04)
+    assert ff.circular_distance(0.0, 0.5) == pytest.approx(0.5)
+    assert ff.circular_mean([0.99, 0.01]) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_noisy_touchdowns_spread_and_debounce():
@@ -176,10 +177,10 @@ def test_noisy_touchdowns_spread_and_debounce():
     flick = contact.copy()
     for t in rng.choice(np.arange(5, 1995), 30, replace=False):
         flick[t, rng.integers(4)] ^= True
-    clean = m.footfall_phases(flick, DT, debounce_steps=2)
-    assert m.fidelity_error(clean.phase, [0, 0.5, 0.5, 0]).max() < 0.02
+    clean = ff.footfall_phases(flick, DT, debounce_steps=2)
+    assert ff.fidelity_error(clean.phase, [0, 0.5, 0.5, 0]).max() < 0.02
     assert clean.stride_period == pytest.approx(0.5, abs=0.01)
-    assert np.array_equal(m.debounce_contact(contact, 2), contact)
+    assert np.array_equal(ff.debounce_contact(contact, 2), contact)
 
 
 def test_summary_fidelity_multigait_codes():
@@ -231,7 +232,7 @@ def test_energy_bins_with_empty_bins():
 
 
 def test_jsonable_has_no_nan():
-    obj = {"a": np.array([1.0, np.nan]), "b": np.float32(np.inf), "c": (np.int64(3), True), "d": m.Footfall(np.zeros(4), np.zeros(4), 2, math.nan)}
+    obj = {"a": np.array([1.0, np.nan]), "b": np.float32(np.inf), "c": (np.int64(3), True), "d": ff.Footfall(np.zeros(4), np.zeros(4), 2, math.nan)}
     js = m.summary_to_jsonable(obj)
     assert json.loads(json.dumps(js, allow_nan=False)) == {
         "a": [1.0, None], "b": None, "c": [3, True], "d": {"phase": [0.0] * 4, "spread": [0.0] * 4, "cycles": 2, "stride_period": None}

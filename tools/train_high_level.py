@@ -18,9 +18,10 @@ import torch
 from gaitspec.overrides import apply_overrides
 from hgait_warp.sim.env import GaitEnv
 from hgait_warp.analysis.evaluate import load
+from hgait_warp.analysis.metrics import PAPER_COMMANDS
 from hgait_warp.training.runner import Runner
 
-PROBE = (0.3, 0.6, 0.9, 1.2, 1.5)
+PROBE = PAPER_COMMANDS
 
 
 class FrozenLowLevel:

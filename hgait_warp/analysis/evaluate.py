@@ -17,10 +17,10 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
+from hgait_warp.analysis.metrics import PAPER_COMMANDS
 from hgait_warp.training.controller_file import ControllerFileError
 from hgait_warp.training.export import load_controller
 
-PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
 
 
 def default_envs_per_command(device: str) -> int:

@@ -18,9 +18,9 @@ from hgait_warp.analysis.metrics import (
     ENERGY_BIN_WIDTH,
     LEGS,
     energy_by_speed_bins,
-    footfall_phases,
     sweep_tracking_error,
 )
+from hgait_warp.analysis.footfalls import footfall_phases
 
 MAX_CONTACT_SECONDS = 3.0
 COLORS = [
