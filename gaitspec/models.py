@@ -16,7 +16,6 @@ from pydantic import (
     AfterValidator,
     BaseModel,
     BeforeValidator,
-    ConfigDict,
     Field,
     PlainSerializer,
     ValidationError,
@@ -27,6 +26,7 @@ from pydantic import (
 
 from gaitspec.phase import format_phase, parse_phase
 from gaitspec.randomization import Randomization
+from gaitspec.strict import Strict
 
 LEGS = ("FR", "FL", "RR", "RL")
 RATIO_TOL = 1e-6
@@ -66,10 +66,6 @@ Phase = Annotated[
         {"anyOf": [{"type": "number"}, {"type": "string", "maxLength": 64, "pattern": r"^[-+*/().\s\deEpiπ]+$"}]}
     ),
 ]
-
-
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
 def _interval(value: tuple[float, float]) -> tuple[float, float]:

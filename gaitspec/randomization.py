@@ -12,15 +12,13 @@ from __future__ import annotations
 import math
 from typing import Annotated, ClassVar
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, Field
+
+from gaitspec.strict import Strict
 
 MAX_LATENCY = 16  # physics steps a joint target can be delayed (the ring buffer per world)
 MAX_COM_OFFSET = 0.2  # m: beyond the trunk's half length the payload is not on the trunk
 MAX_FRICTION = 5.0
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
 def _range(value: tuple[float, float]) -> tuple[float, float]:
@@ -67,7 +65,7 @@ LatencyRange = Annotated[
 ]
 
 
-class ObservationNoise(_Strict):
+class ObservationNoise(Strict):
     """Standard deviation of the Gaussian noise added to each group of the robot's observations."""
 
     base_height: NoiseStd = Field(0.0, description="trunk height, m")
@@ -84,14 +82,14 @@ class ObservationNoise(_Strict):
         return any(getattr(self, g) > 0 for g in self.GROUPS)
 
 
-class Pushes(_Strict):
+class Pushes(Strict):
     interval: float = Field(3.0, gt=0, allow_inf_nan=False, description="s between two kicks (a multiple of control_dt)")
     velocity: SpeedRange = Field(
         (0.0, 0.5), description="kick speed ~ U(lo, hi), m/s, added to the trunk's velocity in a uniform horizontal direction"
     )
 
 
-class Randomization(_Strict):
+class Randomization(Strict):
     """What each world draws at its reset (ranges ~ U(lo, hi)) and what perturbs it during the episode."""
 
     friction: FrictionRange | None = Field(None, description="floor-foot friction coefficient (robot.friction when off)")

@@ -18,12 +18,7 @@ from hgait_warp.ppo.modules import gaussian_log_prob, mlp
 OBS, ACT = 4, 2
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def make_ppo(num_envs=16, num_steps=6, net=None, **cfg) -> PPO:

@@ -28,13 +28,7 @@ from hgait_warp.ppo.graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny tensors: one intra-op thread is fastest, and immune to a loaded machine's oversubscription."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 # --------------------------------------------------------------------------- references (NumPy, float64, loops)

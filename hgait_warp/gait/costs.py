@@ -10,20 +10,11 @@ from __future__ import annotations
 
 import warp as wp
 
+from gaitspec.models import Costs
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS, GaitConstants
 
-TERM_NAMES = (
-    "c1_angular_velocity",
-    "c2_linear_velocity",
-    "c3_torque",
-    "c4_joint_speed",
-    "c5_foot_vertical_velocity",
-    "c6_foot_clearance",
-    "c7_foot_slip",
-    "c8_orientation",
-    "c9_smoothness",
-    "c10_leg_phase",
-)
+# c1..c10 in the spec's order, the order of the weights and of the kernel's terms
+TERM_NAMES = tuple(f"c{m}_{name}" for m, name in enumerate(Costs.TERMS, start=1))
 
 
 @wp.func

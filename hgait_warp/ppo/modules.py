@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import get_args
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+from gaitspec.models import PolicyNet
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "leaky_relu": nn.LeakyReLU,
@@ -29,8 +32,9 @@ STD_FLOOR = 1e-6
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-INITS = ("orthogonal", "torch")
-STD_TYPES = ("softplus", "scalar")
+# the spec's choices (gaitspec.models.PolicyNet), one list for both
+INITS = get_args(PolicyNet.model_fields["init"].annotation)
+STD_TYPES = get_args(PolicyNet.model_fields["std_type"].annotation)
 
 
 def mlp(num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float,

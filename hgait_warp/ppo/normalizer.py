@@ -94,6 +94,10 @@ class EmpiricalNormalization(nn.Module):
         self._std.copy_(torch.where(n > 0, m2 / n.clamp_min(1.0), 1.0).sqrt())
 
     # ---------------------------------------------------------------- use
+    def applied(self) -> tuple[Tensor, Tensor]:
+        """The mean and std ``forward`` uses (the statistics as of the last refresh)."""
+        return self._mean, self._std
+
     def forward(self, x: Tensor) -> Tensor:
         return ((x - self._mean) / (self._std + self.eps)).clamp(-self.clip, self.clip)
 

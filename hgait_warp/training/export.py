@@ -139,9 +139,10 @@ class Controller(nn.Module):
 
 def _actor_and_normalizer(learner) -> tuple[nn.Module, Normalizer]:
     norm = learner.obs_normalizer
+    mean, std = norm.applied()
     return (
         _copy_module(learner.actor_critic.actor),
-        Normalizer(norm._mean, norm._std + norm.eps, float(norm.clip)),  # exactly what forward() divides by
+        Normalizer(mean, std + norm.eps, float(norm.clip)),  # exactly what forward() divides by
     )
 
 
