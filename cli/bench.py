@@ -35,9 +35,13 @@ def _env_counts(text: str) -> list[int]:
 
 
 def bench(
-    spec_path: Annotated[Optional[Path], typer.Argument(metavar="[SPEC]", help="gait spec (default: multigait)")] = None,
+    spec_path: Annotated[
+        Optional[Path], typer.Argument(metavar="[SPEC]", help="gait spec (default: multigait)")
+    ] = None,
     device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
-    num_envs: Annotated[Optional[str], typer.Option(help="env counts, comma-separated (GPU: 4096,16384,65536; CPU: 8)")] = None,
+    num_envs: Annotated[
+        Optional[str], typer.Option(help="env counts, comma-separated (GPU: 4096,16384,65536; CPU: 8)")
+    ] = None,
     repeats: Annotated[int, typer.Option(min=1, help="timed calls per figure")] = 50,
     train_iterations: Annotated[int, typer.Option(min=1, help="timed PPO iterations")] = 3,
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
@@ -62,24 +66,50 @@ def bench(
 
     console = Console(stderr=as_json, width=max(Console().width, 150))
     table = Table(title=f"hgait bench · {spec.name} · {dev}")
-    for col in ("envs", "physics/s", "env steps/s", "env/ceiling", "kernels ms", "eager ms", "speedup",
-                "kernel share", "train steps/s", "train/ceiling", "bytes/env", "max envs"):  # fmt: skip
+    for col in (
+        "envs",
+        "physics/s",
+        "env steps/s",
+        "env/ceiling",
+        "kernels ms",
+        "eager ms",
+        "speedup",
+        "kernel share",
+        "train steps/s",
+        "train/ceiling",
+        "bytes/env",
+        "max envs",
+    ):
         table.add_column(col, justify="right")
 
     def show(r: lib.BenchRow) -> None:
-        table.add_row(f"{r.num_envs:,}", f"{r.physics_steps_per_s:,.0f}", f"{r.env_steps_per_s:,.0f}",
-                      f"{r.env_vs_physics:.2f}", f"{r.gait_kernels_ms:.3f}", f"{r.eager_torch_ms:.3f}",
-                      f"{r.kernels_speedup:.1f}×", f"{r.kernels_share_of_step:.1%}", f"{r.train_env_steps_per_s:,.0f}",
-                      f"{r.train_vs_physics:.2f}", f"{r.bytes_per_env:,.0f}", f"{r.max_envs_estimate:,}")  # fmt: skip
+        table.add_row(
+            f"{r.num_envs:,}",
+            f"{r.physics_steps_per_s:,.0f}",
+            f"{r.env_steps_per_s:,.0f}",
+            f"{r.env_vs_physics:.2f}",
+            f"{r.gait_kernels_ms:.3f}",
+            f"{r.eager_torch_ms:.3f}",
+            f"{r.kernels_speedup:.1f}×",
+            f"{r.kernels_share_of_step:.1%}",
+            f"{r.train_env_steps_per_s:,.0f}",
+            f"{r.train_vs_physics:.2f}",
+            f"{r.bytes_per_env:,.0f}",
+            f"{r.max_envs_estimate:,}",
+        )
         # one line per env count as soon as it is measured: survives a run cut short
-        err.print(f"measured {r.num_envs:,} envs: physics {r.physics_steps_per_s:,.0f}/s · env {r.env_steps_per_s:,.0f}/s "
-                  f"({r.env_vs_physics:.2f} of ceiling) · kernels {r.gait_kernels_ms:.3f} ms vs eager "
-                  f"{r.eager_torch_ms:.3f} ms · train {r.train_env_steps_per_s:,.0f}/s ({r.train_vs_physics:.2f}) · "
-                  f"iteration: rollout {r.rollout_ms:.0f} ms (env {r.rollout_env_ms:.0f}; op by op "
-                  f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms (op by op {r.update_eager_ms:.0f})")
+        err.print(
+            f"measured {r.num_envs:,} envs: physics {r.physics_steps_per_s:,.0f}/s · env {r.env_steps_per_s:,.0f}/s "
+            f"({r.env_vs_physics:.2f} of ceiling) · kernels {r.gait_kernels_ms:.3f} ms vs eager "
+            f"{r.eager_torch_ms:.3f} ms · train {r.train_env_steps_per_s:,.0f}/s ({r.train_vs_physics:.2f}) · "
+            f"iteration: rollout {r.rollout_ms:.0f} ms (env {r.rollout_env_ms:.0f}; op by op "
+            f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms (op by op {r.update_eager_ms:.0f})"
+        )
         # domain randomisation's price on the env step (issue 19)
-        err.print(f"  randomisation: env {r.randomized_env_steps_per_s:,.0f}/s vs {r.nominal_env_steps_per_s:,.0f}/s "
-                  f"off ({r.randomization_cost:+.1%} step time)")
+        err.print(
+            f"  randomisation: env {r.randomized_env_steps_per_s:,.0f}/s vs {r.nominal_env_steps_per_s:,.0f}/s "
+            f"off ({r.randomization_cost:+.1%} step time)"
+        )
 
     try:
         result = lib.run_bench(spec, counts, dev, repeats=repeats, train_iterations=train_iterations, on_row=show)

@@ -44,8 +44,9 @@ def resolve_device_or_exit(name: str) -> str:
         fail(f"--device {name}: {exc}")
 
 
-def check_number(option: str, value: float | None, lo: float | None = None, hi: float | None = None,
-                 lo_open: bool = False) -> None:  # fmt: skip
+def check_number(
+    option: str, value: float | None, lo: float | None = None, hi: float | None = None, lo_open: bool = False
+) -> None:
     """Exit 2 unless ``value`` (None: not given) is a finite number in [lo, hi] ((lo, hi] with ``lo_open``):
     typer's ``min``/``max`` let ``inf`` and ``nan`` through."""
     if value is None:
@@ -74,6 +75,7 @@ def parse_commands(option: str, text: str) -> list[float]:
 def fmt(value, spec: str) -> str:
     """``value`` formatted by ``spec``, or a dash where there is none."""
     return "—" if value is None else format(value, spec)
+
 
 def check_output_file(option: str, path: Path, force: bool = True) -> None:
     """Exit 2 before any work if ``path`` cannot be written: a folder, a file that exists (unless

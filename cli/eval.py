@@ -31,19 +31,40 @@ def evaluate(
     commands: Annotated[str, typer.Option(help="command velocities, m/s")] = "0.3,0.6,0.9,1.2,1.5",
     envs: Annotated[Optional[int], typer.Option(min=1, help="envs per command (GPU 256, CPU 8)")] = None,
     seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per env")] = 8.0,
-    warmup: Annotated[float, typer.Option(min=0.0, help="seconds left out at the start (its first half perturbs the actions so envs differ)")] = 2.0,
+    warmup: Annotated[
+        float,
+        typer.Option(
+            min=0.0, help="seconds left out at the start (its first half perturbs the actions so envs differ)"
+        ),
+    ] = 2.0,
     sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="write the JSON result here (default: RUN/eval.json)")] = None,
-    period: Annotated[Optional[float], typer.Option(min=0.01, help="hold the CPG period (s) instead of asking the high level: what the low level makes of it")] = None,
+    period: Annotated[
+        Optional[float],
+        typer.Option(
+            min=0.01, help="hold the CPG period (s) instead of asking the high level: what the low level makes of it"
+        ),
+    ] = None,
     # conditions it was not trained for (default: the nominal robot, whatever the training randomised)
-    friction: Annotated[Optional[float], typer.Option(help="floor friction coefficient (nominal: robot.friction)")] = None,
+    friction: Annotated[
+        Optional[float], typer.Option(help="floor friction coefficient (nominal: robot.friction)")
+    ] = None,
     mass_scale: Annotated[Optional[float], typer.Option(help="trunk mass (and inertia) x this")] = None,
-    push: Annotated[Optional[float], typer.Option(help="velocity kick of the trunk, m/s, every --push-interval s")] = None,
+    push: Annotated[
+        Optional[float], typer.Option(help="velocity kick of the trunk, m/s, every --push-interval s")
+    ] = None,
     push_interval: Annotated[float, typer.Option(help="seconds between pushes")] = 3.0,
     latency: Annotated[Optional[int], typer.Option(help="physics steps the joint targets reach the PD late")] = None,
-    randomization: Annotated[Optional[str], typer.Option(help="a spec 'randomization:' mapping in YAML, e.g. '{friction: [0.4, 1.0]}'")] = None,
-    robustness: Annotated[bool, typer.Option("--robustness", help="also sweep friction, trunk mass, pushes and latency (eval.json's 'robustness')")] = False,
+    randomization: Annotated[
+        Optional[str], typer.Option(help="a spec 'randomization:' mapping in YAML, e.g. '{friction: [0.4, 1.0]}'")
+    ] = None,
+    robustness: Annotated[
+        bool,
+        typer.Option(
+            "--robustness", help="also sweep friction, trunk mass, pushes and latency (eval.json's 'robustness')"
+        ),
+    ] = False,
     force: Annotated[bool, typer.Option(help="replace an existing result file")] = False,
 ) -> None:
     """Run a trained controller at fixed command velocities (many envs in parallel) and report
@@ -60,13 +81,13 @@ def evaluate(
     condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
     load_heavy_modules()
     dev = resolve_device_or_exit(device)
-    from hgait_warp.training.checkpoint import atomic_write_bytes
     from hgait_warp.analysis.evaluate import (
         ControllerNotFound,
         default_envs_per_command,
         resolve_controller,
     )
     from hgait_warp.analysis.evaluate import evaluate as run_eval
+    from hgait_warp.training.checkpoint import atomic_write_bytes
 
     try:
         path = resolve_controller(controller)
@@ -79,9 +100,19 @@ def evaluate(
         target = target.with_name(f"{target.stem}-{condition_name}.json")
     check_output_file("--out" if out is not None else "the result file", target, force=force)
     try:
-        result = run_eval(path, dev, velocities, envs or default_envs_per_command(dev), seconds,
-                          warmup, sweep, period, condition=condition, robustness=robustness,
-                          on_condition=_progress if robustness and not as_json else None)  # fmt: skip
+        result = run_eval(
+            path,
+            dev,
+            velocities,
+            envs or default_envs_per_command(dev),
+            seconds,
+            warmup,
+            sweep,
+            period,
+            condition=condition,
+            robustness=robustness,
+            on_condition=_progress if robustness and not as_json else None,
+        )
     except ControllerNotFound as exc:
         fail(str(exc))
     except ValueError as exc:  # e.g. --period for an end-to-end controller
@@ -93,23 +124,30 @@ def evaluate(
         print(json.dumps(result, indent=1))
         return
     table = Table(title=f"hgait eval · {result['controller']} ({result['controller_kind']}, {result['transition']})")
-    for col in ("v*", "|v−v*| ± sd", "v", "P W", "COT", "T s", "falls", "gait", "footfall vs FR",
-                "fid. err", "duty"):  # fmt: skip
+    for col in ("v*", "|v−v*| ± sd", "v", "P W", "COT", "T s", "falls", "gait", "footfall vs FR", "fid. err", "duty"):
         table.add_column(col, justify="right")
     for row in result["per_command"]:
         phases = row.get("footfall_phase") or []
         duty = row.get("duty_factor") or []
         table.add_row(
-            f"{row['command']:.2f}", f"{fmt(row.get('tracking_error'), '.3f')} ± {fmt(row.get('tracking_error_std'), '.3f')}",
-            fmt(row.get("speed"), ".2f"), fmt(row.get("power"), ".0f"), fmt(row.get("cot"), ".2f"),
-            fmt(row.get("period"), ".2f"), fmt(row.get("fall_rate"), ".0%"), str(row.get("gait") or "—"),
-            "/".join(fmt(p, ".2f") for p in phases), fmt(row.get("fidelity_error_max"), ".2f"),
+            f"{row['command']:.2f}",
+            f"{fmt(row.get('tracking_error'), '.3f')} ± {fmt(row.get('tracking_error_std'), '.3f')}",
+            fmt(row.get("speed"), ".2f"),
+            fmt(row.get("power"), ".0f"),
+            fmt(row.get("cot"), ".2f"),
+            fmt(row.get("period"), ".2f"),
+            fmt(row.get("fall_rate"), ".0%"),
+            str(row.get("gait") or "—"),
+            "/".join(fmt(p, ".2f") for p in phases),
+            fmt(row.get("fidelity_error_max"), ".2f"),
             "/".join(fmt(d, ".1f") for d in duty),
-        )  # fmt: skip
+        )
     console = Console(width=max(Console().width, 140))
     console.print(table)
     if "sweep" in result:
-        console.print(f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s")
+        console.print(
+            f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s"
+        )
     if "robustness" in result:
         _robustness_table(console, result["robustness"])
     console.print(f"written to {target}")
@@ -138,13 +176,18 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
     if push_interval <= 0:
         fail(f"--push-interval {push_interval}: must be a positive number of seconds")
     try:
-        condition = conditions(base, friction=friction, mass_scale=mass_scale, push=push,
-                               push_interval=push_interval, latency=latency)  # fmt: skip
+        condition = conditions(
+            base, friction=friction, mass_scale=mass_scale, push=push, push_interval=push_interval, latency=latency
+        )
     except ValidationError as exc:
         loc = exc.errors()[0]["loc"]
         field = str(loc[0]) if loc else ""
-        option, value = {"friction": ("--friction", friction), "trunk_mass_scale": ("--mass-scale", mass_scale),
-                         "pushes": ("--push", push), "latency": ("--latency", latency)}.get(field, ("", None))  # fmt: skip
+        option, value = {
+            "friction": ("--friction", friction),
+            "trunk_mass_scale": ("--mass-scale", mass_scale),
+            "pushes": ("--push", push),
+            "latency": ("--latency", latency),
+        }.get(field, ("", None))
         fail(f"{option if value is not None else '--randomization'}: {error_summary(exc, prefix='randomization')}")
     parts = [f"{k}{v:g}" for k, v in given.items() if v is not None] + (["randomized"] if base else [])
     return condition, "-".join(parts)
@@ -153,8 +196,10 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
 def _progress(axis: str, value: float, row: dict) -> None:
     from cli.common import err
 
-    err.print(f"robustness {axis} = {value:g}: |v−v*| {fmt(row.get('tracking_error'), '.3f')} m/s, "
-              f"falls {fmt(row.get('fall_rate'), '.0%')}")  # fmt: skip
+    err.print(
+        f"robustness {axis} = {value:g}: |v−v*| {fmt(row.get('tracking_error'), '.3f')} m/s, "
+        f"falls {fmt(row.get('fall_rate'), '.0%')}"
+    )
 
 
 def _robustness_table(console: Console, robustness: dict) -> None:
@@ -165,7 +210,10 @@ def _robustness_table(console: Console, robustness: dict) -> None:
         table.add_column(col, justify="right")
     for axis, rows in robustness["axes"].items():
         for row in rows:
-            table.add_row(AXIS_UNITS.get(axis, axis), f"{row['value']:g}", fmt(row.get("tracking_error"), ".3f"),
-                          fmt(row.get("fall_rate"), ".0%"))  # fmt: skip
+            table.add_row(
+                AXIS_UNITS.get(axis, axis),
+                f"{row['value']:g}",
+                fmt(row.get("tracking_error"), ".3f"),
+                fmt(row.get("fall_rate"), ".0%"),
+            )
     console.print(table)
-

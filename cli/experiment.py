@@ -39,7 +39,9 @@ def experiment(
     num_envs: Annotated[Optional[int], typer.Option(min=1, help="envs per run (default: the spec's)")] = None,
     iterations: Annotated[Optional[int], typer.Option(min=1, help="iterations per run (default: the spec's)")] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="seconds of training per controller")] = None,
-    side_by_side: Annotated[bool, typer.Option("--side-by-side", help="train the controllers at once, one process each")] = False,
+    side_by_side: Annotated[
+        bool, typer.Option("--side-by-side", help="train the controllers at once, one process each")
+    ] = False,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
     sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
@@ -56,11 +58,17 @@ def experiment(
     names = EXPERIMENTS[number]
     budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
     if dev == "cpu":  # as `hgait train` does: small defaults that show every part working
-        demo = {"num_envs": CPU_NUM_ENVS} if max_time is not None else {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS}
+        demo = (
+            {"num_envs": CPU_NUM_ENVS}
+            if max_time is not None
+            else {"num_envs": CPU_NUM_ENVS, "iterations": CPU_ITERATIONS}
+        )
         budget = {**demo, **budget}
         length = f"{budget['iterations']} iterations" if "iterations" in budget else f"up to {max_time:g} s"
-        err.print(f"[yellow]notice:[/] training on the CPU ({budget['num_envs']} envs, {length} unless "
-                  "--num-envs/--iterations say otherwise): a demonstration, not the paper's numbers")  # fmt: skip
+        err.print(
+            f"[yellow]notice:[/] training on the CPU ({budget['num_envs']} envs, {length} unless "
+            "--num-envs/--iterations say otherwise): a demonstration, not the paper's numbers"
+        )
     if side_by_side:
         controllers = _train_side_by_side(names, dev, out, budget, max_time, force)
     else:
@@ -106,7 +114,9 @@ def _train_side_by_side(names, dev: str, out: Path, budget: dict, max_time: floa
     flags += [f"--max-time={max_time}"] if max_time is not None else []
     for name in names:
         err.print(f"[bold]training {name}[/] → {out / name} (log: {out / f'{name}.log'})")
-    commands = {name: hgait_command("train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags) for name in names}
+    commands = {
+        name: hgait_command("train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags) for name in names
+    }
     failed = run_side_by_side(commands, {name: out / f"{name}.log" for name in names})
     if failed:
         fail(f"training {', '.join(failed)} failed; see {', '.join(str(out / f'{n}.log') for n in failed)}", FAILURE)

@@ -14,8 +14,12 @@ FORMATS = {"onnx": ".onnx", "torchscript": ".pt"}
 
 def export(
     controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder or controller.pt")],
-    format: Annotated[str, typer.Option("--format", help="onnx (one graph: normalisers, policies, CPG) or torchscript")] = "onnx",
-    out: Annotated[Optional[Path], typer.Option(help="output file (default: beside controller.pt, controller.onnx)")] = None,
+    format: Annotated[
+        str, typer.Option("--format", help="onnx (one graph: normalisers, policies, CPG) or torchscript")
+    ] = "onnx",
+    out: Annotated[
+        Optional[Path], typer.Option(help="output file (default: beside controller.pt, controller.onnx)")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="overwrite an existing output file")] = False,
 ) -> None:
     """Export a trained controller for a robot or another simulator. ONNX: one graph with the

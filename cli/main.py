@@ -24,7 +24,10 @@ app = typer.Typer(
 
 @app.callback()
 def options(
-    verbose: Annotated[bool, typer.Option("--verbose", help="Warp's own messages (greeting, module loads) on stderr; also HGAIT_VERBOSE=1")] = False,
+    verbose: Annotated[
+        bool,
+        typer.Option("--verbose", help="Warp's own messages (greeting, module loads) on stderr; also HGAIT_VERBOSE=1"),
+    ] = False,
 ) -> None:
     """Learn multiple quadruped gaits with hierarchical RL on MuJoCo Warp."""
     from hgait_warp.sim.warp_log import configure

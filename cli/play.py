@@ -19,27 +19,58 @@ PROFILES = ("steps", "sweep")
 
 
 def play(
-    controller: Annotated[Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder, controller.pt or controller.onnx")],
-    command: Annotated[str, typer.Option(help="command velocities, m/s: stepped through (viewer) or one report row each (headless)")] = "0.3,0.6,0.9,1.2,1.5",
-    profile: Annotated[str, typer.Option(help="steps: each --command value held --hold s; sweep: 0.3 → 1.5 m/s ramp over --seconds")] = "steps",
+    controller: Annotated[
+        Path, typer.Argument(metavar="RUN_OR_CONTROLLER", help="run folder, controller.pt or controller.onnx")
+    ],
+    command: Annotated[
+        str, typer.Option(help="command velocities, m/s: stepped through (viewer) or one report row each (headless)")
+    ] = "0.3,0.6,0.9,1.2,1.5",
+    profile: Annotated[
+        str, typer.Option(help="steps: each --command value held --hold s; sweep: 0.3 → 1.5 m/s ramp over --seconds")
+    ] = "steps",
     hold: Annotated[float, typer.Option(min=0.1, help="viewer: seconds each --command value is held")] = 4.0,
-    headless: Annotated[bool, typer.Option("--headless", help="no viewer: run each command for --seconds and report")] = False,
-    seconds: Annotated[Optional[float], typer.Option(min=0.1, help="simulated seconds (headless: per command, default 6; viewer: until the window closes)")] = None,
-    warmup: Annotated[float, typer.Option(min=0.0, help="headless: seconds left out at the start of each run (as hgait eval)")] = 2.0,
+    headless: Annotated[
+        bool, typer.Option("--headless", help="no viewer: run each command for --seconds and report")
+    ] = False,
+    seconds: Annotated[
+        Optional[float],
+        typer.Option(
+            min=0.1, help="simulated seconds (headless: per command, default 6; viewer: until the window closes)"
+        ),
+    ] = None,
+    warmup: Annotated[
+        float, typer.Option(min=0.0, help="headless: seconds left out at the start of each run (as hgait eval)")
+    ] = 2.0,
     as_json: Annotated[bool, typer.Option("--json", help="headless: print the report as JSON on stdout")] = False,
-    eval_json: Annotated[Optional[Path], typer.Option("--eval", help="MuJoCo Warp eval to compare with (default RUN/eval.json)")] = None,
-    friction: Annotated[Optional[float], typer.Option(min=0.0, help="sliding friction of every geom (spec: robot.friction)")] = None,
+    eval_json: Annotated[
+        Optional[Path], typer.Option("--eval", help="MuJoCo Warp eval to compare with (default RUN/eval.json)")
+    ] = None,
+    friction: Annotated[
+        Optional[float], typer.Option(min=0.0, help="sliding friction of every geom (spec: robot.friction)")
+    ] = None,
     mass_scale: Annotated[float, typer.Option(min=0.01, help="trunk mass and inertia × this")] = 1.0,
-    push: Annotated[float, typer.Option(min=0.0, help="sideways impulse on the robot, N·s, every --push-interval s (its velocity change: N·s / robot mass)")] = 0.0,
+    push: Annotated[
+        float,
+        typer.Option(
+            min=0.0,
+            help="sideways impulse on the robot, N·s, every --push-interval s (its velocity change: N·s / robot mass)",
+        ),
+    ] = 0.0,
     push_interval: Annotated[float, typer.Option(min=0.05, help="seconds between pushes (as hgait eval's)")] = 3.0,
 ) -> None:
     """Run a trained controller on one Laikago in MuJoCo's C engine, with our joint PD and control
     rate. The viewer: up/down arrows (or +/-) change the command by 0.1 m/s; a fall resets the robot;
     the status line shows speed, command, gait and CPG period. --headless: a sim-to-sim report per
     command (tracking error, power, falls) beside the run's MuJoCo Warp eval.json."""
-    for option, value, lo in (("--hold", hold, 0.1), ("--seconds", seconds, 0.1), ("--warmup", warmup, 0.0),
-                              ("--friction", friction, 0.0), ("--mass-scale", mass_scale, 0.01), ("--push", push, 0.0),
-                              ("--push-interval", push_interval, 0.05)):  # fmt: skip
+    for option, value, lo in (
+        ("--hold", hold, 0.1),
+        ("--seconds", seconds, 0.1),
+        ("--warmup", warmup, 0.0),
+        ("--friction", friction, 0.0),
+        ("--mass-scale", mass_scale, 0.01),
+        ("--push", push, 0.0),
+        ("--push-interval", push_interval, 0.05),
+    ):
         check_number(option, value, lo)  # typer's min lets inf and nan through
     if profile not in PROFILES:
         fail(f"--profile {profile!r}: use one of {', '.join(PROFILES)}")
@@ -54,11 +85,14 @@ def play(
     except ControllerNotFound as exc:
         fail(str(exc))
     lo, hi = spec.command.velocity
-    player = pl.Player(policy, spec, friction=friction, mass_scale=mass_scale,
-                       pushes=pl.Pushes(push, push_interval))  # fmt: skip
-    perturbation = {"friction": friction, "mass_scale": mass_scale, "push": push,
-                    "push_velocity": push / player.robot.mass if push else None,  # m/s: hgait eval's --push
-                    "push_interval": push_interval if push else None}  # fmt: skip
+    player = pl.Player(policy, spec, friction=friction, mass_scale=mass_scale, pushes=pl.Pushes(push, push_interval))
+    perturbation = {
+        "friction": friction,
+        "mass_scale": mass_scale,
+        "push": push,
+        "push_velocity": push / player.robot.mass if push else None,  # m/s: hgait eval's --push
+        "push_interval": push_interval if push else None,
+    }
     if headless:
         _headless(pl, player, path, velocities, profile, seconds or 6.0, warmup, as_json, eval_json, perturbation)
         return
@@ -67,7 +101,9 @@ def play(
     profile_fn = pl.sweep_profile(seconds or 12.0) if profile == "sweep" else pl.steps_profile(velocities, hold)
     control = pl.CommandControl(profile_fn, lo, hi)
     try:
-        pl.run_viewer(player, control, seconds=seconds, on_status=lambda line: print(f"\r{line}   ", end="", file=sys.stderr))
+        pl.run_viewer(
+            player, control, seconds=seconds, on_status=lambda line: print(f"\r{line}   ", end="", file=sys.stderr)
+        )
     except RuntimeError as exc:  # no display, no OpenGL
         fail(f"the viewer could not open ({exc}); use --headless, or run under a display (xvfb-run)", 1)
     print(file=sys.stderr)
@@ -101,8 +137,10 @@ def _headless(pl, player, path: Path, velocities, profile, seconds, warmup, as_j
         "per_command": pl.compare(result, warp_eval),
     }
     if "sweep" in result:
-        report["sweep"] = {"mujoco": result["sweep"],
-                           "warp": {"tracking_error": ((warp_eval or {}).get("sweep") or {}).get("tracking_error")}}  # fmt: skip
+        report["sweep"] = {
+            "mujoco": result["sweep"],
+            "warp": {"tracking_error": ((warp_eval or {}).get("sweep") or {}).get("tracking_error")},
+        }
     if as_json:
         print(json.dumps(report, indent=1))
         return
@@ -117,15 +155,24 @@ def _print_table(report: dict) -> None:
     for row in report["per_command"]:
         m, w, d = row["mujoco"], row["warp"] or {}, row["difference"] or {}
         table.add_row(
-            f"{row['command']:.2f}", fmt(m["tracking_error"], ".4f"), fmt(w.get("tracking_error"), ".4f"),
-            fmt(d.get("tracking_error"), "+.4f"), fmt(m["speed"], ".3f"), fmt(m["power"], ".0f"),
-            fmt(w.get("power"), ".0f"), fmt(m["period"], ".3f"), fmt(m["fall_rate"], ".0%"), str(m["gait"] or "—"),
-        )  # fmt: skip
+            f"{row['command']:.2f}",
+            fmt(m["tracking_error"], ".4f"),
+            fmt(w.get("tracking_error"), ".4f"),
+            fmt(d.get("tracking_error"), "+.4f"),
+            fmt(m["speed"], ".3f"),
+            fmt(m["power"], ".0f"),
+            fmt(w.get("power"), ".0f"),
+            fmt(m["period"], ".3f"),
+            fmt(m["fall_rate"], ".0%"),
+            str(m["gait"] or "—"),
+        )
     if report["per_command"]:
         console.print(table)
     if "sweep" in report:
         s = report["sweep"]
-        console.print(f"sweep 0.3 → 1.5 m/s: |v − v*| C {fmt(s['mujoco']['tracking_error'], '.4f')} · "
-                      f"Warp {fmt(s['warp']['tracking_error'], '.4f')} · falls {s['mujoco']['falls']}")  # fmt: skip
+        console.print(
+            f"sweep 0.3 → 1.5 m/s: |v − v*| C {fmt(s['mujoco']['tracking_error'], '.4f')} · "
+            f"Warp {fmt(s['warp']['tracking_error'], '.4f')} · falls {s['mujoco']['falls']}"
+        )
     if report["eval"] is None:
         console.print("no eval.json beside the controller: MuJoCo (C) numbers only")

@@ -27,8 +27,10 @@ def render(
     seconds: Annotated[float, typer.Option(min=0.05, max=120.0, help="seconds simulated")] = 3.0,
     fps: Annotated[float, typer.Option(min=1.0, max=100.0, help="video frames per second")] = 30.0,
     frames: Annotated[int, typer.Option(min=1, max=64, help="frames in a .png strip")] = 8,
-    out: Annotated[Optional[Path], typer.Option(
-        help=".png (frame strip), .gif or .mp4 (video); default RUN/render-<spec>-v<command>.png")] = None,  # fmt: skip
+    out: Annotated[
+        Optional[Path],
+        typer.Option(help=".png (frame strip), .gif or .mp4 (video); default RUN/render-<spec>-v<command>.png"),
+    ] = None,
     device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
     width: Annotated[int, typer.Option(min=16, max=4096, help="frame width, px")] = 640,
     height: Annotated[int, typer.Option(min=16, max=4096, help="frame height, px")] = 360,
@@ -86,7 +88,10 @@ def render(
     except Exception as exc:  # mujoco.FatalError, GL errors: one line, not a traceback
         fail(f"rendering failed with MUJOCO_GL={backend}: {type(exc).__name__}: {exc}", FAILURE)
     fell = f"; fell at {rec.fell_at:.2f} s, the recording ends there" if rec.fell_at is not None else ""
-    what = (f"{len(images)} frames at {fps:g} fps, {width}×{height}" if video
-            else f"{len(images)} frames, {image.shape[1]}×{image.shape[0]}")  # fmt: skip
+    what = (
+        f"{len(images)} frames at {fps:g} fps, {width}×{height}"
+        if video
+        else f"{len(images)} frames, {image.shape[1]}×{image.shape[0]}"
+    )
     console.print(f"{rd.title(rec)}: {rec.duration:.2f} s rendered with MUJOCO_GL={backend}{fell}")
     console.print(f"written to {target} ({what})")

@@ -18,7 +18,9 @@ def _usage_error(message: str) -> NoReturn:
 def report(
     evals: Annotated[
         Optional[list[Path]],
-        typer.Argument(help="Eval results: eval.json files (from hgait eval --json) or folders holding one.", show_default=False),
+        typer.Argument(
+            help="Eval results: eval.json files (from hgait eval --json) or folders holding one.", show_default=False
+        ),
     ] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the PNGs and summary.md.")] = Path("report"),
     paper: Annotated[

@@ -55,8 +55,11 @@ def expand_seeds(runs: list[Run], seeds: list[int]) -> list[Run]:
     for run in runs:
         if "--seed" in run.options[::2]:
             raise SweepFileError(f"run {run.name!r} sets its own --seed; drop it or --seeds")
-    return [Run(f"{run.name}-s{seed}", run.spec, [*run.options, "--seed", str(seed)], run.name)
-            for run in runs for seed in seeds]  # fmt: skip
+    return [
+        Run(f"{run.name}-s{seed}", run.spec, [*run.options, "--seed", str(seed)], run.name)
+        for run in runs
+        for seed in seeds
+    ]
 
 
 def read_sweep_file(path: Path, root: Path | None = None) -> list[Run]:
@@ -119,5 +122,7 @@ def run_side_by_side(commands: dict[str, list[str]], logs: dict[str, Path]) -> l
     except KeyboardInterrupt:
         for proc in procs.values():  # they had the Ctrl-C too: let them save and end
             proc.wait()
-        fail(f"interrupted; {', '.join(procs)} saved what they had (logs: {', '.join(map(str, logs.values()))})",
-             INTERRUPTED)  # fmt: skip
+        fail(
+            f"interrupted; {', '.join(procs)} saved what they had (logs: {', '.join(map(str, logs.values()))})",
+            INTERRUPTED,
+        )

@@ -29,14 +29,22 @@ def sweep(
     file: Annotated[Path, typer.Argument(help="sweep file: NAME SPEC [--set F=V] [--seed N] [--num-envs N] per line")],
     device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
     out: Annotated[Optional[Path], typer.Option(help="folder for the runs (default: sweeps/<file name>)")] = None,
-    num_envs: Annotated[Optional[int], typer.Option(min=1, help="envs per run (default: the spec's; a line's own wins)")] = None,
+    num_envs: Annotated[
+        Optional[int], typer.Option(min=1, help="envs per run (default: the spec's; a line's own wins)")
+    ] = None,
     iterations: Annotated[Optional[int], typer.Option(min=1, help="iterations per run (default: the spec's)")] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="seconds of training per run")] = None,
-    cuda_graph: Annotated[bool, typer.Option("--cuda-graph/--no-cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")] = True,
+    cuda_graph: Annotated[
+        bool, typer.Option("--cuda-graph/--no-cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")
+    ] = True,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
-    sweep_seconds: Annotated[float, typer.Option("--sweep", min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
-    seeds: Annotated[Optional[str], typer.Option(help="train each line once per seed, e.g. 1,2,3 or 1-5 (runs NAME-sN)")] = None,
+    sweep_seconds: Annotated[
+        float, typer.Option("--sweep", min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")
+    ] = 12.0,
+    seeds: Annotated[
+        Optional[str], typer.Option(help="train each line once per seed, e.g. 1,2,3 or 1-5 (runs NAME-sN)")
+    ] = None,
     force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
 ) -> None:
     """Train a sweep file's runs side by side, evaluate each, and print their tracking errors (over seeds:
@@ -56,13 +64,17 @@ def sweep(
     if existing and not force:
         fail(f"{', '.join(existing)} already exist; pass --force to overwrite")
     flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--no-cuda-graph"] * (not cuda_graph)
-    flags += [f"--{k}={v}" for k, v in (("num-envs", num_envs), ("iterations", iterations), ("max-time", max_time))
-              if v is not None]  # fmt: skip
+    flags += [
+        f"--{k}={v}"
+        for k, v in (("num-envs", num_envs), ("iterations", iterations), ("max-time", max_time))
+        if v is not None
+    ]
     err.print(f"[bold]training {len(runs)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
     logs = {run.name: out / f"{run.name}.train.log" for run in runs}
     # a line's own options come last, and so win over the common ones
-    commands = {run.name: hgait_command("train", str(run.spec), f"--out={out / run.name}", *flags, *run.options)
-                for run in runs}  # fmt: skip
+    commands = {
+        run.name: hgait_command("train", str(run.spec), f"--out={out / run.name}", *flags, *run.options) for run in runs
+    }
     failed = run_side_by_side(commands, logs)
     for run in runs:  # the log beside the run it belongs to, once hgait train has made the folder
         if (out / run.name).is_dir():
@@ -72,13 +84,18 @@ def sweep(
     err.print(f"[bold]evaluating {len(trained)} runs side by side[/] (each: {out}/NAME/eval.txt)")
     envs = [f"--envs={eval_envs}"] if eval_envs is not None else []
     timing = [f"--seconds={eval_seconds}", f"--warmup={min(2.0, eval_seconds / 2)}", f"--sweep={sweep_seconds}"]
-    commands = {name: hgait_command("eval", str(out / name), f"--device={dev}", *envs, *timing,
-                                    f"--out={out / name / 'eval.json'}")
-                for name in trained}  # fmt: skip
+    commands = {
+        name: hgait_command(
+            "eval", str(out / name), f"--device={dev}", *envs, *timing, f"--out={out / name / 'eval.json'}"
+        )
+        for name in trained
+    }
     failed += run_side_by_side(commands, {name: out / name / "eval.txt" for name in trained})
     summary = _summary(out, [run for run in runs if (out / run.name / "eval.json").exists()])
     variants = _variants(summary)
-    (out / "sweep.json").write_text(json.dumps({**summary, **({"variants": variants} if variants else {})}, indent=1) + "\n")
+    (out / "sweep.json").write_text(
+        json.dumps({**summary, **({"variants": variants} if variants else {})}, indent=1) + "\n"
+    )
     if summary:
         console = Console(width=max(Console().width, 120))
         console.print(_table(summary))
@@ -93,7 +110,9 @@ def _summary(out: Path, runs) -> dict[str, dict]:
     for run in runs:
         ev = json.loads((out / run.name / "eval.json").read_text())
         summary[run.name] = {
-            "spec": str(run.spec), "options": run.options, "variant": run.variant,
+            "spec": str(run.spec),
+            "options": run.options,
+            "variant": run.variant,
             "tracking_error": {f"{c['command']:g}": c["tracking_error"] for c in ev["per_command"]},
             "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
             # footfall fidelity (cycles; target <= 0.1): the worst leg at each command
@@ -101,7 +120,7 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "power": {f"{c['command']:g}": c.get("power") for c in ev["per_command"]},  # W, sum |tau qd|
             "period": {f"{c['command']:g}": c.get("period") for c in ev["per_command"]},  # s, the CPG's mean
             "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
-        }  # fmt: skip
+        }
     return summary
 
 
@@ -115,8 +134,14 @@ def _table(summary: dict[str, dict]) -> Table:
         sweep = row["sweep_tracking_error"]
         fidelity = [f for f in row["fidelity_error"].values() if f is not None]
         power = [f"{p:.0f}" for p in row.get("power", {}).values() if p is not None]
-        table.add_row(name, *errors, "–" if sweep is None else f"{sweep:.3f}", f"{row['fall_rate']:.0%}",
-                      f"{max(fidelity):.2f}" if fidelity else "–", "/".join(power) or "–")  # fmt: skip
+        table.add_row(
+            name,
+            *errors,
+            "–" if sweep is None else f"{sweep:.3f}",
+            f"{row['fall_rate']:.0%}",
+            f"{max(fidelity):.2f}" if fidelity else "–",
+            "/".join(power) or "–",
+        )
     return table
 
 
@@ -132,11 +157,17 @@ def _variants(summary: dict[str, dict]) -> dict[str, dict]:
         commands = rows[0]["tracking_error"]
         out[variant] = {
             "runs": len(rows),
-            "tracking_error": {c: spread([r["tracking_error"][c] for r in rows if c in r["tracking_error"]]) for c in commands},
-            "sweep_tracking_error": spread([r["sweep_tracking_error"] for r in rows if r["sweep_tracking_error"] is not None]),
-            "power": {c: spread([r["power"][c] for r in rows if r.get("power", {}).get(c) is not None]) for c in commands},
+            "tracking_error": {
+                c: spread([r["tracking_error"][c] for r in rows if c in r["tracking_error"]]) for c in commands
+            },
+            "sweep_tracking_error": spread(
+                [r["sweep_tracking_error"] for r in rows if r["sweep_tracking_error"] is not None]
+            ),
+            "power": {
+                c: spread([r["power"][c] for r in rows if r.get("power", {}).get(c) is not None]) for c in commands
+            },
             "fall_rate": max(r["fall_rate"] for r in rows),
-        }  # fmt: skip
+        }
     return out
 
 

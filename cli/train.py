@@ -53,25 +53,74 @@ def train(
     force: Annotated[bool, typer.Option(help="overwrite an existing run folder")] = False,
     checkpoint_every: Annotated[Optional[int], typer.Option(min=1, help="iterations between checkpoints")] = None,
     no_tensorboard: Annotated[bool, typer.Option("--no-tensorboard", help="skip TensorBoard events")] = False,
-    loggers: Annotated[Optional[list[str]], typer.Option("--logger", help="tensorboard (default) or wandb (Weights & Biases: pip install 'hgait[wandb]'; WANDB_PROJECT, WANDB_MODE=offline apply); repeatable")] = None,
+    loggers: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--logger",
+            help="tensorboard (default) or wandb (Weights & Biases: pip install 'hgait[wandb]'; WANDB_PROJECT, WANDB_MODE=offline apply); repeatable",
+        ),
+    ] = None,
     max_time: Annotated[Optional[float], typer.Option(min=1, help="stop after this many seconds of training")] = None,
-    gpus: Annotated[int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")] = 1,
-    cuda_graph: Annotated[bool, typer.Option("--cuda-graph/--no-cuda-graph",
-        help="GPU: replay the rollout and each learner's update as captured CUDA graphs (--no-cuda-graph: op by op)")] = True,
-    overrides: Annotated[Optional[list[str]], typer.Option("--set", metavar="FIELD=VALUE",
-        help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)")] = None,
+    gpus: Annotated[
+        int, typer.Option(min=1, help="processes, one per GPU (torch.distributed; --num-envs worlds each)")
+    ] = 1,
+    cuda_graph: Annotated[
+        bool,
+        typer.Option(
+            "--cuda-graph/--no-cuda-graph",
+            help="GPU: replay the rollout and each learner's update as captured CUDA graphs (--no-cuda-graph: op by op)",
+        ),
+    ] = True,
+    overrides: Annotated[
+        Optional[list[str]],
+        typer.Option(
+            "--set",
+            metavar="FIELD=VALUE",
+            help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)",
+        ),
+    ] = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
     try:
-        _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
-               max_time, gpus, cuda_graph, overrides, loggers)  # fmt: skip
+        _train(
+            spec_path,
+            device,
+            num_envs,
+            iterations,
+            seed,
+            out,
+            resume,
+            force,
+            checkpoint_every,
+            no_tensorboard,
+            max_time,
+            gpus,
+            cuda_graph,
+            overrides,
+            loggers,
+        )
     except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
         err.print("[yellow]interrupted while starting; nothing was written[/]")
         raise typer.Exit(INTERRUPTED) from None
 
 
-def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, checkpoint_every, no_tensorboard,
-           max_time, gpus, cuda_graph, overrides, loggers=None) -> None:  # fmt: skip
+def _train(
+    spec_path,
+    device,
+    num_envs,
+    iterations,
+    seed,
+    out,
+    resume,
+    force,
+    checkpoint_every,
+    no_tensorboard,
+    max_time,
+    gpus,
+    cuda_graph,
+    overrides,
+    loggers=None,
+) -> None:
     load_heavy_modules()
     from hgait_warp.training import distributed
 
@@ -100,8 +149,25 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     if distributed.launched() and gpus not in (1, distributed.env_world_size()):
         fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
     if gpus > 1 and not distributed.launched():
-        _launch(gpus, dev, spec_path, spec.name, device, num_envs, iterations, seed, out, resume, force,
-                checkpoint_every, no_tensorboard, max_time, cuda_graph, overrides or [], loggers)  # fmt: skip
+        _launch(
+            gpus,
+            dev,
+            spec_path,
+            spec.name,
+            device,
+            num_envs,
+            iterations,
+            seed,
+            out,
+            resume,
+            force,
+            checkpoint_every,
+            no_tensorboard,
+            max_time,
+            cuda_graph,
+            overrides or [],
+            loggers,
+        )
     budget = {}
     # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
     demo_iterations = iterations is None and max_time is None
@@ -109,8 +175,13 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
         budget = {"num_envs": num_envs or CPU_NUM_ENVS}
         if demo_iterations:
             budget["iterations"] = CPU_ITERATIONS
-        length = (f"{budget['iterations']} iterations" if "iterations" in budget
-                  else f"up to {max_time:g} s" if iterations is None else f"{iterations} iterations")  # fmt: skip
+        length = (
+            f"{budget['iterations']} iterations"
+            if "iterations" in budget
+            else f"up to {max_time:g} s"
+            if iterations is None
+            else f"{iterations} iterations"
+        )
         err.print(
             f"[yellow]notice:[/] no GPU in use: training on the CPU with {budget['num_envs']} envs for "
             f"{length} to show that it works. Pass --num-envs and --iterations (or --max-time) to choose; "
@@ -141,9 +212,17 @@ def _train(spec_path, device, num_envs, iterations, seed, out, resume, force, ch
     run_dir = resume or out or new_run_dir(spec.name)
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
-        result = run_training(spec, run_dir, device=dev, resume=resume is not None, force=force,
-                              tensorboard=not no_tensorboard, max_time=max_time, cuda_graph=cuda_graph,
-                              wandb=_wandb_options(spec) if "wandb" in loggers else None)  # fmt: skip
+        result = run_training(
+            spec,
+            run_dir,
+            device=dev,
+            resume=resume is not None,
+            force=force,
+            tensorboard=not no_tensorboard,
+            max_time=max_time,
+            cuda_graph=cuda_graph,
+            wandb=_wandb_options(spec) if "wandb" in loggers else None,
+        )
     except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
     except Interrupted as exc:
@@ -171,12 +250,32 @@ def _wandb_options(spec) -> dict:
     """wandb.init arguments: the project from WANDB_PROJECT (else hgait), the resolved spec as config."""
     import os
 
-    return {"project": os.environ.get("WANDB_PROJECT", "hgait"), "config": spec.model_dump(mode="json"),
-            "tags": [spec.name, spec.controller]}  # fmt: skip
+    return {
+        "project": os.environ.get("WANDB_PROJECT", "hgait"),
+        "config": spec.model_dump(mode="json"),
+        "tags": [spec.name, spec.controller],
+    }
 
 
-def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out, resume, force, checkpoint_every,
-            no_tensorboard, max_time, cuda_graph, overrides, loggers=()) -> None:  # fmt: skip
+def _launch(
+    gpus,
+    dev,
+    spec_path,
+    name,
+    device,
+    num_envs,
+    iterations,
+    seed,
+    out,
+    resume,
+    force,
+    checkpoint_every,
+    no_tensorboard,
+    max_time,
+    cuda_graph,
+    overrides,
+    loggers=(),
+) -> None:
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
     from hgait_warp.training import distributed
@@ -191,8 +290,13 @@ def _launch(gpus, dev, spec_path, name, device, num_envs, iterations, seed, out,
         args += ["--resume", str(resume)]
     else:
         args += ["--out", str(out or new_run_dir(name))]
-    for flag, value in (("--num-envs", num_envs), ("--iterations", iterations), ("--seed", seed),
-                        ("--checkpoint-every", checkpoint_every), ("--max-time", max_time)):  # fmt: skip
+    for flag, value in (
+        ("--num-envs", num_envs),
+        ("--iterations", iterations),
+        ("--seed", seed),
+        ("--checkpoint-every", checkpoint_every),
+        ("--max-time", max_time),
+    ):
         if value is not None:
             args += [flag, str(value)]
     args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)

@@ -334,7 +334,9 @@ def _translate(err: dict, loc: Loc, about_key: bool) -> tuple[Loc, str]:
         return loc, f"required key {loc[-1]!r} is missing"
     if kind == "extra_forbidden":
         known = _model_fields_at(loc[:-1])
-        close = [n for n in (_ALIASES.get(str(loc[-1])),) if n in known] or difflib.get_close_matches(str(loc[-1]), known, n=1)
+        close = [n for n in (_ALIASES.get(str(loc[-1])),) if n in known] or difflib.get_close_matches(
+            str(loc[-1]), known, n=1
+        )
         tail = f"did you mean {close[0]!r}?" if close else "expected one of: " + ", ".join(known)
         return loc, f"unknown key {loc[-1]!r}; {tail}"
     if kind == "value_error":

@@ -103,8 +103,13 @@ def _latency_beyond_a_control_step(spec: GaitSpec, smap: SourceMap) -> list[Prob
 
 def _range_excludes_nominal(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     r = spec.randomization
-    nominal = {"friction": spec.robot.friction, "trunk_mass_scale": 1.0, "motor_strength": 1.0, "kp_scale": 1.0,
-               "kd_scale": 1.0}  # fmt: skip
+    nominal = {
+        "friction": spec.robot.friction,
+        "trunk_mass_scale": 1.0,
+        "motor_strength": 1.0,
+        "kp_scale": 1.0,
+        "kd_scale": 1.0,
+    }
     problems = []
     for name, value in nominal.items():
         bounds = getattr(r, name)

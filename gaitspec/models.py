@@ -15,67 +15,28 @@ from typing import Annotated, Any, ClassVar, Literal
 from pydantic import (
     AfterValidator,
     BaseModel,
-    BeforeValidator,
     Field,
-    PlainSerializer,
     ValidationError,
-    WithJsonSchema,
     field_validator,
     model_validator,
 )
 
-from gaitspec.phase import format_phase, parse_phase
+from gaitspec.fields import (
+    INT32_MAX,
+    LEGS,
+    MAX_ENVS,
+    MIN_SIM_DT,
+    RATIO_TOL,
+    Finite,
+    Interval,
+    NonNegative,
+    Phase,
+    Positive,
+    UnitOpen,
+    finite,
+)
 from gaitspec.randomization import Randomization
 from gaitspec.strict import Strict
-
-LEGS = ("FR", "FL", "RR", "RL")
-RATIO_TOL = 1e-6
-# What the kernels hold: their floats are float32, their step counters int32.
-FLOAT32_MAX = 3.4028234663852886e38
-FLOAT32_TINY = 1.1754943508222875e-38  # the smallest normal float32: anything positive below it is ~0 there
-INT32_MAX = 2**31 - 1
-MAX_ENVS = 1 << 20  # worlds in one process (train.num_envs; hgait eval's and bench's counts too)
-MIN_SIM_DT = 1e-5  # s: MuJoCo Warp integrates in float32; a smaller step is lost in the time and the state
-
-
-def _finite(value: float) -> float:
-    if not math.isfinite(value):
-        raise ValueError("must be a finite number")
-    if abs(value) > FLOAT32_MAX:
-        raise ValueError(f"must be a finite number within float32's range (|x| <= {FLOAT32_MAX:.4g}): the kernels' floats are float32")
-    return value
-
-
-def _float32_positive(value: float) -> float:
-    if 0 < value < FLOAT32_TINY:
-        raise ValueError(f"{value:g} is positive but rounds to 0 in the kernels' float32 (give at least {FLOAT32_TINY:.3g})")
-    return value
-
-
-Finite = Annotated[float, AfterValidator(_finite)]
-Positive = Annotated[float, AfterValidator(_finite), Field(gt=0), AfterValidator(_float32_positive)]
-NonNegative = Annotated[float, AfterValidator(_finite), Field(ge=0)]
-UnitOpen = Annotated[float, AfterValidator(_finite), Field(gt=0, lt=1)]
-Phase = Annotated[
-    float,
-    BeforeValidator(parse_phase),
-    AfterValidator(_finite),
-    PlainSerializer(format_phase, when_used="json-unless-none"),
-    # Editors checking against the JSON Schema must accept 'pi', '0.5pi', ... as well as numbers.
-    WithJsonSchema(
-        {"anyOf": [{"type": "number"}, {"type": "string", "maxLength": 64, "pattern": r"^[-+*/().\s\deEpiπ]+$"}]}
-    ),
-]
-
-
-def _interval(value: tuple[float, float]) -> tuple[float, float]:
-    lo, hi = value
-    if not lo < hi:
-        raise ValueError(f"interval is empty: lower {lo} must be below upper {hi}")
-    return value
-
-
-Interval = Annotated[tuple[Finite, Finite], AfterValidator(_interval)]
 
 
 # --------------------------------------------------------------------------- robot
@@ -136,20 +97,27 @@ class Timing(Strict):
             ("command_resample", "cpg_dt"),
         )
         if self.sim_dt < MIN_SIM_DT:
-            raise ValueError(f"sim_dt ({self.sim_dt:g}) must be at least {MIN_SIM_DT:g} s: MuJoCo Warp's float32 "
-                             "time and state cannot resolve a smaller step")  # fmt: skip
+            raise ValueError(
+                f"sim_dt ({self.sim_dt:g}) must be at least {MIN_SIM_DT:g} s: MuJoCo Warp's float32 "
+                "time and state cannot resolve a smaller step"
+            )
         for hi, lo in pairs:
             if self.ratio(getattr(self, hi), getattr(self, lo)) is None:
                 raise ValueError(
                     f"{hi} ({getattr(self, hi)}) must be an integer multiple of {lo} ({getattr(self, lo)})"
                 )
         # The kernels count physics and control steps in int32.
-        counts = (("control_dt / sim_dt", self.decimation), ("episode_length / control_dt", self.episode_steps),
-                  ("command_resample / control_dt", self.resample_steps),
-                  ("episode_length / sim_dt", self.episode_steps * self.decimation))  # fmt: skip
+        counts = (
+            ("control_dt / sim_dt", self.decimation),
+            ("episode_length / control_dt", self.episode_steps),
+            ("command_resample / control_dt", self.resample_steps),
+            ("episode_length / sim_dt", self.episode_steps * self.decimation),
+        )
         for what, n in counts:
             if n > INT32_MAX:
-                raise ValueError(f"{what} is {n:,} steps, more than the kernels' int32 step counters hold ({INT32_MAX:,})")
+                raise ValueError(
+                    f"{what} is {n:,} steps, more than the kernels' int32 step counters hold ({INT32_MAX:,})"
+                )
         return self
 
     @property
@@ -360,7 +328,7 @@ class Ppo(Strict):
     epochs: Annotated[int, Field(ge=1, le=100)] = 4
     minibatches: Annotated[int, Field(ge=1, le=4096)] = 4
     gamma: UnitOpen = 0.996
-    lam: Annotated[float, AfterValidator(_finite), Field(ge=0, le=1)] = 0.95
+    lam: Annotated[float, AfterValidator(finite), Field(ge=0, le=1)] = 0.95
     clip: Positive = 0.2
     value_coef: NonNegative = 0.5
     entropy_coef: NonNegative = 0.0
@@ -458,8 +426,10 @@ class GaitSpec(Strict):
         for size in ("njmax", "nconmax"):  # MuJoCo Warp allocates num_envs times either, indexed in int32
             value = getattr(self.sim, size)
             if value is not None and value * self.train.num_envs > INT32_MAX:
-                raise ValueError(f"sim.{size} ({value}) × train.num_envs ({self.train.num_envs}) is more than the "
-                                 f"{INT32_MAX:,} entries MuJoCo Warp's int32 indices reach")  # fmt: skip
+                raise ValueError(
+                    f"sim.{size} ({value}) × train.num_envs ({self.train.num_envs}) is more than the "
+                    f"{INT32_MAX:,} entries MuJoCo Warp's int32 indices reach"
+                )
         if self.train.rollout_steps % self.timing.cpg_decimation:
             raise ValueError(
                 f"train.rollout_steps ({self.train.rollout_steps}) must be a multiple of the "
@@ -530,9 +500,11 @@ class GaitSpec(Strict):
         ppo = _at_v1(self.ppo)
         if ppo:
             exclude["ppo"] = ppo
-        unset_costs = {name for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"),
-                                                          ("torque_norm", "l2"))
-                       if getattr(self.costs, name) == old}  # fmt: skip
+        unset_costs = {
+            name
+            for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"), ("torque_norm", "l2"))
+            if getattr(self.costs, name) == old
+        }
         if unset_costs:
             exclude["costs"] = unset_costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:

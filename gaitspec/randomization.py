@@ -83,16 +83,21 @@ class ObservationNoise(Strict):
 
 
 class Pushes(Strict):
-    interval: float = Field(3.0, gt=0, allow_inf_nan=False, description="s between two kicks (a multiple of control_dt)")
+    interval: float = Field(
+        3.0, gt=0, allow_inf_nan=False, description="s between two kicks (a multiple of control_dt)"
+    )
     velocity: SpeedRange = Field(
-        (0.0, 0.5), description="kick speed ~ U(lo, hi), m/s, added to the trunk's velocity in a uniform horizontal direction"
+        (0.0, 0.5),
+        description="kick speed ~ U(lo, hi), m/s, added to the trunk's velocity in a uniform horizontal direction",
     )
 
 
 class Randomization(Strict):
     """What each world draws at its reset (ranges ~ U(lo, hi)) and what perturbs it during the episode."""
 
-    friction: FrictionRange | None = Field(None, description="floor-foot friction coefficient (robot.friction when off)")
+    friction: FrictionRange | None = Field(
+        None, description="floor-foot friction coefficient (robot.friction when off)"
+    )
     trunk_mass_scale: PositiveRange | None = Field(
         None, description="trunk mass (and inertia) x scale: a payload of (scale - 1) * trunk mass"
     )

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from typer.testing import CliRunner
 
 from cli.bench import DEFAULT_SPEC
@@ -15,22 +14,50 @@ from cli.main import app
 from gaitspec.io import load_spec
 
 ROW_FIELDS = {
-    "num_envs", "physics_steps_per_s", "env_steps_per_s", "env_vs_physics", "gait_kernels_ms",
-    "eager_torch_ms", "kernels_speedup", "kernels_share_of_step", "train_env_steps_per_s",
-    "train_vs_physics", "rollout_ms", "rollout_env_ms", "rollout_eager_ms", "update_ms",
-    "update_eager_ms", "bytes_per_env", "max_envs_estimate",
-    "randomized_env_steps_per_s", "nominal_env_steps_per_s", "randomization_cost",
-}  # fmt: skip
+    "num_envs",
+    "physics_steps_per_s",
+    "env_steps_per_s",
+    "env_vs_physics",
+    "gait_kernels_ms",
+    "eager_torch_ms",
+    "kernels_speedup",
+    "kernels_share_of_step",
+    "train_env_steps_per_s",
+    "train_vs_physics",
+    "rollout_ms",
+    "rollout_env_ms",
+    "rollout_eager_ms",
+    "update_ms",
+    "update_eager_ms",
+    "bytes_per_env",
+    "max_envs_estimate",
+    "randomized_env_steps_per_s",
+    "nominal_env_steps_per_s",
+    "randomization_cost",
+}
 
 
 def test_bench_json_on_the_cpu(tmp_path):
     plot = tmp_path / "bench.png"
     result = CliRunner().invoke(
-        app, ["bench", "--device", "cpu", "--num-envs", "8", "--repeats", "2", "--train-iterations", "1",
-              "--json", "--plot", str(plot)],
-    )  # fmt: skip
+        app,
+        [
+            "bench",
+            "--device",
+            "cpu",
+            "--num-envs",
+            "8",
+            "--repeats",
+            "2",
+            "--train-iterations",
+            "1",
+            "--json",
+            "--plot",
+            str(plot),
+        ],
+    )
     assert result.exit_code == 0, result.output
-    data = json.loads(result.stdout[result.stdout.index("{"):])
+    data = json.loads(result.stdout[result.stdout.index("{") :])
     for key in ("device", "versions", "commit", "spec", "spec_hash", "decimation", "rows"):
         assert key in data
     assert set(data["versions"]) == {"warp-lang", "mujoco", "mujoco-warp", "torch"}
@@ -52,7 +79,10 @@ def test_bench_json_on_the_cpu(tmp_path):
     # (compared exactly: comparing it with the separately timed rollout was a timing test, and it failed
     # once on a busy 2-core machine, 1905 ms against 1.5 x 1072 ms)
     steps = load_spec(DEFAULT_SPEC).train.rollout_steps
-    assert abs(row["rollout_env_ms"] - steps * 1e3 * row["num_envs"] / row["env_steps_per_s"]) < 1e-6 * row["rollout_env_ms"]
+    assert (
+        abs(row["rollout_env_ms"] - steps * 1e3 * row["num_envs"] / row["env_steps_per_s"])
+        < 1e-6 * row["rollout_env_ms"]
+    )
     assert plot.stat().st_size > 0
 
 
@@ -67,11 +97,16 @@ def test_bench_rejects_bad_env_counts():
     "overrides",
     [
         [],  # the bench's spec as shipped (c2 of the forward error, squared joint speeds, relu amplitude)
-        ["robot.dof=12", "costs.linear_velocity_error=full", "costs.joint_speed_norm=abs",
-         "costs.torque_norm=power", "cpg.amplitude=softplus"],
+        [
+            "robot.dof=12",
+            "costs.linear_velocity_error=full",
+            "costs.joint_speed_norm=abs",
+            "costs.torque_norm=power",
+            "cpg.amplitude=softplus",
+        ],
     ],
     ids=["multigait", "every-option"],
-)  # fmt: skip
+)
 def test_the_eager_torch_step_computes_what_the_gait_kernels_compute(overrides):
     # The bench's kernels-vs-eager figure compares like with like only while both compute the same math.
     import torch

@@ -40,8 +40,27 @@ def test_verbose_logger_passes_everything():
 def _eval(tmp_path, out: str, *flags):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("HGAIT_VERBOSE", None)
-    args = [sys.executable, "-m", "cli", *flags, "eval", str(ROOT / "results" / "baseline"), "--device", "cpu",
-            "--envs", "1", "--seconds", "1", "--warmup", "0.5", "--sweep", "0", "--json", "--out", str(tmp_path / out)]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "cli",
+        *flags,
+        "eval",
+        str(ROOT / "results" / "baseline"),
+        "--device",
+        "cpu",
+        "--envs",
+        "1",
+        "--seconds",
+        "1",
+        "--warmup",
+        "0.5",
+        "--sweep",
+        "0",
+        "--json",
+        "--out",
+        str(tmp_path / out),
+    ]
     return subprocess.run(args, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
 
 
@@ -58,9 +77,16 @@ def test_eval_json_stdout_parses_and_verbose_goes_to_stderr(tmp_path):
 
 
 def test_validate_does_not_import_warp():
-    code = ("import sys; from typer.testing import CliRunner; from cli.main import app;"
-            f"r = CliRunner().invoke(app, ['validate', {str(ROOT / 'specs' / 'trot.yaml')!r}]);"
-            "print(r.exit_code, 'warp' in sys.modules)")  # fmt: skip
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)  # fmt: skip
+    code = (
+        "import sys; from typer.testing import CliRunner; from cli.main import app;"
+        f"r = CliRunner().invoke(app, ['validate', {str(ROOT / 'specs' / 'trot.yaml')!r}]);"
+        "print(r.exit_code, 'warp' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=120,
+    )
     assert out.stdout.split() == ["0", "False"], out.stderr[-2000:]

@@ -25,9 +25,9 @@ import torch
 import torch.multiprocessing as mp
 
 from gaitspec.models import Policy, Ppo
-from hgait_warp.training import distributed as hd
 from hgait_warp.ppo import PPO, ActorCritic, Batch, EmpiricalNormalization
 from hgait_warp.ppo.modules import gaussian_log_prob
+from hgait_warp.training import distributed as hd
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = 2
@@ -41,8 +41,9 @@ def free_port() -> int:
 
 def join_group(rank: int, world: int, port: int) -> str:
     """What torchrun does for a worker: its variables; then hgait's own setup reads them."""
-    os.environ.update(RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1",
-                      MASTER_PORT=str(port))  # fmt: skip
+    os.environ.update(
+        RANK=str(rank), WORLD_SIZE=str(world), LOCAL_RANK=str(rank), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port)
+    )
     torch.set_num_threads(1)
     device = hd.setup("cpu")
     assert (hd.rank(), hd.world_size(), hd.is_main()) == (rank, world, rank == 0)
@@ -94,8 +95,10 @@ def make_dataset() -> dict:
 def make_learners(num_envs: int, seed: int) -> dict[str, PPO]:
     torch.manual_seed(0)  # the same initial networks everywhere
     policy = Policy()
-    nets = {"low": policy.low.model_copy(update={"hidden": [16, 16]}),
-            "high": policy.high.model_copy(update={"hidden": [8]})}  # fmt: skip
+    nets = {
+        "low": policy.low.model_copy(update={"hidden": [16, 16]}),
+        "high": policy.high.model_copy(update={"hidden": [8]}),
+    }
     out = {}
     for i, (level, (obs_dim, act_dim)) in enumerate(LEVELS.items()):
         ac = ActorCritic.from_spec(nets[level], None, obs_dim, act_dim)
@@ -117,9 +120,18 @@ def collect(learner: PPO, d: dict, cols: slice) -> None:
         std = learner.actor_critic.std.expand_as(mean)
         actions = mean + std * torch.as_tensor(d["noise"][t, cols])
         value = learner.actor_critic.value(obs)
-        learner.storage.add(obs, actions, gaussian_log_prob(actions, mean, std), value, mean, std,
-                            torch.as_tensor(d["rewards"][t, cols]), torch.as_tensor(d["dones"][t, cols]),
-                            torch.as_tensor(d["timeouts"][t, cols]), torch.as_tensor(d["valid"][t, cols]))  # fmt: skip
+        learner.storage.add(
+            obs,
+            actions,
+            gaussian_log_prob(actions, mean, std),
+            value,
+            mean,
+            std,
+            torch.as_tensor(d["rewards"][t, cols]),
+            torch.as_tensor(d["dones"][t, cols]),
+            torch.as_tensor(d["timeouts"][t, cols]),
+            torch.as_tensor(d["valid"][t, cols]),
+        )
     learner.compute_returns(torch.as_tensor(d["last_obs"][cols]))
     learner.obs_normalizer.update(obs_all.reshape(-1, obs_all.shape[-1]))
 
@@ -164,9 +176,17 @@ def union_minibatches(learner: PPO, level_index: int) -> None:
     def mini_batch_generator(num_minibatches, num_epochs, _generator, reshuffle=True):
         assert reshuffle, "this stand-in draws a permutation per epoch (ppo.shuffle: epoch)"
         total = T * WORLD * N
-        flat = Batch(s.obs.reshape(total, -1), s.actions.reshape(total, -1), s.values.reshape(total),
-                     s.advantages.reshape(total), s.returns.reshape(total), s.log_probs.reshape(total),
-                     s.mus.reshape(total, -1), s.sigmas.reshape(total, -1), s.valid.reshape(total))  # fmt: skip
+        flat = Batch(
+            s.obs.reshape(total, -1),
+            s.actions.reshape(total, -1),
+            s.values.reshape(total),
+            s.advantages.reshape(total),
+            s.returns.reshape(total),
+            s.log_probs.reshape(total),
+            s.mus.reshape(total, -1),
+            s.sigmas.reshape(total, -1),
+            s.valid.reshape(total),
+        )
         for _ in range(num_epochs):
             parts = []
             for r, g in enumerate(generators):
@@ -219,19 +239,24 @@ def tiny_spec(**train):
 
     spec = load_spec(ROOT / "specs" / "multigait.yaml")  # hierarchical: both learners
     data = spec.model_dump()
-    data["train"] = {**data["train"], "num_envs": 4, "rollout_steps": 10, "iterations": 3, "checkpoint_every": 100,
-                     **train}  # fmt: skip
+    data["train"] = {
+        **data["train"],
+        "num_envs": 4,
+        "rollout_steps": 10,
+        "iterations": 3,
+        "checkpoint_every": 100,
+        **train,
+    }
     return type(spec).model_validate(data)
 
 
 def _train_worker(rank: int, port: int, spec_yaml: str, run_dir: str, out_dir: str, resume: bool) -> None:
+    import warp as wp
     from rich.console import Console
 
     import hgait_warp.training.runner as runner_module
     from gaitspec.io import spec_from_yaml
     from hgait_warp.training.train import Interrupted, train
-
-    import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
     device = join_group(rank, WORLD, port)
@@ -246,17 +271,26 @@ def _train_worker(rank: int, port: int, spec_yaml: str, run_dir: str, out_dir: s
     console = Console(file=io.StringIO(), width=200)
     outcome = "finished"
     try:
-        train(spec_from_yaml(spec_yaml), Path(run_dir), device=device, resume=resume, console=console,
-              tensorboard=False)
+        train(
+            spec_from_yaml(spec_yaml), Path(run_dir), device=device, resume=resume, console=console, tensorboard=False
+        )
     except Interrupted as exc:
         outcome = f"interrupted:{exc.signum}"
     finally:
         r = runners[0]
-        torch.save({
-            "outcome": outcome, "iteration": r.iteration, "env_steps": r.env_steps, "cost_scale": r.cost_scale,
-            "low": r.low.state_dict(), "high": r.high.state_dict(), "qpos": r.env.world.d.qpos.numpy().copy(),
-            "printed": console.file.getvalue(),
-        }, Path(out_dir) / f"rank{rank}.pt")  # fmt: skip
+        torch.save(
+            {
+                "outcome": outcome,
+                "iteration": r.iteration,
+                "env_steps": r.env_steps,
+                "cost_scale": r.cost_scale,
+                "low": r.low.state_dict(),
+                "high": r.high.state_dict(),
+                "qpos": r.env.world.d.qpos.numpy().copy(),
+                "printed": console.file.getvalue(),
+            },
+            Path(out_dir) / f"rank{rank}.pt",
+        )
         hd.teardown()
 
 
@@ -264,8 +298,9 @@ def spawn_training(spec, run_dir: Path, out_dir: Path, resume: bool = False, joi
     from gaitspec.io import dump_spec
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    return mp.spawn(_train_worker, args=(free_port(), dump_spec(spec), str(run_dir), str(out_dir), resume),
-                    nprocs=WORLD, join=join)  # fmt: skip
+    return mp.spawn(
+        _train_worker, args=(free_port(), dump_spec(spec), str(run_dir), str(out_dir), resume), nprocs=WORLD, join=join
+    )
 
 
 def assert_same_learners(a: dict, b: dict) -> None:
@@ -358,16 +393,31 @@ def test_resume_on_another_number_of_processes(two_rank_run, tmp_path):
     assert_same_learners(runner.state_dict(), payload)
     assert (runner.iteration, runner.env_steps, runner.cost_scale) == (3, payload["env_steps"], payload["cost_scale"])
     np.testing.assert_array_equal(runner.env.world.d.qpos.numpy(), fresh_qpos)  # not rank 0's saved worlds
-    result = train(spec, run, device="cpu", resume=True, tensorboard=False, export=False,
-                   console=Console(file=io.StringIO()))  # fmt: skip
+    result = train(
+        spec, run, device="cpu", resume=True, tensorboard=False, export=False, console=Console(file=io.StringIO())
+    )
     assert result.iterations == 4 and result.env_steps == payload["env_steps"] + 10 * 4
     one = torch.load(latest, weights_only=False)
     assert one["world_size"] == 1 and one["rank_states"] is None
 
     # 1 -> 2 ranks, through the launcher: hgait train --gpus 2 (torchrun, gloo on the CPU)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "cli", "train", str(run / "spec.yaml"), "--device", "cpu", "--gpus", "2",
-           "--resume", str(run), "--iterations", "5", "--no-tensorboard"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "cli",
+        "train",
+        str(run / "spec.yaml"),
+        "--device",
+        "cpu",
+        "--gpus",
+        "2",
+        "--resume",
+        str(run),
+        "--iterations",
+        "5",
+        "--no-tensorboard",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     two = torch.load(latest, weights_only=False)

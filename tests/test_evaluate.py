@@ -59,9 +59,27 @@ def test_a_fixed_period_bypasses_the_high_level(multigait, tmp_path):
     # through the CLI: the diagnostic gets a file of its own, never the run's eval.json
     own = multigait.parent / "eval.json"
     before = own.read_bytes() if own.exists() else None
-    result = CliRunner().invoke(app, ["eval", str(multigait.parent), "--device", "cpu", "--commands", "0.6",
-                                      "--envs", "1", "--seconds", "1.0", "--warmup", "0.2", "--sweep", "0",
-                                      "--period", "0.4"])  # fmt: skip
+    result = CliRunner().invoke(
+        app,
+        [
+            "eval",
+            str(multigait.parent),
+            "--device",
+            "cpu",
+            "--commands",
+            "0.6",
+            "--envs",
+            "1",
+            "--seconds",
+            "1.0",
+            "--warmup",
+            "0.2",
+            "--sweep",
+            "0",
+            "--period",
+            "0.4",
+        ],
+    )
     assert result.exit_code == 0, result.output
     ev = json.loads((multigait.parent / "eval-period-0.4.json").read_text())
     assert ev["evaluation"]["fixed_period"] == 0.4
@@ -78,9 +96,26 @@ def test_a_fixed_period_needs_a_hierarchical_controller(tmp_path):
 def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     out = tmp_path / "eval.json"
     result = CliRunner().invoke(
-        app, ["eval", str(multigait.parent), "--device", "cpu", "--commands", "0.3,0.9", "--envs", "2",
-              "--seconds", "1.0", "--warmup", "0.2", "--sweep", "1.0", "--out", str(out)],
-    )  # fmt: skip
+        app,
+        [
+            "eval",
+            str(multigait.parent),
+            "--device",
+            "cpu",
+            "--commands",
+            "0.3,0.9",
+            "--envs",
+            "2",
+            "--seconds",
+            "1.0",
+            "--warmup",
+            "0.2",
+            "--sweep",
+            "1.0",
+            "--out",
+            str(out),
+        ],
+    )
     assert result.exit_code == 0, result.output
     ev = json.loads(out.read_text())
     validate_eval(ev)
@@ -91,9 +126,17 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
     assert all(row["tracking_error_std"] > 0 for row in ev["per_command"])
     assert ev["controller_kind"] == "hierarchical" and ev["transition"] == "jump"
     assert len(ev["sweep"]["time"]) == round(1.0 / 0.01)
-    assert ev["evaluation"] == {"device": ev["evaluation"]["device"], "commit": ev["evaluation"]["commit"],
-                                "envs_per_command": 2, "seconds": 1.0, "warmup": 0.2, "sweep_seconds": 1.0,
-                                "fixed_period": None, "randomization": None, "trained_with_randomization": False}
+    assert ev["evaluation"] == {
+        "device": ev["evaluation"]["device"],
+        "commit": ev["evaluation"]["commit"],
+        "envs_per_command": 2,
+        "seconds": 1.0,
+        "warmup": 0.2,
+        "sweep_seconds": 1.0,
+        "fixed_period": None,
+        "randomization": None,
+        "trained_with_randomization": False,
+    }
     assert ev["evaluation"]["device"].startswith("cpu")
     written = make_report([ev], tmp_path / "report")
     assert any(p.name == "summary.md" for p in written)
@@ -102,11 +145,27 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
 def test_eval_of_an_end_to_end_controller(tmp_path):
     path = _controller("baseline", tmp_path)
     result = CliRunner().invoke(
-        app, ["eval", str(path), "--device", "cpu", "--commands", "0.6", "--envs", "2", "--seconds", "0.6",
-              "--warmup", "0.1", "--sweep", "0", "--json"],
-    )  # fmt: skip
+        app,
+        [
+            "eval",
+            str(path),
+            "--device",
+            "cpu",
+            "--commands",
+            "0.6",
+            "--envs",
+            "2",
+            "--seconds",
+            "0.6",
+            "--warmup",
+            "0.1",
+            "--sweep",
+            "0",
+            "--json",
+        ],
+    )
     assert result.exit_code == 0, result.output
-    ev = json.loads(result.stdout[result.stdout.index("{"):])
+    ev = json.loads(result.stdout[result.stdout.index("{") :])
     (row,) = ev["per_command"]
     assert ev["controller_kind"] == "end_to_end"
     assert row["period"] is None and row["gait"] is None  # no CPG, no gait code

@@ -10,14 +10,29 @@ from typer.testing import CliRunner
 
 from cli.main import app
 
-TINY = ["--device", "cpu", "--num-envs", "2", "--iterations", "1", "--eval-envs", "1", "--eval-seconds", "1",
-        "--sweep", "0"]  # fmt: skip
+TINY = [
+    "--device",
+    "cpu",
+    "--num-envs",
+    "2",
+    "--iterations",
+    "1",
+    "--eval-envs",
+    "1",
+    "--eval-seconds",
+    "1",
+    "--sweep",
+    "0",
+]
 
 
-@pytest.mark.parametrize("number, names, mode", [
-    (1, ("trot", "pace", "bound"), []),
-    (2, ("multigait", "multigait-smooth", "baseline"), ["--side-by-side"]),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "number, names, mode",
+    [
+        (1, ("trot", "pace", "bound"), []),
+        (2, ("multigait", "multigait-smooth", "baseline"), ["--side-by-side"]),
+    ],
+)
 def test_an_experiment_ends_in_a_report_of_its_controllers(tmp_path, number, names, mode):
     out = tmp_path / "exp"
     result = CliRunner().invoke(app, ["experiment", str(number), *TINY, *mode, "--out", str(out)])

@@ -68,8 +68,12 @@ def test_act_high_is_the_clamped_high_level_mean(exported):
     command = torch.linspace(-1.0, 3.0, 41).unsqueeze(1)  # beyond the command range: the clamp shows
     expected = runner.high.act_inference(command).clamp(lo, hi)
     torch.testing.assert_close(controller.act_high(command), expected, rtol=0, atol=ATOL)
-    torch.testing.assert_close(controller.act_high(runner.env.torch.obs_high),
-                               runner.high.act_inference(runner.env.torch.obs_high).clamp(lo, hi), rtol=0, atol=ATOL)  # fmt: skip
+    torch.testing.assert_close(
+        controller.act_high(runner.env.torch.obs_high),
+        runner.high.act_inference(runner.env.torch.obs_high).clamp(lo, hi),
+        rtol=0,
+        atol=ATOL,
+    )
 
 
 def test_step_reproduces_the_env_joint_targets(exported):
@@ -97,8 +101,9 @@ def test_step_reproduces_the_env_joint_targets(exported):
             env.step(controller.act_low(t.obs.clone()))  # the controller's own deterministic action
             done = t.done.bool()
             ok = alive & ~done  # a world reset by this step holds its nominal targets now
-            torch.testing.assert_close(env.world.torch.targets[ok], targets[ok], rtol=0, atol=ATOL,
-                                       msg=lambda m: f"step {k}: {m}")  # fmt: skip
+            torch.testing.assert_close(
+                env.world.torch.targets[ok], targets[ok], rtol=0, atol=ATOL, msg=lambda m: f"step {k}: {m}"
+            )
             compared += int(ok.sum())
             alive &= ~done
     assert compared >= STEPS * N * 3 // 4

@@ -62,11 +62,24 @@ def check_costs(spec: GaitSpec, rng) -> None:
     k_c = float(np.float32(rng.uniform(0.3, 1.0)))
     terms, reward = wp.zeros((N, 10), dtype=wp.float32, device=DEVICE), wp.zeros(N, dtype=wp.float32, device=DEVICE)
     launch(
-        kn.costs, arr([k_c]), arr(v), arr(state["lin_vel_w"]), arr(state["ang_vel_w"]), arr(state["up_b"]),
-        arr(state["qd"]), arr(state["tau"]), arr(state["foot_pos"]), arr(state["foot_vel"]),
-        arr(state["foot_contact"], wp.int32), arr(stance, wp.int32), arr(action), arr(prev),
-        arr(fell, wp.int32), terms, reward,
-    )  # fmt: skip
+        kn.costs,
+        arr([k_c]),
+        arr(v),
+        arr(state["lin_vel_w"]),
+        arr(state["ang_vel_w"]),
+        arr(state["up_b"]),
+        arr(state["qd"]),
+        arr(state["tau"]),
+        arr(state["foot_pos"]),
+        arr(state["foot_vel"]),
+        arr(state["foot_contact"], wp.int32),
+        arr(stance, wp.int32),
+        arr(action),
+        arr(prev),
+        arr(fell, wp.int32),
+        terms,
+        reward,
+    )
     g = ref.contact_measured(state["foot_contact"], state["foot_pos"][..., 2], spec)
     G = stance if spec.controller == "hierarchical" else None
     expected = ref.cost_terms(state, action, prev, G, g, v, k_c, spec)
@@ -117,10 +130,20 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     offset_w, code_w, v_w = arr(d), arr(code_old, wp.int32), arr(v)
     obs_high = wp.zeros((N, 1), dtype=wp.float32, device=DEVICE)
     launch(
-        kn.select_gait, 0, arr(np.zeros(N), wp.int32), arr(n, wp.int32), arr(np.zeros(N), wp.int32),
-        arr(np.full(N, -1.0)), v_w,
-        arr(B), arr(psi), offset_w, code_w, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE), obs_high,
-    )  # fmt: skip
+        kn.select_gait,
+        0,
+        arr(np.zeros(N), wp.int32),
+        arr(n, wp.int32),
+        arr(np.zeros(N), wp.int32),
+        arr(np.full(N, -1.0)),
+        v_w,
+        arr(B),
+        arr(psi),
+        offset_w,
+        code_w,
+        wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+        obs_high,
+    )
     if k.hierarchical:
         d_ref, code_ref = ref.transition(d, code_old, v, spec)
         assert np.array_equal(code_w.numpy(), code_ref)
@@ -129,19 +152,35 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     # observations from qpos / qvel
     quat = rng.normal(0, 1, (N, 4)) * [1, 0.2, 0.2, 0.5] + [3, 0, 0, 0]
     quat = f32(quat / np.linalg.norm(quat, axis=1, keepdims=True))
-    qpos = f32(np.concatenate([rng.normal(0, 1, (N, 2)), rng.uniform(0.2, 0.6, (N, 1)), quat,
-                               rng.normal(0, 1, (N, k.nj))], axis=1))  # fmt: skip
+    qpos = f32(
+        np.concatenate(
+            [rng.normal(0, 1, (N, 2)), rng.uniform(0.2, 0.6, (N, 1)), quat, rng.normal(0, 1, (N, k.nj))], axis=1
+        )
+    )
     qvel = f32(rng.normal(0, 1, (N, 6 + k.nj)))
     obs_w = wp.zeros((N, k.num_obs_low), dtype=wp.float32, device=DEVICE)
     code = rng.integers(0, k.num_gaits, N)
-    launch(kn.observe_low, arr(qpos), arr(qvel), arr(v), arr(n, wp.int32), arr(B), arr(psi), arr(d),
-           arr(code, wp.int32), obs_w)  # fmt: skip
+    launch(
+        kn.observe_low,
+        arr(qpos),
+        arr(qvel),
+        arr(v),
+        arr(n, wp.int32),
+        arr(B),
+        arr(psi),
+        arr(d),
+        arr(code, wp.int32),
+        obs_w,
+    )
     w, x, y, z = quat.T
-    rot = np.stack([  # body → world, float64, from the unit quaternion (w, x, y, z)
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=1)  # fmt: skip
+    rot = np.stack(
+        [  # body → world, float64, from the unit quaternion (w, x, y, z)
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
     state = {
         "base_height": qpos[:, 2],
         "up_b": rot[:, 2, :],
@@ -179,11 +218,23 @@ def check_episode(spec: GaitSpec, rng) -> None:
     for s in range(S):
         done, timeout, valid = z(wp.int32), z(wp.int32), z(wp.int32)
         launch(
-            kn.advance_episode, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
-            arr(fell[s], wp.int32), arr(np.zeros(N), wp.int32), n, wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
-            wp.zeros((N, 10), dtype=wp.float32, device=DEVICE), arr(rewards[s]), done, timeout, valid,
-            high_reward, alive, high_done, high_timeout, wp.zeros(1, dtype=wp.int32, device=DEVICE),
-        )  # fmt: skip
+            kn.advance_episode,
+            wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+            arr(fell[s], wp.int32),
+            arr(np.zeros(N), wp.int32),
+            n,
+            wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+            wp.zeros((N, 10), dtype=wp.float32, device=DEVICE),
+            arr(rewards[s]),
+            done,
+            timeout,
+            valid,
+            high_reward,
+            alive,
+            high_done,
+            high_timeout,
+            wp.zeros(1, dtype=wp.int32, device=DEVICE),
+        )
         dones.append(done.numpy())
     np.testing.assert_allclose(high_reward.numpy(), ref.reward_high(rewards, np.array(dones)), rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(high_done.numpy(), np.array(dones).any(0))
@@ -211,25 +262,40 @@ def valid_specs(draw) -> GaitSpec:
     sim_dt = draw(st.sampled_from([0.002, 0.0025, 0.005]))
     control_dt = sim_dt * draw(st.integers(1, 6))
     cpg_dt = control_dt * draw(st.integers(1, 8))
-    weights = {name: {"weight": draw(st.floats(0, 1000))} for name in
-               ("angular_velocity", "linear_velocity", "torque", "joint_speed", "foot_slip", "smoothness")}  # fmt: skip
+    weights = {
+        name: {"weight": draw(st.floats(0, 1000))}
+        for name in ("angular_velocity", "linear_velocity", "torque", "joint_speed", "foot_slip", "smoothness")
+    }
     t_lo = draw(st.floats(0.1, 0.5))
-    return GaitSpec.model_validate({
-        "name": "random",
-        "controller": draw(st.sampled_from(["hierarchical", "end_to_end"])),
-        "robot": {"dof": draw(st.sampled_from([8, 12])), "action_scale": draw(st.floats(0.1, 1.0))},
-        "timing": {"sim_dt": sim_dt, "control_dt": control_dt, "cpg_dt": cpg_dt,
-                   "episode_length": cpg_dt * draw(st.integers(20, 200)), "command_resample": cpg_dt * 10},
-        "command": {"velocity": [lo, hi]},
-        "cpg": {"period": [t_lo, t_lo + 0.5], "initial_period": t_lo + 0.25,
-                "amplitude": draw(st.sampled_from(["relu", "abs", "softplus"]))},
-        "gaits": gaits,
-        "bands": bands,
-        "transition": {"mode": draw(st.sampled_from(["jump", "smooth"])), "duration": draw(st.floats(0.05, 2.0))},
-        "costs": {**weights, "foot_clearance": {"weight": draw(st.floats(0, 2e4)), "target_height": draw(st.floats(0.02, 0.15))},
-                  "contact_height": draw(st.floats(0.02, 0.06))},
-        "train": {"rollout_steps": round(cpg_dt / control_dt) * 4},
-    })  # fmt: skip
+    return GaitSpec.model_validate(
+        {
+            "name": "random",
+            "controller": draw(st.sampled_from(["hierarchical", "end_to_end"])),
+            "robot": {"dof": draw(st.sampled_from([8, 12])), "action_scale": draw(st.floats(0.1, 1.0))},
+            "timing": {
+                "sim_dt": sim_dt,
+                "control_dt": control_dt,
+                "cpg_dt": cpg_dt,
+                "episode_length": cpg_dt * draw(st.integers(20, 200)),
+                "command_resample": cpg_dt * 10,
+            },
+            "command": {"velocity": [lo, hi]},
+            "cpg": {
+                "period": [t_lo, t_lo + 0.5],
+                "initial_period": t_lo + 0.25,
+                "amplitude": draw(st.sampled_from(["relu", "abs", "softplus"])),
+            },
+            "gaits": gaits,
+            "bands": bands,
+            "transition": {"mode": draw(st.sampled_from(["jump", "smooth"])), "duration": draw(st.floats(0.05, 2.0))},
+            "costs": {
+                **weights,
+                "foot_clearance": {"weight": draw(st.floats(0, 2e4)), "target_height": draw(st.floats(0.02, 0.15))},
+                "contact_height": draw(st.floats(0.02, 0.06)),
+            },
+            "train": {"rollout_steps": round(cpg_dt / control_dt) * 4},
+        }
+    )
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
@@ -281,9 +347,21 @@ def _sweep_max_target_change(mode: str) -> tuple[float, float]:
     prev_cpg = None
     for step in range(steps):
         n = arr(np.full(N, step * 7 + 1), wp.int32)  # never a resampling step
-        launch(kn.select_gait, 0, arr(np.zeros(N), wp.int32), n, arr(np.zeros(N), wp.int32),
-               arr(np.full(N, v_sweep[step])), arr(np.zeros(N)), freq, psi, offset, code,
-               wp.zeros((N, 5), dtype=wp.float32, device=DEVICE), wp.zeros((N, 1), dtype=wp.float32, device=DEVICE))  # fmt: skip
+        launch(
+            kn.select_gait,
+            0,
+            arr(np.zeros(N), wp.int32),
+            n,
+            arr(np.zeros(N), wp.int32),
+            arr(np.full(N, v_sweep[step])),
+            arr(np.zeros(N)),
+            freq,
+            psi,
+            offset,
+            code,
+            wp.zeros((N, 5), dtype=wp.float32, device=DEVICE),
+            wp.zeros((N, 1), dtype=wp.float32, device=DEVICE),
+        )
         launch(kn.joint_targets, action, arr(np.zeros(N), wp.int32), freq, psi, offset, theta, stance, targets)
         thighs = targets.numpy()[0, 0::2].astype(np.float64)
         cpg = np.sin(theta.numpy()[0].astype(np.float64))

@@ -49,8 +49,8 @@ def test_a_graph_freed_by_the_collector_does_not_break_a_capture():
 
     import warp as wp
 
-    from hgait_warp.sim.device import capture_launches
     from hgait_warp.ppo.graph import Graphed
+    from hgait_warp.sim.device import capture_launches
 
     class Learner:  # a graph in a reference cycle, as PPO and Runner hold theirs
         def __init__(self):
@@ -158,14 +158,19 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
                 assert torch.allclose(x, y, atol=1e-5, rtol=1e-5), (iteration, float((x - y).abs().max()))
         for level in ("low", "high"):
             for key, value in getattr(stats[1], level).items():
-                assert getattr(stats[0], level)[key] == pytest.approx(value, rel=1e-4, abs=1e-6), (iteration, level, key)
+                assert getattr(stats[0], level)[key] == pytest.approx(value, rel=1e-4, abs=1e-6), (
+                    iteration,
+                    level,
+                    key,
+                )
         assert stats[0].reward == pytest.approx(stats[1].reward, rel=1e-5)
 
 
 # The learner options of rsl_rl's kind (tests/test_learner_options.py), all on.
-RSL_LIKE = {"net": {"std_type": "scalar", "init": "torch"},
-            "ppo": {"normalizer_update": "update", "grad_clip": "per_network", "shuffle": "once",
-                    "advantage_norm": "rollout"}}  # fmt: skip
+RSL_LIKE = {
+    "net": {"std_type": "scalar", "init": "torch"},
+    "ppo": {"normalizer_update": "update", "grad_clip": "per_network", "shuffle": "once", "advantage_norm": "rollout"},
+}
 
 
 def _bandit_learner(cuda_graph: bool, options: dict | None = None):

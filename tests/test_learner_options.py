@@ -227,8 +227,13 @@ def test_advantage_norm_changes_the_update_only_where_it_should(mode):
 
 
 # --------------------------------------------------------------------------- no host sync, learning, hash
-RSL_LIKE = {"normalizer_update": "update", "grad_clip": "per_network", "shuffle": "once",
-            "advantage_norm": "rollout", "schedule": "adaptive"}  # fmt: skip
+RSL_LIKE = {
+    "normalizer_update": "update",
+    "grad_clip": "per_network",
+    "shuffle": "once",
+    "advantage_norm": "rollout",
+    "schedule": "adaptive",
+}
 
 
 def test_the_update_takes_no_host_sync_with_every_option_on(monkeypatch):
@@ -266,15 +271,26 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
     # (V1_VALUES), so shipped runs keep their provenance hash; any other value changes the hash.
     from gaitspec.models import V1_VALUES
 
-    base = GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "policy": {
-        "low": {"hidden": [128, 128], "init_std": 1.0, "min_std": 0.2, **V1_VALUES["PolicyNet"]},
-        "high": {"hidden": [128], "init_std": 0.1, "learn_std": False, **V1_VALUES["PolicyNet"]}},
-        "ppo": V1_VALUES["Ppo"]})  # fmt: skip
+    base = GaitSpec.model_validate(
+        {
+            "name": "x",
+            "controller": "end_to_end",
+            "policy": {
+                "low": {"hidden": [128, 128], "init_std": 1.0, "min_std": 0.2, **V1_VALUES["PolicyNet"]},
+                "high": {"hidden": [128], "init_std": 0.1, "learn_std": False, **V1_VALUES["PolicyNet"]},
+            },
+            "ppo": V1_VALUES["Ppo"],
+        }
+    )
     dumped = base.model_dump_json(exclude=base._unset_since_v1())
     for field in (*V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"]):
         assert f'"{field}"' not in dumped, field
-    for field, value in [("normalizer_update", "update"), ("grad_clip", "per_network"), ("shuffle", "once"),
-                         ("advantage_norm", "rollout")]:  # fmt: skip
+    for field, value in [
+        ("normalizer_update", "update"),
+        ("grad_clip", "per_network"),
+        ("shuffle", "once"),
+        ("advantage_norm", "rollout"),
+    ]:
         changed = base.model_copy(update={"ppo": base.ppo.model_copy(update={field: value})})
         assert changed.hash() != base.hash(), field
     for field, value in [("std_type", "scalar"), ("init", "torch")]:

@@ -15,14 +15,26 @@ from hgait_warp.training.runner import IterationStats
 
 def stats(iteration: int) -> IterationStats:
     return IterationStats(
-        iteration=iteration, env_steps=iteration * 4096, steps_per_s=123456.0, reward=0.0123, episode_reward=1.5,
-        episode_length=3.2, tracking_error=0.081, cost_scale=0.31, diverged=0, falls=0.0004,
-        terms={f"c{m}_{name}": -0.01 * m for m, name in enumerate(
-            "angular linear torque joint foot_vz clearance slip orientation smooth leg_phase".split(), 1)},
+        iteration=iteration,
+        env_steps=iteration * 4096,
+        steps_per_s=123456.0,
+        reward=0.0123,
+        episode_reward=1.5,
+        episode_length=3.2,
+        tracking_error=0.081,
+        cost_scale=0.31,
+        diverged=0,
+        falls=0.0004,
+        terms={
+            f"c{m}_{name}": -0.01 * m
+            for m, name in enumerate(
+                "angular linear torque joint foot_vz clearance slip orientation smooth leg_phase".split(), 1
+            )
+        },
         gait_share={"trot": 0.4, "pace": 0.3, "bound": 0.3},
         low={k: 0.5 for k in "loss surrogate value entropy kl lr clip_fraction std grad_norm bounds".split()},
         high={k: 0.25 for k in "loss surrogate value entropy kl lr period_mean period_std".split()},
-    )  # fmt: skip
+    )
 
 
 def render(logger: TrainLogger, renderable, width: int) -> list[str]:
@@ -85,8 +97,13 @@ def test_wandb_logs_the_same_scalars_offline(tmp_path, monkeypatch):
     wandb = pytest.importorskip("wandb")
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
-    logger = TrainLogger(tmp_path, 5, console=Console(file=io.StringIO()), tensorboard=False,
-                         wandb={"project": "hgait-test", "config": {"spec": "t"}})  # fmt: skip
+    logger = TrainLogger(
+        tmp_path,
+        5,
+        console=Console(file=io.StringIO()),
+        tensorboard=False,
+        wandb={"project": "hgait-test", "config": {"spec": "t"}},
+    )
     run = logger.wandb_run
     for i in (1, 2):
         logger(stats(i))

@@ -103,7 +103,9 @@ def test_power_and_cost_of_transport():
     assert summary[0]["cot"] == pytest.approx(320.0 / (20.0 * 9.81 * 0.5))
     assert summary[1]["cot"] == pytest.approx(320.0 / (20.0 * 9.81 * 1.0))
     pairs = m.speed_power_pairs(traj)
-    assert len(pairs) == 4 and pairs[0] == pytest.approx({"command": 0.5, "speed": 0.5, "power": 320.0, "cot": 320.0 / (20 * 9.81 * 0.5)})
+    assert len(pairs) == 4 and pairs[0] == pytest.approx(
+        {"command": 0.5, "speed": 0.5, "power": 320.0, "cot": 320.0 / (20 * 9.81 * 0.5)}
+    )
 
 
 def test_fall_rate():
@@ -232,11 +234,19 @@ def test_energy_bins_with_empty_bins():
 
 
 def test_jsonable_has_no_nan():
-    obj = {"a": np.array([1.0, np.nan]), "b": np.float32(np.inf), "c": (np.int64(3), True), "d": ff.Footfall(np.zeros(4), np.zeros(4), 2, math.nan)}
+    obj = {
+        "a": np.array([1.0, np.nan]),
+        "b": np.float32(np.inf),
+        "c": (np.int64(3), True),
+        "d": ff.Footfall(np.zeros(4), np.zeros(4), 2, math.nan),
+    }
     js = m.summary_to_jsonable(obj)
     assert json.loads(json.dumps(js, allow_nan=False)) == {
-        "a": [1.0, None], "b": None, "c": [3, True], "d": {"phase": [0.0] * 4, "spread": [0.0] * 4, "cycles": 2, "stride_period": None}
-    }  # fmt: skip
+        "a": [1.0, None],
+        "b": None,
+        "c": [3, True],
+        "d": {"phase": [0.0] * 4, "spread": [0.0] * 4, "cycles": 2, "stride_period": None},
+    }
     np.testing.assert_array_equal(m.from_jsonable([1, None]), [1.0, np.nan])
 
 

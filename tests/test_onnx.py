@@ -61,8 +61,9 @@ def exported(request, tmp_path_factory):
 def _inputs(controller: Controller, n: int, seed: int):
     """Robot observations spread around the normaliser's mean (what a walking robot feeds it)."""
     g = torch.Generator().manual_seed(seed)
-    num = controller.low_norm.mean.shape[0] - (1 if not controller.hierarchical else
-                                               5 + (controller.num_gaits if controller.one_hot else 0))  # fmt: skip
+    num = controller.low_norm.mean.shape[0] - (
+        1 if not controller.hierarchical else 5 + (controller.num_gaits if controller.one_hot else 0)
+    )
     mean, std = controller.low_norm.mean[:num], controller.low_norm.std[:num]
     return [mean + std * torch.randn(n, num, generator=g) for _ in range(STEPS)]
 
@@ -146,18 +147,29 @@ def test_metadata_and_dynamic_batch(exported):
 def test_cli_export_onnx_and_refuses_to_overwrite(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     out = tmp_path / "baseline.onnx"
-    cmd = [sys.executable, "-m", "cli", "export", str(ROOT / "results" / "baseline"), "--format", "onnx", "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cli",
+        "export",
+        str(ROOT / "results" / "baseline"),
+        "--format",
+        "onnx",
+        "--out",
+        str(out),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert OnnxController(out).spec().name == "baseline"
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert again.returncode == 2 and "--force" in again.stderr and "Traceback" not in again.stderr
     ts = tmp_path / "c.pt"
-    done = subprocess.run(cmd[:5] + ["--format", "torchscript", "--out", str(ts)], capture_output=True, text=True, env=env)
+    done = subprocess.run(
+        cmd[:5] + ["--format", "torchscript", "--out", str(ts)], capture_output=True, text=True, env=env
+    )
     assert done.returncode == 0 and ts.read_bytes() == (ROOT / "results" / "baseline" / "controller.pt").read_bytes()
     bad = subprocess.run(cmd[:5] + ["--format", "tflite"], capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "--format" in bad.stderr
-
 
 
 @pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
@@ -170,6 +182,7 @@ def test_cli_export_refuses_a_file_that_is_not_a_controller(tmp_path, fmt):
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 2 and "not an hgait controller" in " ".join(done.stderr.split()), done.stderr[-2000:]
     assert "Traceback" not in done.stderr and not out.exists()
+
 
 def test_play_drives_the_onnx_controller_like_the_torchscript_one(exported):
     name, controller, spec, path = exported

@@ -48,9 +48,16 @@ def test_robot_obs_hand_computed_pitched_trunk():
     assert obs.dtype == np.float32 and obs.shape == (26,)
     # R = rot_y(a): R^T e_z = (-sin a, 0, cos a); R^T v = (c vx - s vz, vy, s vx + c vz)
     c, s = math.cos(a), math.sin(a)
-    expected = np.concatenate([[0.41], [-s, 0.0, c], np.linspace(-0.5, 0.5, 8),
-                               [c * 1.0 - s * -0.1, 0.2, s * 1.0 + c * -0.1], [0.4, -0.5, 0.6],
-                               np.linspace(1.0, 2.0, 8)])  # fmt: skip
+    expected = np.concatenate(
+        [
+            [0.41],
+            [-s, 0.0, c],
+            np.linspace(-0.5, 0.5, 8),
+            [c * 1.0 - s * -0.1, 0.2, s * 1.0 + c * -0.1],
+            [0.4, -0.5, 0.6],
+            np.linspace(1.0, 2.0, 8),
+        ]
+    )
     np.testing.assert_allclose(obs, expected, atol=1e-6)
 
 
@@ -254,29 +261,58 @@ def test_real_viewer_opens_under_a_display():
 
 def test_cli_headless_json_is_the_whole_stdout(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), "--headless", "--json",
-                          "--seconds", "2.5", "--warmup", "2", "--command", "0.3,0.9"],
-                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)  # fmt: skip
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cli",
+            "play",
+            str(MULTIGAIT),
+            "--headless",
+            "--json",
+            "--seconds",
+            "2.5",
+            "--warmup",
+            "2",
+            "--command",
+            "0.3,0.9",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads(out.stdout)
     assert [r["command"] for r in report["per_command"]] == [0.3, 0.9]
     row = report["per_command"][0]
     assert row["mujoco"]["fall_rate"] == 0.0 and row["warp"]["tracking_error"] is not None
     assert row["difference"]["tracking_error"] == pytest.approx(
-        row["mujoco"]["tracking_error"] - row["warp"]["tracking_error"])
+        row["mujoco"]["tracking_error"] - row["warp"]["tracking_error"]
+    )
     assert report["eval_settings"]["envs_per_command"] == 128
 
 
 def test_cli_bad_options_are_one_line_errors():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["PYTHONPATH"] = str(ROOT)
-    out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT)], capture_output=True, text=True,
-                         env=env, timeout=120)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "cli", "play", str(MULTIGAIT)], capture_output=True, text=True, env=env, timeout=120
+    )
     assert out.returncode == 2 and "--headless" in out.stderr and "xvfb-run" in out.stderr
-    for args, needle in ((["--profile", "zigzag"], "--profile"), (["--command", "fast"], "--command"),
-                         (["--json"], "--json needs --headless")):  # fmt: skip
-        out = subprocess.run([sys.executable, "-m", "cli", "play", str(MULTIGAIT), *args],
-                             capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
+    for args, needle in (
+        (["--profile", "zigzag"], "--profile"),
+        (["--command", "fast"], "--command"),
+        (["--json"], "--json needs --headless"),
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "cli", "play", str(MULTIGAIT), *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+        )
         assert out.returncode == 2 and needle in out.stderr and "Traceback" not in out.stderr
 
 

@@ -12,7 +12,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from gaitspec.models import Ppo, PolicyNet
+from gaitspec.models import PolicyNet, Ppo
 from hgait_warp.ppo import (
     PPO,
     ActorCritic,
@@ -26,7 +26,6 @@ from hgait_warp.ppo import (
 )
 from hgait_warp.ppo.graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
-
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -153,8 +152,9 @@ def test_ppo_loss_matches_numpy_reference(clipped):
     w = (torch.rand(B, generator=g) > 0.25).double()
     kw = dict(clip=0.2, value_coef=0.5, entropy_coef=0.01, clipped_value_loss=clipped)
     out = ppo_loss(logp, old_logp, adv, v, v_old, ret, ent, weights=w, **kw)
-    ref = ppo_loss_reference(*(x.tolist() for x in (logp, old_logp, adv, v, v_old, ret, ent)),
-                             0.2, 0.5, 0.01, clipped, w.tolist())  # fmt: skip
+    ref = ppo_loss_reference(
+        *(x.tolist() for x in (logp, old_logp, adv, v, v_old, ret, ent)), 0.2, 0.5, 0.01, clipped, w.tolist()
+    )
     for name, expected in zip(("loss", "surrogate", "value", "entropy"), ref):
         assert out[name].item() == pytest.approx(expected, rel=1e-10, abs=1e-12), name
     # invalid samples may hold NaN: they must not matter
@@ -416,8 +416,18 @@ def test_adaptive_learning_rate_rule():
             return min(1e-2, lr * 1.5)
         return lr  # in between, or exactly zero: unchanged
 
-    cases = [(1e-3, 0.05), (1e-3, 0.001), (1e-3, 0.01), (1e-3, 0.0), (1.1e-5, 1.0), (9e-3, 1e-6),
-             (1e-3, float("nan")), (1e-3, float("inf")), (1e-3, 0.02), (1e-3, 0.005)]  # fmt: skip
+    cases = [
+        (1e-3, 0.05),
+        (1e-3, 0.001),
+        (1e-3, 0.01),
+        (1e-3, 0.0),
+        (1.1e-5, 1.0),
+        (9e-3, 1e-6),
+        (1e-3, float("nan")),
+        (1e-3, float("inf")),
+        (1e-3, 0.02),
+        (1e-3, 0.005),
+    ]
     for lr, kl in cases:
         got = adaptive_lr(torch.tensor(lr, dtype=torch.float64), torch.tensor(kl, dtype=torch.float64), 0.01)
         assert float(got) == pytest.approx(rule(lr, kl, 0.01), rel=1e-12), (lr, kl)
@@ -529,8 +539,20 @@ def test_bounds_loss_brings_a_clamped_mean_back(coef):
     torch.manual_seed(0)
     net = PolicyNet(hidden=[16], activation="elu", init_std=0.05, learn_std=False)
     n, steps = 64, 8
-    ppo = PPO.from_spec(net, None, Ppo(learning_rate=3e-3, bounds_loss_coef=coef), n, steps, 1, 1, "cpu",
-                        output_bias=[-0.4], normalize_obs=False, seed=0, action_bounds=([0.1], [1.0]))  # fmt: skip
+    ppo = PPO.from_spec(
+        net,
+        None,
+        Ppo(learning_rate=3e-3, bounds_loss_coef=coef),
+        n,
+        steps,
+        1,
+        1,
+        "cpu",
+        output_bias=[-0.4],
+        normalize_obs=False,
+        seed=0,
+        action_bounds=([0.1], [1.0]),
+    )
     obs = torch.ones(n, 1)
     for _ in range(60):
         for _ in range(steps):

@@ -36,8 +36,12 @@ WIDE = {
 
 def make_spec(randomization: dict, **timing) -> GaitSpec:
     return GaitSpec.model_validate(
-        {"name": "rand-test", "timing": timing, "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
-         "randomization": randomization}
+        {
+            "name": "rand-test",
+            "timing": timing,
+            "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
+            "randomization": randomization,
+        }
     )
 
 
@@ -52,8 +56,9 @@ def test_off_by_default_and_out_of_the_hash():
 
 
 def test_round_trips_through_yaml():
-    spec = make_spec({**WIDE, "pushes": {"interval": 2.0, "velocity": [0.1, 0.4]},
-                      "observation_noise": {"joint_vel": 1.5}})  # fmt: skip
+    spec = make_spec(
+        {**WIDE, "pushes": {"interval": 2.0, "velocity": [0.1, 0.4]}, "observation_noise": {"joint_vel": 1.5}}
+    )
     assert spec_from_yaml(dump_spec(spec)) == spec
 
 
@@ -87,9 +92,19 @@ def test_draws_follow_the_ranges_and_the_seed():
     spec = make_spec(WIDE)
     n = 64
     world = LaikagoWorld(spec, n, seed=3)
-    sampled, latency = world.domain.sampled.numpy().copy(), world.domain.latency.numpy().copy()  # (CPU: .numpy() is a view)
+    sampled, latency = (
+        world.domain.sampled.numpy().copy(),
+        world.domain.latency.numpy().copy(),
+    )  # (CPU: .numpy() is a view)
     com = WIDE["trunk_com_offset"]
-    ranges = [WIDE["friction"], WIDE["trunk_mass_scale"], *com, WIDE["motor_strength"], WIDE["kp_scale"], WIDE["kd_scale"]]
+    ranges = [
+        WIDE["friction"],
+        WIDE["trunk_mass_scale"],
+        *com,
+        WIDE["motor_strength"],
+        WIDE["kp_scale"],
+        WIDE["kd_scale"],
+    ]
     for c, (lo, hi) in enumerate(ranges):
         x = sampled[:, c]
         assert lo <= x.min() and x.max() <= hi, SAMPLED[c]
@@ -123,7 +138,9 @@ def test_model_fields_hold_each_worlds_draw():
     friction = m.geom_friction.numpy()
     assert friction.shape == (8, mjm.ngeom, 3)
     np.testing.assert_allclose(friction[:, :, 0], np.repeat(s[:, COL["friction"], None], mjm.ngeom, 1), rtol=1e-6)
-    np.testing.assert_allclose(friction[:, :, 1:], np.broadcast_to(mjm.geom_friction[:, 1:], (8, mjm.ngeom, 2)), rtol=1e-6)
+    np.testing.assert_allclose(
+        friction[:, :, 1:], np.broadcast_to(mjm.geom_friction[:, 1:], (8, mjm.ngeom, 2)), rtol=1e-6
+    )
     scale = s[:, COL["trunk_mass_scale"]]
     np.testing.assert_allclose(m.body_mass.numpy()[:, trunk], mjm.body_mass[trunk] * scale, rtol=1e-6)
     np.testing.assert_allclose(m.body_inertia.numpy()[:, trunk], mjm.body_inertia[trunk] * scale[:, None], rtol=1e-6)
@@ -133,7 +150,9 @@ def test_model_fields_hold_each_worlds_draw():
     offset = s[:, COL["com_x"] : COL["com_z"] + 1]
     np.testing.assert_allclose(m.body_ipos.numpy()[:, trunk], mjm.body_ipos[trunk] + offset, rtol=1e-5, atol=1e-7)
     legs = [b for b in range(mjm.nbody) if b != trunk]
-    np.testing.assert_array_equal(m.body_mass.numpy()[:, legs], np.broadcast_to(mjm.body_mass[legs], (8, len(legs))).astype(np.float32))
+    np.testing.assert_array_equal(
+        m.body_mass.numpy()[:, legs], np.broadcast_to(mjm.body_mass[legs], (8, len(legs))).astype(np.float32)
+    )
 
 
 def test_off_keeps_one_shared_model_row():
@@ -202,7 +221,9 @@ def test_each_world_simulates_its_drawn_robot():
         ref.control_step()
         qpos = world.qpos.numpy()
         for i in range(n):
-            np.testing.assert_allclose(qpos[i], ref.data[i].qpos, rtol=1e-3, atol=1e-3, err_msg=f"world {i}, step {step}")
+            np.testing.assert_allclose(
+                qpos[i], ref.data[i].qpos, rtol=1e-3, atol=1e-3, err_msg=f"world {i}, step {step}"
+            )
             far = max(far, np.abs(nominal.qpos.numpy()[i] - ref.data[i].qpos).max())
     assert far > 2e-2
 
@@ -232,7 +253,9 @@ def test_latency_delays_the_applied_target_by_its_physics_steps(latency):
         for i in range(n):
             late = sent[step - k[i]][i] if step >= k[i] else q0
             expected = np.clip(kp[i] * (late - q[i]) - spec.robot.kd * qd[i], -lim, lim)
-            np.testing.assert_allclose(tau[i], expected, rtol=1e-4, atol=1e-3, err_msg=f"world {i} (k={k[i]}), step {step}")
+            np.testing.assert_allclose(
+                tau[i], expected, rtol=1e-4, atol=1e-3, err_msg=f"world {i} (k={k[i]}), step {step}"
+            )
     if latency == (0, 3):
         assert len(set(k.tolist())) > 1
 
@@ -289,16 +312,25 @@ def test_observation_noise_has_the_stated_spread():
     env = GaitEnv(spec, n)
     kn = env.kernels
     nj = env.world.nj
-    groups = {"base_height": [0], "up": [1, 2, 3], "joint_pos": list(range(4, 4 + nj)),
-              "lin_vel": list(range(4 + nj, 7 + nj)), "ang_vel": list(range(7 + nj, 10 + nj)),
-              "joint_vel": list(range(10 + nj, 10 + 2 * nj))}  # fmt: skip
+    groups = {
+        "base_height": [0],
+        "up": [1, 2, 3],
+        "joint_pos": list(range(4, 4 + nj)),
+        "lin_vel": list(range(4 + nj, 7 + nj)),
+        "ang_vel": list(range(7 + nj, 10 + nj)),
+        "joint_vel": list(range(10 + nj, 10 + 2 * nj)),
+    }
     diffs = []
     for _ in range(20):
         env.observe()
         noisy = env.torch.obs.clone()
         b, w = env.buf, env.world
-        wp.launch(kn.observe_low, dim=n, inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait,
-                                                 b.obs], device=env.device)  # fmt: skip
+        wp.launch(
+            kn.observe_low,
+            dim=n,
+            inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait, b.obs],
+            device=env.device,
+        )
         diffs.append((noisy - env.torch.obs).numpy())
     diff = np.concatenate(diffs)
     for name, cols in groups.items():
@@ -306,7 +338,7 @@ def test_observation_noise_has_the_stated_spread():
         assert abs(x.std() - noise[name]) < 0.08 * noise[name], name
         assert abs(x.mean()) < 4 * noise[name] / np.sqrt(x.size), name
     np.testing.assert_array_equal(diff[:, env.constants.num_obs_robot :], 0.0)  # the CPG's own part is exact
-    cross = np.corrcoef(diff[:, :env.constants.num_obs_robot].T)
+    cross = np.corrcoef(diff[:, : env.constants.num_obs_robot].T)
     assert np.abs(cross[np.triu_indices(cross.shape[0], 1)]).max() < 0.2  # independent entries
 
 
@@ -315,7 +347,9 @@ def test_observation_noise_has_the_stated_spread():
 def test_randomised_env_step_never_reads_back_and_resumes_exactly(monkeypatch):
     from hgait_warp.sim.env import GaitEnv
 
-    spec = make_spec({**WIDE, "pushes": {"interval": 0.02, "velocity": [0.2, 0.4]}, "observation_noise": {"joint_vel": 0.5}})
+    spec = make_spec(
+        {**WIDE, "pushes": {"interval": 0.02, "velocity": [0.2, 0.4]}, "observation_noise": {"joint_vel": 0.5}}
+    )
     env = GaitEnv(spec, 3)
     env.world.reset_worlds(env.buf.all_envs)
 

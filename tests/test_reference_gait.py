@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from gaitspec import GaitSpec
+
 try:
     from tests import reference_gait as ref
 except ImportError:  # tests/ on sys.path (pytest's rootdir-less import mode)
@@ -94,7 +95,9 @@ def test_bands_and_codes(multi):
     np.testing.assert_array_equal(ref.band_index(v, multi), [0, 0, 0, 1, 1, 2, 2])
     assert multi.gait_names == ["trot", "pace", "bound"]
     np.testing.assert_array_equal(ref.gait_code(v, multi), [0, 0, 0, 1, 1, 2, 2])
-    np.testing.assert_array_equal(ref.target_phase(v[[1, 3, 5]], multi), [[PI, 0, 0, PI], [PI, 0, PI, 0], [PI, PI, 0, 0]])
+    np.testing.assert_array_equal(
+        ref.target_phase(v[[1, 3, 5]], multi), [[PI, 0, 0, PI], [PI, 0, PI, 0], [PI, PI, 0, 0]]
+    )
     np.testing.assert_array_equal(ref.one_hot(np.array([2, 0]), 3), [[0, 0, 1], [1, 0, 0]])
 
 
@@ -146,7 +149,11 @@ def test_amplitude_and_targets(trot):
     theta = np.full((3, 4), PI / 2)
     act = np.zeros((3, 5))
     act[:, 0] = [-1.0, 0.0, 2.0]
-    for kind, A in (("relu", [0.0, 0.0, 2.0]), ("abs", [1.0, 0.0, 2.0]), ("softplus", [math.log(1 + math.exp(-1)), math.log(2), math.log(1 + math.exp(2))])):
+    for kind, A in (
+        ("relu", [0.0, 0.0, 2.0]),
+        ("abs", [1.0, 0.0, 2.0]),
+        ("softplus", [math.log(1 + math.exp(-1)), math.log(2), math.log(1 + math.exp(2))]),
+    ):
         spec = trot.model_copy(update={"cpg": trot.cpg.model_copy(update={"amplitude": kind})})
         tgt = ref.joint_targets(act, theta, spec)
         np.testing.assert_allclose(tgt[:, 0::2], np.repeat(0.5 + 0.6 * np.array(A)[:, None], 4, 1), rtol=1e-15)
@@ -161,11 +168,19 @@ def test_targets_12dof_and_end_to_end():
     a = np.array([[0.5, 0.1, 0.2, 0.3, 0.4, -1.0, 0.0, 1.0, 0.5]])
     # leg i: hip = 0 + 0.6·a_{5+i}, thigh = 0.5 + 0.6·0.5·sin θ_i, calf = −1 + 0.6·a_{1+i}
     expect = [
-        -0.6, 0.8, -0.94,
-        0.0, 0.2, -0.88,
-        0.6, 0.5, -0.82,
-        0.3, 0.8, -0.76,
-    ]  # fmt: skip
+        -0.6,
+        0.8,
+        -0.94,
+        0.0,
+        0.2,
+        -0.88,
+        0.6,
+        0.5,
+        -0.82,
+        0.3,
+        0.8,
+        -0.76,
+    ]
     np.testing.assert_allclose(ref.joint_targets(a, theta, spec12), [expect], atol=1e-15)
     assert ref.action_dim(spec12) == 9
     base = load("baseline")
@@ -200,7 +215,9 @@ def test_synchronizer_period_change_continuous(trot):
     before = ref.cpg_signal(ref.leg_phase_angle(B, psi, d, n, dt))
     after = ref.cpg_signal(ref.leg_phase_angle(B_new, psi_new, d, n, dt))
     # sin(4π·0.3 + 0) = sin(1.2π) = −0.5877852523 for FL; sin(1.2π + π) = +0.5877852523 for FR
-    np.testing.assert_allclose(before, [[0.587785252292473, -0.587785252292473, -0.587785252292473, 0.587785252292473]], rtol=1e-12)
+    np.testing.assert_allclose(
+        before, [[0.587785252292473, -0.587785252292473, -0.587785252292473, 0.587785252292473]], rtol=1e-12
+    )
     np.testing.assert_allclose(after, before, atol=1e-12)
     # one step later the new frequency shows: FL θ = 8π·0.31 + 0.8π = 3.28π ≡ 1.28π, sin = −0.7705132428
     nxt = ref.cpg_signal(ref.leg_phase_angle(B_new, psi_new, d, n + 1, dt))
@@ -212,7 +229,9 @@ def test_synchronizer_period_change_continuous(trot):
 
 def test_synchronizer_clips_period(trot):
     # raw 0.05 → 0.1 (B = 20π); raw 3 → 1.0 (B = 2π); at n = 0 ψ is unchanged
-    B_new, psi_new = ref.synchronize(np.full(2, 4 * PI), np.array([1.0, 2.0]), np.array([0.05, 3.0]), np.zeros(2, int), trot)
+    B_new, psi_new = ref.synchronize(
+        np.full(2, 4 * PI), np.array([1.0, 2.0]), np.array([0.05, 3.0]), np.zeros(2, int), trot
+    )
     np.testing.assert_allclose(B_new, [20 * PI, 2 * PI])
     np.testing.assert_allclose(psi_new, [1.0, 2.0])
 
@@ -351,6 +370,7 @@ def test_cost_terms_hand_made(trot):
     a, a_prev = np.array([[0, 0.3, 0.4, 0, 0]]), np.zeros((1, 5))
     g = np.zeros((1, 4), int)
     G = np.array([[1, 1, 1, 1]])
+
     def with_c2(form):  # the paper's Eq. 13 (full) or its code's (forward, what specs/trot.yaml takes)
         return trot.model_copy(update={"costs": trot.costs.model_copy(update={"linear_velocity_error": form})})
 
@@ -453,4 +473,6 @@ def test_random_state_branches(trot):
 
 def test_wrap_pi():
     # wrap into (−π, π]: −π → π, π → π, 3π → π, π + 0.1 → −π + 0.1
-    np.testing.assert_allclose(ref.wrap_pi(np.array([-PI, PI, 3 * PI, PI + 0.1, 0.0])), [PI, PI, PI, -PI + 0.1, 0.0], atol=1e-15)
+    np.testing.assert_allclose(
+        ref.wrap_pi(np.array([-PI, PI, 3 * PI, PI + 0.1, 0.0])), [PI, PI, PI, -PI + 0.1, 0.0], atol=1e-15
+    )

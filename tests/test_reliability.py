@@ -22,8 +22,8 @@ import torch
 import warp as wp
 
 from gaitspec.io import load_spec, save_spec
-from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgait_warp.training.runner import Runner
 from hgait_warp.training.train import RunDirExists, train
 
@@ -93,8 +93,9 @@ def files(tmp_path_factory):
     whole = (f["run"] / "checkpoints" / "latest.pt").read_bytes()
     f["corrupt_run"] = run_with("corrupt-run", raw=whole[: len(whole) // 2])  # a write cut short
     other = make_spec("multigait")  # a checkpoint of another spec in this run's folder
-    f["foreign_run"] = run_with("foreign-run", {**latest, "spec_yaml": "", "spec_hash": other.hash(),
-                                                "compat_hash": other.compat_hash()})  # fmt: skip
+    f["foreign_run"] = run_with(
+        "foreign-run", {**latest, "spec_yaml": "", "spec_hash": other.hash(), "compat_hash": other.compat_hash()}
+    )
     f["gutted_run"] = run_with("gutted-run", {k: v for k, v in latest.items() if k != "low"})
     f["no_spec_run"] = root / "no-spec-run"
     shutil.copytree(f["run"], f["no_spec_run"])
@@ -196,9 +197,18 @@ def _snapshot(run: Path) -> dict[str, bytes]:
 
 def test_bad_input_in_a_real_process_has_no_traceback(files):
     # The same checks, through the installed entry point's process (exit code as the shell sees it).
-    for args, code in ((["train", files["missing"]], 2), (["train", files["spec"], "--device", "cpu", "--resume", files["corrupt_run"]], 2)):
-        proc = subprocess.run([sys.executable, "-m", "cli", *map(str, args)], cwd=ROOT, env=PROC_ENV,
-                              capture_output=True, text=True, timeout=120)  # fmt: skip
+    for args, code in (
+        (["train", files["missing"]], 2),
+        (["train", files["spec"], "--device", "cpu", "--resume", files["corrupt_run"]], 2),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "cli", *map(str, args)],
+            cwd=ROOT,
+            env=PROC_ENV,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert proc.returncode == code, proc.stdout + proc.stderr
         assert "Traceback" not in proc.stdout + proc.stderr
         assert "error:" in proc.stderr
@@ -217,8 +227,20 @@ def test_an_existing_run_is_never_overwritten_without_force(cli, files, tmp_path
     result = cli("train", files["spec"], "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run)
     assert result.exit_code == 2 and "--force" in result.output
     assert _snapshot(run) == before
-    result = cli("train", files["spec"], "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run,
-                 "--force", "--no-tensorboard")  # fmt: skip
+    result = cli(
+        "train",
+        files["spec"],
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "1",
+        "--out",
+        run,
+        "--force",
+        "--no-tensorboard",
+    )
     assert result.exit_code == 0, result.output
     assert len((run / "metrics.jsonl").read_text().splitlines()) == 1
     assert not (run / "checkpoints" / "model_000099.pt").exists()
@@ -352,8 +374,19 @@ def test_a_contact_buffer_overflow_names_the_size_to_set(cli, files, monkeypatch
 
     sizes = sim.default_sizes
     monkeypatch.setattr(sim, "default_sizes", lambda mjm: (1, sizes(mjm)[1]))  # one contact per world
-    result = cli("train", files["spec"], "--device", "cpu", "--num-envs", "4", "--iterations", "2",
-                 "--no-tensorboard", "--out", tmp_path / "run")  # fmt: skip
+    result = cli(
+        "train",
+        files["spec"],
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "2",
+        "--no-tensorboard",
+        "--out",
+        tmp_path / "run",
+    )
     assert "Traceback" not in result.output
     assert result.exit_code == 1, result.output
     assert "contact buffer overflow" in result.output and "nconmax=" in result.output.replace("\n", "")
@@ -361,8 +394,24 @@ def test_a_contact_buffer_overflow_names_the_size_to_set(cli, files, monkeypatch
 
 # --------------------------------------------------------------------------- interrupted runs
 def start_training(spec_file: Path, run: Path) -> subprocess.Popen:
-    args = [sys.executable, "-m", "cli", "train", str(spec_file), "--device", "cpu", "--num-envs", "4",
-            "--iterations", "100000", "--checkpoint-every", "100000", "--no-tensorboard", "--out", str(run)]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "cli",
+        "train",
+        str(spec_file),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "100000",
+        "--checkpoint-every",
+        "100000",
+        "--no-tensorboard",
+        "--out",
+        str(run),
+    ]
     return subprocess.Popen(args, cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -402,14 +451,32 @@ def test_sigint_and_sigterm_save_a_checkpoint_exit_cleanly_and_resume(files, tmp
         assert stopped[sig] >= 1
         assert len((run / "metrics.jsonl").read_text().splitlines()) == stopped[sig]
         resumed[sig] = subprocess.Popen(
-            [sys.executable, "-m", "cli", "train", str(files["spec"]), "--device", "cpu", "--no-tensorboard",
-             "--resume", str(run), "--iterations", str(stopped[sig] + 1)],
-            cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "cli",
+                "train",
+                str(files["spec"]),
+                "--device",
+                "cpu",
+                "--no-tensorboard",
+                "--resume",
+                str(run),
+                "--iterations",
+                str(stopped[sig] + 1),
+            ],
+            cwd=ROOT,
+            env=PROC_ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
     for sig, proc in resumed.items():
         out, _ = proc.communicate(timeout=180)
         assert proc.returncode == 0, out
-        assert "Traceback" not in out and f"resumed {tmp_path / sig.name} at iteration {stopped[sig]}" in out.replace("\n", "")
+        assert "Traceback" not in out and f"resumed {tmp_path / sig.name} at iteration {stopped[sig]}" in out.replace(
+            "\n", ""
+        )
         run = tmp_path / sig.name
         payload = load_checkpoint(run / "checkpoints" / "latest.pt")
         assert payload["iteration"] == stopped[sig] + 1 and payload["num_envs"] == 4
@@ -436,8 +503,13 @@ def test_kill_9_during_a_checkpoint_write_leaves_the_last_one_loadable(tmp_path)
     rng = random.Random(8)
     next_i, kills = 0, 0
     for _ in range(4):
-        proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(next_i)], cwd=ROOT, env=PROC_ENV,
-                                stdout=subprocess.PIPE, text=True)  # fmt: skip
+        proc = subprocess.Popen(
+            [sys.executable, "-c", WRITER, str(path), str(next_i)],
+            cwd=ROOT,
+            env=PROC_ENV,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         first = proc.stdout.readline()  # one complete save by this process
         assert first.strip() == str(next_i)
         time.sleep(rng.uniform(0.0, 0.5))  # ... then SIGKILL at a random moment, most likely mid-write
@@ -451,7 +523,9 @@ def test_kill_9_during_a_checkpoint_write_leaves_the_last_one_loadable(tmp_path)
         next_i = payload["i"] + 1
         # what a kill leaves behind is a hidden temp file, never a partial latest.pt or model_*.pt
         for leftover in path.parent.iterdir():
-            assert leftover.name == "latest.pt" or (leftover.name.startswith(".latest.pt.") and leftover.suffix == ".tmp")
+            assert leftover.name == "latest.pt" or (
+                leftover.name.startswith(".latest.pt.") and leftover.suffix == ".tmp"
+            )
     assert kills == 4
     with pytest.raises(CheckpointError):  # and a really truncated file would have been caught
         path.write_bytes(path.read_bytes()[:1000])

@@ -29,6 +29,7 @@ def cli():
 
     return lambda *args: CliRunner().invoke(app, [str(a) for a in args])
 
+
 # --------------------------------------------------------------------------- 7. numeric options, output paths
 NUMERIC_CASES = [
     ("eval {run} --device cpu --commands inf", "--commands"),
@@ -70,8 +71,15 @@ NUMERIC_CASES = [
 @pytest.fixture(scope="module")
 def numeric_files(tmp_path_factory):
     root = tmp_path_factory.mktemp("numeric")
-    f = {"root": root, "run": root / "run", "evaluated": root / "evaluated", "a_dir": root / "a-dir",
-         "a_file": root / "a-file", "spec": root / "trot-tiny.yaml", "bad_eval": root / "eval.json"}  # fmt: skip
+    f = {
+        "root": root,
+        "run": root / "run",
+        "evaluated": root / "evaluated",
+        "a_dir": root / "a-dir",
+        "a_file": root / "a-file",
+        "spec": root / "trot-tiny.yaml",
+        "bad_eval": root / "eval.json",
+    }
     for run in (f["run"], f["evaluated"]):
         run.mkdir()
         shutil.copy(RESULTS / "trot" / "controller.pt", run / "controller.pt")
@@ -108,8 +116,22 @@ def test_numbers_and_output_paths_are_checked_before_any_work(cli, numeric_files
 def test_eval_replaces_an_evaluation_only_with_force(cli, numeric_files, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(numeric_files["evaluated"], run)
-    args = ("eval", run, "--device", "cpu", "--commands", "0.6", "--envs", "1", "--seconds", "0.5", "--warmup", "0",
-            "--sweep", "0")  # fmt: skip
+    args = (
+        "eval",
+        run,
+        "--device",
+        "cpu",
+        "--commands",
+        "0.6",
+        "--envs",
+        "1",
+        "--seconds",
+        "0.5",
+        "--warmup",
+        "0",
+        "--sweep",
+        "0",
+    )
     assert cli(*args).exit_code == 2
     assert "evaluation a report cites" in (run / "eval.json").read_text()
     result = cli(*args, "--force")
@@ -153,8 +175,19 @@ def test_a_run_stopped_before_its_first_iteration_leaves_no_folder(cli, monkeypa
     mine = tmp_path / "mine"  # a folder with the user's own file keeps it
     mine.mkdir()
     (mine / "notes.txt").write_text("mine\n")
-    result = cli("train", _spec_file(tmp_path), "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", mine,
-                 "--force")  # fmt: skip
+    result = cli(
+        "train",
+        _spec_file(tmp_path),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "1",
+        "--out",
+        mine,
+        "--force",
+    )
     assert result.exit_code == 130, result.output
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
@@ -173,9 +206,24 @@ def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
     # around its start-up. Before: a KeyboardInterrupt traceback from the middle of an import.
     spec_file = _spec_file(tmp_path)
     for delay in (0.15, 0.3, 0.5, 0.7, 0.9, 1.2, 2.0, 3.0):
-        proc = subprocess.Popen([sys.executable, "-m", "cli", "train", str(spec_file), "--device", "cpu",
-                                 "--out", str(tmp_path / f"run-{delay}")], cwd=ROOT, env=PROC_ENV,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "cli",
+                "train",
+                str(spec_file),
+                "--device",
+                "cpu",
+                "--out",
+                str(tmp_path / f"run-{delay}"),
+            ],
+            cwd=ROOT,
+            env=PROC_ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
@@ -189,9 +237,12 @@ def test_train_checks_the_device_and_budget_before_making_a_folder(tmp_path):
     # the budget through the spec model before prepare_run_dir.
     from hgait_warp.training.train import train
 
-    for kwargs, needle in (({"device": "nonsense"}, "nonsense"), ({"device": "cpu", "iterations": 0}, "train.iterations"),
-                           ({"device": "cpu", "num_envs": -1}, "train.num_envs"),
-                           ({"device": "cpu", "max_time": float("inf")}, "max_time")):  # fmt: skip
+    for kwargs, needle in (
+        ({"device": "nonsense"}, "nonsense"),
+        ({"device": "cpu", "iterations": 0}, "train.iterations"),
+        ({"device": "cpu", "num_envs": -1}, "train.num_envs"),
+        ({"device": "cpu", "max_time": float("inf")}, "max_time"),
+    ):
         with pytest.raises(ValueError, match=needle):
             train(tiny("trot"), tmp_path / "run", **kwargs)
         assert not (tmp_path / "run").exists()
@@ -214,8 +265,9 @@ def test_max_time_alone_on_the_cpu_keeps_the_specs_iterations(cli, tmp_path):
     # is given. Before: --max-time 600 still stopped after 3 iterations.
     spec_file = _spec_file(tmp_path, tiny("trot", iterations=2))
     run = tmp_path / "run"
-    result = cli("train", spec_file, "--device", "cpu", "--num-envs", "4", "--max-time", "600", "--no-tensorboard",
-                 "--out", run)  # fmt: skip
+    result = cli(
+        "train", spec_file, "--device", "cpu", "--num-envs", "4", "--max-time", "600", "--no-tensorboard", "--out", run
+    )
     assert result.exit_code == 0, result.output
     from gaitspec.io import load_spec
 
@@ -226,8 +278,16 @@ def test_max_time_alone_on_the_cpu_keeps_the_specs_iterations(cli, tmp_path):
 def test_train_budget_beyond_the_spec_is_one_line_naming_the_field(cli, numeric_files):
     # The CLI's budget is validated as the spec validates train.*: the message is --set's (field: reason),
     # not pydantic's several lines with a documentation link.
-    result = cli("train", numeric_files["spec"], "--device", "cpu", "--num-envs", "2000000",
-                 "--out", numeric_files["a_dir"] / "too-many")  # fmt: skip
+    result = cli(
+        "train",
+        numeric_files["spec"],
+        "--device",
+        "cpu",
+        "--num-envs",
+        "2000000",
+        "--out",
+        numeric_files["a_dir"] / "too-many",
+    )
     out = " ".join(result.output.split())
     assert result.exit_code == 2, out
     assert "train.num_envs: must be <= 1048576" in out and "errors.pydantic.dev" not in out, out

@@ -65,8 +65,9 @@ def test_a_checkpoint_whose_pickle_runs_code_is_refused_and_runs_nothing(cli, tm
     (run / "checkpoints").mkdir(parents=True)
     spec_file = _spec_file(tmp_path)
     save_spec(tiny("trot"), run / "spec.yaml")
-    save_checkpoint(run / "checkpoints" / "latest.pt",
-                    {"format": "hgait-checkpoint-1", "iteration": 3, "x": _MakesAFile(marker)})  # fmt: skip
+    save_checkpoint(
+        run / "checkpoints" / "latest.pt", {"format": "hgait-checkpoint-1", "iteration": 3, "x": _MakesAFile(marker)}
+    )
     with pytest.raises(CheckpointError, match="refused to load"):
         load_checkpoint(run / "checkpoints" / "latest.pt")
     result = cli("train", spec_file, "--device", "cpu", "--resume", run)
@@ -80,8 +81,13 @@ def test_a_checkpoint_of_tensors_numbers_and_arrays_still_loads(tmp_path):
     # them every resume is refused.
     import numpy as np
 
-    payload = {"format": "hgait-checkpoint-1", "t": torch.arange(3), "a": np.arange(4, dtype=np.int32),
-               "f": np.ones((2, 2), dtype=np.float32), "n": [1, 2.5, "x", None, True]}  # fmt: skip
+    payload = {
+        "format": "hgait-checkpoint-1",
+        "t": torch.arange(3),
+        "a": np.arange(4, dtype=np.int32),
+        "f": np.ones((2, 2), dtype=np.float32),
+        "n": [1, 2.5, "x", None, True],
+    }
     save_checkpoint(tmp_path / "c.pt", payload)
     back = load_checkpoint(tmp_path / "c.pt")
     assert torch.equal(back["t"], payload["t"]) and np.array_equal(back["a"], payload["a"])
@@ -153,7 +159,9 @@ def test_a_second_writer_of_a_run_folder_is_refused_and_changes_nothing(cli, tmp
     before = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     held = RunLock(run)  # the first writer (flock: another open file description conflicts, in-process too)
     try:
-        result = cli("train", spec_file, "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run, "--force")
+        result = cli(
+            "train", spec_file, "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run, "--force"
+        )
         assert result.exit_code == 2, result.output
         assert "another hgait process" in " ".join(result.output.split()) and f"pid {os.getpid()}" in result.output
         after = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}
@@ -170,7 +178,9 @@ def test_the_lock_dies_with_its_process(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     code = "import sys, time; from hgait_warp.training.run_lock import RunLock; lock = RunLock(sys.argv[1]); print('held', flush=True); time.sleep(60)"
-    proc = subprocess.Popen([sys.executable, "-c", code, str(run)], cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(run)], cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, text=True
+    )
     try:
         assert proc.stdout.readline().strip() == "held"
         with pytest.raises(RunDirLocked, match=f"pid {proc.pid}"):
@@ -182,16 +192,24 @@ def test_the_lock_dies_with_its_process(tmp_path):
 
 
 # --------------------------------------------------------------------------- 3. spec ranges the kernels hold
-@pytest.mark.parametrize("extra, where", [
-    ("timing: {episode_length: 30000000}", "timing.episode_length"),  # 3e9 control steps: int32 overflows
-    (("timing: {sim_dt: 1.0e-300, control_dt: 1.0e-300, cpg_dt: 1.0e-300, episode_length: 1.0e-300, "
-      "command_resample: 1.0e-300}"), "timing.sim_dt"),  # 0.0 in float32
-    ("timing: {sim_dt: 1.0e-7, control_dt: 0.01}", "timing.sim_dt"),  # a step MuJoCo Warp's float32 loses
-    ("robot: {kp: 1.0e39}", "robot.kp"),  # inf in float32
-    ("costs: {time_scale: 1.0e-40}", "costs.time_scale"),
-    ("gaits: {trot: {phase: [1.0e39, 0, 0, 0]}}", "gaits.trot.phase"),
-    ("sim: {nconmax: 65536}\ntrain: {num_envs: 1048576}", "sim.nconmax"),  # 2^36 contacts: int32 indices overflow
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "extra, where",
+    [
+        ("timing: {episode_length: 30000000}", "timing.episode_length"),  # 3e9 control steps: int32 overflows
+        (
+            (
+                "timing: {sim_dt: 1.0e-300, control_dt: 1.0e-300, cpg_dt: 1.0e-300, episode_length: 1.0e-300, "
+                "command_resample: 1.0e-300}"
+            ),
+            "timing.sim_dt",
+        ),  # 0.0 in float32
+        ("timing: {sim_dt: 1.0e-7, control_dt: 0.01}", "timing.sim_dt"),  # a step MuJoCo Warp's float32 loses
+        ("robot: {kp: 1.0e39}", "robot.kp"),  # inf in float32
+        ("costs: {time_scale: 1.0e-40}", "costs.time_scale"),
+        ("gaits: {trot: {phase: [1.0e39, 0, 0, 0]}}", "gaits.trot.phase"),
+        ("sim: {nconmax: 65536}\ntrain: {num_envs: 1048576}", "sim.nconmax"),  # 2^36 contacts: int32 indices overflow
+    ],
+)
 def test_spec_numbers_the_kernels_cannot_hold_are_refused_with_the_field(extra, where):
     # Protection: gaitspec/models.py's float32 range (_finite, _float32_positive), Timing's MIN_SIM_DT and
     # int32 step counts, GaitSpec's sim-size check. Without them these validate (and overflow in the kernels).
@@ -264,8 +282,22 @@ def test_training_with_diverging_worlds_resets_and_counts_them(cli, tmp_path):
     # a constraint-buffer overflow ("construct LaikagoWorld(..., njmax=144)").
     spec_file = _spec_file(tmp_path, tiny("trot"))
     run = tmp_path / "run"
-    result = cli("train", spec_file, "--device", "cpu", "--num-envs", "4", "--iterations", "2", "--no-tensorboard",
-                 "--out", run, "--set", "robot.kp=1e5", *[f"--set=robot.torque_limit.{j}=1e5" for j in ("hip", "thigh", "calf")])  # fmt: skip
+    result = cli(
+        "train",
+        spec_file,
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "2",
+        "--no-tensorboard",
+        "--out",
+        run,
+        "--set",
+        "robot.kp=1e5",
+        *[f"--set=robot.torque_limit.{j}=1e5" for j in ("hip", "thigh", "calf")],
+    )
     assert result.exit_code == 0, result.output
     rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(r["train/diverged_worlds"] > 0 for r in rows)
@@ -300,13 +332,13 @@ def test_resume_with_another_env_count(finished_run, tmp_path):
 
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
-    result = train(tiny("trot"), run, device="cpu", resume=True, tensorboard=False, export=False,
-                   num_envs=8, iterations=2)  # fmt: skip
+    result = train(
+        tiny("trot"), run, device="cpu", resume=True, tensorboard=False, export=False, num_envs=8, iterations=2
+    )
     assert result.iterations == 2
     payload = load_checkpoint(run / "checkpoints" / "latest.pt")
     assert payload["num_envs"] == 8 and payload["iteration"] == 2
     assert payload["low"]["noise"].shape[0] == 8
-
 
 
 @pytest.mark.slow
@@ -350,8 +382,19 @@ def test_ctrl_c_during_the_export_waits_for_the_controller_and_provenance(cli, m
     # (no controller.pt, no provenance.json) and the CLI said "nothing was saved".
     _signal_during_export(monkeypatch, 2)
     run = tmp_path / "run"
-    result = cli("train", _spec_file(tmp_path), "--device", "cpu", "--num-envs", "4", "--iterations", "1",
-                 "--no-tensorboard", "--out", run)  # fmt: skip
+    result = cli(
+        "train",
+        _spec_file(tmp_path),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "4",
+        "--iterations",
+        "1",
+        "--no-tensorboard",
+        "--out",
+        run,
+    )
     out = " ".join(result.output.split())
     assert "nothing was saved" not in out and "Traceback" not in out
     assert result.exit_code == 0, out
@@ -359,4 +402,3 @@ def test_ctrl_c_during_the_export_waits_for_the_controller_and_provenance(cli, m
     assert (run / "controller.pt").is_file()
     assert json.loads((run / "provenance.json").read_text())["iterations"] == 1
     assert load_checkpoint(run / "checkpoints" / "latest.pt")["iteration"] == 1
-

@@ -58,8 +58,23 @@ def gl_backend() -> str:
 
 def test_png_strip_of_half_a_second(controller, gl_backend, tmp_path):
     out = tmp_path / "strip.png"
-    result = invoke(controller, "--seconds", 0.5, "--frames", FRAMES, "--width", W, "--height", H,
-                    "--command", 0.6, "--device", "cpu", "--out", out)  # fmt: skip
+    result = invoke(
+        controller,
+        "--seconds",
+        0.5,
+        "--frames",
+        FRAMES,
+        "--width",
+        W,
+        "--height",
+        H,
+        "--command",
+        0.6,
+        "--device",
+        "cpu",
+        "--out",
+        out,
+    )
     text = clean_exit(result, 0)
     assert f"MUJOCO_GL={gl_backend}" in text and str(out) in text
     from matplotlib.image import imread
@@ -84,8 +99,9 @@ def test_gif_video(controller, gl_backend, tmp_path):
     except rd.NoVideoWriter as exc:
         pytest.skip(str(exc))
     out = tmp_path / "walk.gif"
-    result = invoke(controller, "--seconds", 0.3, "--fps", 10, "--width", 64, "--height", 48, "--device", "cpu",
-                    "--out", out)  # fmt: skip
+    result = invoke(
+        controller, "--seconds", 0.3, "--fps", 10, "--width", 64, "--height", 48, "--device", "cpu", "--out", out
+    )
     clean_exit(result, 0)
     if writer == "pillow":
         from PIL import Image
@@ -124,8 +140,12 @@ def test_default_output_is_named_after_controller_and_command(tmp_path):
 def test_bad_input_exits_2_without_a_traceback(controller, tmp_path, args, needle):
     (tmp_path / "folder").mkdir()
     (tmp_path / "junk.pt").write_bytes(b"not a controller")
-    paths = {"missing": tmp_path / "nope", "folder": tmp_path / "folder", "not_a_controller": tmp_path / "junk.pt",
-             "controller": controller}  # fmt: skip
+    paths = {
+        "missing": tmp_path / "nope",
+        "folder": tmp_path / "folder",
+        "not_a_controller": tmp_path / "junk.pt",
+        "controller": controller,
+    }
     args = [a.format(**paths) for a in args] + ([] if "--device" in args else ["--device", "cpu"])
     text = clean_exit(invoke(*args), 2)
     assert needle.lower() in text.lower()

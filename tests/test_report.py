@@ -69,7 +69,10 @@ def synthetic_eval(controller, gaits, transition="jump", kind="hierarchical", er
         "per_command": m.summarize_by_command(traj, warmup_steps=50, phase_vectors=gaits or None),
         "speed_power": m.speed_power_pairs(traj, warmup_steps=50),
         "sweep": m.sweep_trace(sweep_traj, gait_names=names or None),
-        "contacts": {f"{c} m/s": m.contact_trace(traj, env=i * per, start=50, steps=150) for i, c in enumerate(m.PAPER_COMMANDS[:2])},
+        "contacts": {
+            f"{c} m/s": m.contact_trace(traj, env=i * per, start=50, steps=150)
+            for i, c in enumerate(m.PAPER_COMMANDS[:2])
+        },
         "provenance": {"spec_hash": "abc123", "device": "test"},
     }
     return json.loads(json.dumps(m.summary_to_jsonable(ev), allow_nan=False))
@@ -103,7 +106,9 @@ def test_report_writes_every_figure_and_the_summary(evals, paper, tmp_path):
     written = make_report(evals, tmp_path / "out", paper)
     names = {p.name for p in written}
     expected = {"tracking_error.png", "energy.png", "cpg_period.png", "sweep.png", "summary.md"}
-    expected |= {f"contacts_{n}.png" for n in ("trot", "pace", "bound", "multigait_jump", "multigait_smooth", "baseline")}
+    expected |= {
+        f"contacts_{n}.png" for n in ("trot", "pace", "bound", "multigait_jump", "multigait_smooth", "baseline")
+    }
     assert names == expected
     for p in written:
         assert p.is_file() and p.stat().st_size > 1000, p
@@ -118,7 +123,10 @@ def test_report_writes_every_figure_and_the_summary(evals, paper, tmp_path):
     assert "smooth vs jump" in md
     assert "| controller | jump (m/s) | smooth (m/s) | smooth − jump (m/s) |" in md
     pair = next(line for line in md.splitlines() if line.startswith("| multigait | ") and line.count("|") == 5)
-    jump, smooth = (next(e for e in evals if e.get("transition") == t and e["controller"] == "multigait") for t in ("jump", "smooth"))
+    jump, smooth = (
+        next(e for e in evals if e.get("transition") == t and e["controller"] == "multigait")
+        for t in ("jump", "smooth")
+    )
     assert f"{jump['sweep']['tracking_error']:.3f}" in pair and f"{smooth['sweep']['tracking_error']:.3f}" in pair
     assert "✓" in md and "✗" not in md  # synthetic gaits match their specs
     assert "abc123" in md
@@ -135,13 +143,21 @@ def test_summary_reports_our_numbers(evals, paper, tmp_path):
 
 
 def test_report_without_optional_parts_or_paper(evals, tmp_path):
-    bare = {"controller": "trot", "per_command": [{"command": 0.3, "tracking_error": 0.1}, {"command": 0.6, "tracking_error": None}]}
+    bare = {
+        "controller": "trot",
+        "per_command": [{"command": 0.3, "tracking_error": 0.1}, {"command": 0.6, "tracking_error": None}],
+    }
     written = make_report([bare], tmp_path, None)
     assert {p.name for p in written} == {"tracking_error.png", "summary.md"}
 
 
 def test_labels_are_unique():
-    evs = [{"controller": "a", "transition": "jump"}, {"controller": "a", "transition": "smooth"}, {"controller": "b"}, {"controller": "b"}]
+    evs = [
+        {"controller": "a", "transition": "jump"},
+        {"controller": "a", "transition": "smooth"},
+        {"controller": "b"},
+        {"controller": "b"},
+    ]
     assert controller_labels(evs) == ["a (jump)", "a (smooth)", "b #1", "b #2"]
 
 
@@ -151,7 +167,13 @@ def test_invalid_eval_is_a_report_error():
     with pytest.raises(ReportError, match="tracking_error"):
         validate_eval({"controller": "trot", "per_command": [{"command": 0.3}]})
     with pytest.raises(ReportError, match="T×4"):
-        validate_eval({"controller": "t", "per_command": [{"command": 0.3, "tracking_error": 0}], "contacts": {"x": {"dt": 0.01, "contact": [[1, 0]]}}})
+        validate_eval(
+            {
+                "controller": "t",
+                "per_command": [{"command": 0.3, "tracking_error": 0}],
+                "contacts": {"x": {"dt": 0.01, "contact": [[1, 0]]}},
+            }
+        )
 
 
 # ---------------------------------------------------------------------------------- CLI
@@ -188,7 +210,13 @@ def test_cli_writes_the_report_from_folders(evals, tmp_path):
         run.mkdir(parents=True)
         (run / "eval.json").write_text(json.dumps(ev))
     out = tmp_path / "report"
-    args = [str(tmp_path / "runs" / "trot"), str(tmp_path / "runs" / "pace"), str(tmp_path / "runs" / "bound"), "--out", str(out)]
+    args = [
+        str(tmp_path / "runs" / "trot"),
+        str(tmp_path / "runs" / "pace"),
+        str(tmp_path / "runs" / "bound"),
+        "--out",
+        str(out),
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     printed = result.output.strip().splitlines()

@@ -43,7 +43,12 @@ def test_mjcf_is_radian_primitive_only(model):
     assert '<compiler angle="radian"' in xml
     assert "mesh" not in xml
     mjm = mujoco.MjModel.from_xml_string(xml)
-    primitive = {mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE}
+    primitive = {
+        mujoco.mjtGeom.mjGEOM_PLANE,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        mujoco.mjtGeom.mjGEOM_SPHERE,
+        mujoco.mjtGeom.mjGEOM_CAPSULE,
+    }
     assert set(mjm.geom_type.tolist()) <= {int(t) for t in primitive}
 
 

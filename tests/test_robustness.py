@@ -19,7 +19,9 @@ SPECS = Path(__file__).resolve().parents[1] / "specs"
 
 
 def test_conditions_hold_each_value_fixed():
-    c = robust.conditions({"kp_scale": [0.9, 1.1]}, friction=0.5, mass_scale=1.2, push=0.5, push_interval=2.0, latency=2)
+    c = robust.conditions(
+        {"kp_scale": [0.9, 1.1]}, friction=0.5, mass_scale=1.2, push=0.5, push_interval=2.0, latency=2
+    )
     assert c.friction == (0.5, 0.5) and c.trunk_mass_scale == (1.2, 1.2) and c.latency == (2, 2)
     assert c.pushes.interval == 2.0 and c.pushes.velocity == (0.5, 0.5) and c.kp_scale == (0.9, 1.1)
     assert robust.conditions(push=0.0).pushes is None  # a zero push is no push
@@ -39,27 +41,40 @@ def test_under_replaces_the_training_randomisation():
 
 
 def _row(value, err, falls):
-    return {"value": value, "tracking_error": err, "fall_rate": falls,
-            "per_command": [{"command": 0.6, "tracking_error": err, "fall_rate": falls}]}  # fmt: skip
+    return {
+        "value": value,
+        "tracking_error": err,
+        "fall_rate": falls,
+        "per_command": [{"command": 0.6, "tracking_error": err, "fall_rate": falls}],
+    }
 
 
 def _eval(name, scale):
     return {
         "controller": name,
         "per_command": [{"command": 0.6, "tracking_error": 0.05}],
-        "robustness": {"push_interval": 3.0, "axes": {
-            "friction": [_row(0.3, 0.2 * scale, 0.5), _row(0.8, 0.05, 0.0)],
-            "latency": [_row(0, 0.05, 0.0), _row(8, None, 1.0)],
-        }},
-    }  # fmt: skip
+        "robustness": {
+            "push_interval": 3.0,
+            "axes": {
+                "friction": [_row(0.3, 0.2 * scale, 0.5), _row(0.8, 0.05, 0.0)],
+                "latency": [_row(0, 0.05, 0.0), _row(8, None, 1.0)],
+            },
+        },
+    }
 
 
 def test_report_draws_and_tabulates_the_curves(tmp_path):
-    written = make_report([_eval("multigait", 1.0), _eval("multigait-robust", 0.5), {"controller": "trot",
-                          "per_command": [{"command": 0.6, "tracking_error": 0.1}]}], tmp_path)  # fmt: skip
+    written = make_report(
+        [
+            _eval("multigait", 1.0),
+            _eval("multigait-robust", 0.5),
+            {"controller": "trot", "per_command": [{"command": 0.6, "tracking_error": 0.1}]},
+        ],
+        tmp_path,
+    )
     assert tmp_path / "robustness.png" in written and (tmp_path / "robustness.png").stat().st_size > 0
     summary = (tmp_path / "summary.md").read_text()
-    table = summary[summary.index("## Robustness"):]
+    table = summary[summary.index("## Robustness") :]
     assert "| floor friction coefficient | multigait | multigait-robust |" in table  # trot has no curves
     assert "| 0.3 | 0.200 / 50% | 0.100 / 50% |" in table
     assert "| 8 | — | — |" in table
@@ -72,7 +87,11 @@ def test_report_without_curves_draws_none(tmp_path):
 
 
 def test_malformed_curves_are_a_report_error(tmp_path):
-    bad = {"controller": "x", "per_command": [{"command": 0.6, "tracking_error": 0.1}], "robustness": {"axes": {"friction": [1]}}}
+    bad = {
+        "controller": "x",
+        "per_command": [{"command": 0.6, "tracking_error": 0.1}],
+        "robustness": {"axes": {"friction": [1]}},
+    }
     with pytest.raises(ReportError, match="robustness.axes.friction"):
         make_report([bad], tmp_path)
 
@@ -92,9 +111,33 @@ def robust_controller(tmp_path_factory) -> Path:
 
 @pytest.mark.slow
 def test_eval_under_a_condition_gets_a_file_of_its_own(robust_controller):
-    args = ["eval", str(robust_controller), "--device", "cpu", "--envs", "1", "--seconds", "0.6", "--warmup", "0.2",
-            "--sweep", "0", "--commands", "0.6", "--friction", "0.5", "--mass-scale", "1.2", "--push", "0.5",
-            "--push-interval", "0.2", "--latency", "2", "--json"]  # fmt: skip
+    args = [
+        "eval",
+        str(robust_controller),
+        "--device",
+        "cpu",
+        "--envs",
+        "1",
+        "--seconds",
+        "0.6",
+        "--warmup",
+        "0.2",
+        "--sweep",
+        "0",
+        "--commands",
+        "0.6",
+        "--friction",
+        "0.5",
+        "--mass-scale",
+        "1.2",
+        "--push",
+        "0.5",
+        "--push-interval",
+        "0.2",
+        "--latency",
+        "2",
+        "--json",
+    ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     written = robust_controller.parent / "eval-friction0.5-mass1.2-push0.5-latency2.json"
@@ -109,8 +152,8 @@ def test_eval_under_a_condition_gets_a_file_of_its_own(robust_controller):
 
 @pytest.mark.slow
 def test_rollout_runs_the_conditioned_robot(robust_controller):
-    from hgait_warp.sim import robot as R
     from hgait_warp.analysis.evaluate import load, rollout
+    from hgait_warp.sim import robot as R
 
     controller, spec = load(robust_controller, "cpu")
     mjm = R.laikago_model(spec)
@@ -126,8 +169,17 @@ def test_robustness_curves_in_the_eval_json(robust_controller, monkeypatch, tmp_
 
     monkeypatch.setattr(robust, "AXES", {"friction": (0.5, 1.0), "push": (0.0, 0.5)})
     seen = []
-    result = evaluate(robust_controller, "cpu", commands=(0.6, 1.2), envs_per_command=1, seconds=0.6, warmup=0.2,
-                      sweep_seconds=0, robustness=True, on_condition=lambda *a: seen.append(a[:2]))  # fmt: skip
+    result = evaluate(
+        robust_controller,
+        "cpu",
+        commands=(0.6, 1.2),
+        envs_per_command=1,
+        seconds=0.6,
+        warmup=0.2,
+        sweep_seconds=0,
+        robustness=True,
+        on_condition=lambda *a: seen.append(a[:2]),
+    )
     curves = result["robustness"]
     assert seen == [("friction", 0.5), ("friction", 1.0), ("push", 0.0), ("push", 0.5)]
     assert list(curves["axes"]) == ["friction", "push"]

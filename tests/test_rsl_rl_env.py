@@ -131,8 +131,12 @@ def test_the_readme_example_trains(monkeypatch):
     root = Path(__file__).resolve().parents[1]
     readme = (root / "README.md").read_text()
     (block,) = [b for b in re.findall(r"```python\n(.*?)```", readme, flags=re.S) if "OnPolicyRunner" in b]
-    cpu_size = {"num_envs=4096": "num_envs=4", '"cuda:0"': '"cpu"', 'log_dir="runs/rsl-baseline"': "log_dir=None",
-                "runner.learn(spec.train.iterations)": "runner.learn(2)"}  # fmt: skip
+    cpu_size = {
+        "num_envs=4096": "num_envs=4",
+        '"cuda:0"': '"cpu"',
+        'log_dir="runs/rsl-baseline"': "log_dir=None",
+        "runner.learn(spec.train.iterations)": "runner.learn(2)",
+    }
     for old, new in cpu_size.items():
         assert old in block, old  # the README still says this
         block = block.replace(old, new)
@@ -144,8 +148,12 @@ def test_the_readme_example_trains(monkeypatch):
 
 def test_the_budget_schedule_reaches_k_c_final_at_the_specs_last_iteration():
     spec = small("baseline")
-    spec = spec.model_copy(update={"curriculum": spec.curriculum.model_copy(update={"schedule": "budget"}),
-                                   "train": spec.train.model_copy(update={"iterations": 3})})  # fmt: skip
+    spec = spec.model_copy(
+        update={
+            "curriculum": spec.curriculum.model_copy(update={"schedule": "budget"}),
+            "train": spec.train.model_copy(update={"iterations": 3}),
+        }
+    )
     env = GaitVecEnv(spec, device="cpu")
     for _ in range(3):
         env.advance_curriculum()

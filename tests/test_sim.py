@@ -15,8 +15,8 @@ import torch
 import warp as wp
 
 from gaitspec.models import GaitSpec
-from hgait_warp.sim import robot as R
 from hgait_warp.analysis.bench import physics_ceiling, world_step_rate
+from hgait_warp.sim import robot as R
 from hgait_warp.sim.sizing import default_sizes
 from hgait_warp.sim.world import LaikagoWorld, SimulationOverflowError
 
@@ -208,7 +208,9 @@ def test_fresh_world_is_the_nominal_state(nominal, spec8):
     assert nominal["targets"] == pytest.approx(np.tile(R.nominal_joint_pos(spec8.robot), (N, 1)))
     assert nominal["up_b"] == pytest.approx(np.tile([0, 0, 1], (N, 1)))
     assert nominal["base_height"] == pytest.approx(spec8.robot.base_height)
-    np.testing.assert_allclose(nominal["foot_pos"][:, :, 2], np.tile(R.nominal_foot_height(spec8.robot), (N, 1)), atol=1e-6)
+    np.testing.assert_allclose(
+        nominal["foot_pos"][:, :, 2], np.tile(R.nominal_foot_height(spec8.robot), (N, 1)), atol=1e-6
+    )
     for name in ("foot_vel", "lin_vel_w", "ang_vel_b", "qd", "tau", "energy", "foot_contact", "fell", "diverged"):
         assert not nominal[name].any(), name
 

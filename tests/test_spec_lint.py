@@ -224,8 +224,12 @@ def test_problems_after_the_bands_are_reported_too():
     with pytest.raises(SpecError) as info:
         spec_from_yaml(text)
     assert _where(info.value.problems) == [
-        (2, 24, "train.rollout_steps", "train.rollout_steps (7) must be a multiple of the CPG decimation "
-         "cpg_dt/control_dt (5)"),
+        (
+            2,
+            24,
+            "train.rollout_steps",
+            "train.rollout_steps (7) must be a multiple of the CPG decimation cpg_dt/control_dt (5)",
+        ),
         (4, 32, "bands.0.velocity", "highest band ends at 1.4, command range at 1.5"),
     ]
 

@@ -239,19 +239,28 @@ def test_import_pulls_no_warp_mujoco_or_torch(module):
 
 # --------------------------------------------------------------------------- the high level's PPO settings
 def test_ppo_high_lays_its_fields_over_ppo():
-    spec = GaitSpec.model_validate({"name": "x", "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
-                                    "ppo": {"gamma": 0.99, "epochs": 5}, "ppo_high": {"gamma": 0.95}})  # fmt: skip
+    spec = GaitSpec.model_validate(
+        {
+            "name": "x",
+            "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
+            "ppo": {"gamma": 0.99, "epochs": 5},
+            "ppo_high": {"gamma": 0.95},
+        }
+    )
     high = spec.high_ppo()
     assert (high.gamma, high.epochs) == (0.95, 5)  # its own gamma, the rest from ppo
     assert spec.ppo.gamma == 0.99
     assert GaitSpec.model_validate({**spec.model_dump(), "ppo_high": {}}).high_ppo() == spec.ppo
 
 
-@pytest.mark.parametrize("ppo_high, controller, needle", [
-    ({"gama": 0.9}, "hierarchical", "ppo_high.gama: Extra inputs"),
-    ({"gamma": 2}, "hierarchical", "ppo_high.gamma: Input should be less than 1"),
-    ({"gamma": 0.9}, "end_to_end", "an end_to_end controller has no high level"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "ppo_high, controller, needle",
+    [
+        ({"gama": 0.9}, "hierarchical", "ppo_high.gama: Extra inputs"),
+        ({"gamma": 2}, "hierarchical", "ppo_high.gamma: Input should be less than 1"),
+        ({"gamma": 0.9}, "end_to_end", "an end_to_end controller has no high level"),
+    ],
+)
 def test_ppo_high_errors_name_the_field(ppo_high, controller, needle):
     data = {"name": "x", "controller": controller, "ppo_high": ppo_high}
     if controller == "hierarchical":
@@ -267,7 +276,9 @@ def test_shipped_results_record_the_hash_of_their_spec():
     runs = [p.parent for p in results.glob("*/provenance.json")]
     assert runs, "no shipped results"
     for run in runs:
-        assert load_spec(run / "spec.yaml").hash() == json.loads((run / "provenance.json").read_text())["spec_hash"], run
+        assert load_spec(run / "spec.yaml").hash() == json.loads((run / "provenance.json").read_text())["spec_hash"], (
+            run
+        )
 
 
 def test_shipped_results_were_trained_from_the_specs_of_the_same_name():

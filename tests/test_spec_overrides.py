@@ -22,10 +22,18 @@ def multigait():
 
 
 def test_overrides_set_nested_fields_lists_and_indices(multigait):
-    spec = apply_overrides(multigait, [
-        "ppo.epochs=8", "policy.high.init_std=0.3", "policy.high.learn_std=true", "policy.low.hidden=[256, 128]",
-        "bands.0.velocity=[0.1, 0.6]", "bands.1.velocity=[0.6, 1.0]", "transition={mode: smooth, duration: 0.4}",
-    ])  # fmt: skip
+    spec = apply_overrides(
+        multigait,
+        [
+            "ppo.epochs=8",
+            "policy.high.init_std=0.3",
+            "policy.high.learn_std=true",
+            "policy.low.hidden=[256, 128]",
+            "bands.0.velocity=[0.1, 0.6]",
+            "bands.1.velocity=[0.6, 1.0]",
+            "transition={mode: smooth, duration: 0.4}",
+        ],
+    )
     assert spec.ppo.epochs == 8
     assert (spec.policy.high.init_std, spec.policy.high.learn_std) == (0.3, True)
     assert spec.policy.low.hidden == [256, 128]
@@ -41,21 +49,24 @@ def test_later_overrides_win(multigait):
     assert apply_overrides(multigait, ["ppo.epochs=8", "ppo.epochs=2"]).ppo.epochs == 2
 
 
-@pytest.mark.parametrize("override, needle", [
-    # the words of hgait validate (gaitspec.io), not pydantic's
-    ("ppo.epoch=8", "ppo.epoch: unknown key 'epoch'; did you mean 'epochs'?"),
-    ("ppo.lr=0.01", "ppo.lr: unknown key 'lr'; did you mean 'learning_rate'?"),
-    ("ppo.epochs=0", "ppo.epochs: must be >= 1, got number 0"),
-    ("ppo=3", "ppo: expected a mapping, got number 3"),
-    ("ppo.epochs", "expected FIELD=VALUE"),
-    ("=3", "expected FIELD=VALUE"),
-    ("ppo..epochs=3", "expected FIELD=VALUE"),
-    ("bands.7.velocity=[1, 2]", "bands.7 is not a section"),
-    ("bands.9=[1, 2]", "index 9 is not one"),
-    ("ppo.epochs.x=1", "ppo.epochs is not a section"),
-    ("ppo.epochs=[", "not valid YAML"),
-    ("bands.0.velocity=[0.1, 0.7]", "overlaps"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, needle",
+    [
+        # the words of hgait validate (gaitspec.io), not pydantic's
+        ("ppo.epoch=8", "ppo.epoch: unknown key 'epoch'; did you mean 'epochs'?"),
+        ("ppo.lr=0.01", "ppo.lr: unknown key 'lr'; did you mean 'learning_rate'?"),
+        ("ppo.epochs=0", "ppo.epochs: must be >= 1, got number 0"),
+        ("ppo=3", "ppo: expected a mapping, got number 3"),
+        ("ppo.epochs", "expected FIELD=VALUE"),
+        ("=3", "expected FIELD=VALUE"),
+        ("ppo..epochs=3", "expected FIELD=VALUE"),
+        ("bands.7.velocity=[1, 2]", "bands.7 is not a section"),
+        ("bands.9=[1, 2]", "index 9 is not one"),
+        ("ppo.epochs.x=1", "ppo.epochs is not a section"),
+        ("ppo.epochs=[", "not valid YAML"),
+        ("bands.0.velocity=[0.1, 0.7]", "overlaps"),
+    ],
+)
 def test_bad_overrides_name_the_override_and_the_field(multigait, override, needle):
     with pytest.raises(OverrideError) as info:
         apply_overrides(multigait, [override])
@@ -65,10 +76,26 @@ def test_bad_overrides_name_the_override_and_the_field(multigait, override, need
 
 def test_train_records_the_overridden_spec_beside_the_run(tmp_path):
     run = tmp_path / "run"
-    result = CliRunner().invoke(app, [
-        "train", str(SPECS / "trot.yaml"), "--device", "cpu", "--num-envs", "2", "--iterations", "1",
-        "--no-tensorboard", "--out", str(run), "--set", "ppo.epochs=1", "--set", "train.rollout_steps=10",
-    ])  # fmt: skip
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            str(SPECS / "trot.yaml"),
+            "--device",
+            "cpu",
+            "--num-envs",
+            "2",
+            "--iterations",
+            "1",
+            "--no-tensorboard",
+            "--out",
+            str(run),
+            "--set",
+            "ppo.epochs=1",
+            "--set",
+            "train.rollout_steps=10",
+        ],
+    )
     assert result.exit_code == 0, result.output
     saved = load_run_spec(run / "spec.yaml")
     assert (saved.ppo.epochs, saved.train.rollout_steps) == (1, 10)

@@ -15,14 +15,28 @@ from cli.side_by_side import SweepFileError, read_sweep_file
 from gaitspec.io import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--device", "cpu", "--num-envs", "2", "--iterations", "1", "--eval-envs", "1", "--eval-seconds", "1",
-        "--sweep", "0"]  # fmt: skip
+TINY = [
+    "--device",
+    "cpu",
+    "--num-envs",
+    "2",
+    "--iterations",
+    "1",
+    "--eval-envs",
+    "1",
+    "--eval-seconds",
+    "1",
+    "--sweep",
+    "0",
+]
 
 
 def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_path):
     sweep_file = tmp_path / "variants.txt"
-    sweep_file.write_text(f"# two variants\nplain {ROOT}/specs/trot.yaml\n"
-                          f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 --num-envs 3\n")  # fmt: skip
+    sweep_file.write_text(
+        f"# two variants\nplain {ROOT}/specs/trot.yaml\n"
+        f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 --num-envs 3\n"
+    )
     out = tmp_path / "sweep"
     result = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out)])
     assert result.exit_code == 0, result.output
@@ -36,7 +50,11 @@ def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_pa
         assert json.loads((run / "eval.json").read_text())["evaluation"]["envs_per_command"] == 1
     summary = json.loads((out / "sweep.json").read_text())
     assert list(summary) == ["plain", "one-epoch"]
-    assert set(summary["plain"]["tracking_error"]) == set(summary["plain"]["fidelity_error"]) == {"0.3", "0.6", "0.9", "1.2", "1.5"}
+    assert (
+        set(summary["plain"]["tracking_error"])
+        == set(summary["plain"]["fidelity_error"])
+        == {"0.3", "0.6", "0.9", "1.2", "1.5"}
+    )
     assert "one-epoch" in result.output and "1.5 m/s" in result.output  # the comparison table
 
 
@@ -48,17 +66,20 @@ def test_a_sweep_keeps_existing_runs_unless_forced(tmp_path):
     assert result.exit_code == 2 and "already exist" in result.output and "--force" in result.output
 
 
-@pytest.mark.parametrize("line, needle", [
-    ("plain specs/trot.yaml --epochs 3", "options must be pairs"),
-    ("plain specs/trot.yaml --set", "options must be pairs"),
-    ("plain specs/trot.yaml --seed -1", "--seed -1: expected a whole number >= 0"),
-    ("plain specs/trot.yaml --num-envs 0", "--num-envs 0: expected a whole number >= 1"),
-    ("plain specs/trot.yaml --set ppo.epoch=3", "ppo.epoch"),
-    ("plain specs/nonexistent.yaml", "nonexistent.yaml"),
-    ("pl/ain specs/trot.yaml", "may hold only"),
-    ("plain", "expected NAME SPEC"),
-    ("plain 'specs/trot.yaml", "expected NAME SPEC"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "line, needle",
+    [
+        ("plain specs/trot.yaml --epochs 3", "options must be pairs"),
+        ("plain specs/trot.yaml --set", "options must be pairs"),
+        ("plain specs/trot.yaml --seed -1", "--seed -1: expected a whole number >= 0"),
+        ("plain specs/trot.yaml --num-envs 0", "--num-envs 0: expected a whole number >= 1"),
+        ("plain specs/trot.yaml --set ppo.epoch=3", "ppo.epoch"),
+        ("plain specs/nonexistent.yaml", "nonexistent.yaml"),
+        ("pl/ain specs/trot.yaml", "may hold only"),
+        ("plain", "expected NAME SPEC"),
+        ("plain 'specs/trot.yaml", "expected NAME SPEC"),
+    ],
+)
 def test_a_bad_sweep_line_is_named_with_its_file_and_line(tmp_path, line, needle):
     path = tmp_path / "s.txt"
     path.write_text(f"# a comment\nfirst specs/trot.yaml\n{line}\n")
@@ -130,8 +151,12 @@ def test_a_variant_over_seeds_is_its_median_and_range():
     def row(variant, e03, sweep):
         return {"variant": variant, "tracking_error": {"0.3": e03}, "sweep_tracking_error": sweep, "fall_rate": 0.0}
 
-    summary = {"a-s1": row("a", 0.04, 0.1), "a-s2": row("a", 0.01, None), "a-s3": row("a", 0.03, 0.3),
-               "b": row("b", 0.5, 0.5)}  # fmt: skip
+    summary = {
+        "a-s1": row("a", 0.04, 0.1),
+        "a-s2": row("a", 0.01, None),
+        "a-s3": row("a", 0.03, 0.3),
+        "b": row("b", 0.5, 0.5),
+    }
     variants = _variants(summary)
     assert list(variants) == ["a"]  # one run alone has no spread
     assert variants["a"]["runs"] == 3

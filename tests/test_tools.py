@@ -33,9 +33,20 @@ def run_tool(*args: str) -> subprocess.CompletedProcess:
 def test_train_high_level_over_a_frozen_low_level(tmp_path):
     spec = load_spec(ROOT / "specs" / "pace.yaml")
     controller = untrained_pace_controller(tmp_path)
-    proc = run_tool(str(ROOT / "tools" / "train_high_level.py"), str(controller), "--iterations", "1", "--envs", "2",
-                    "--set", "policy.high.noise_hold=4", "--set", "ppo_high.epochs=1",
-                    "--set", "ppo_high.bounds_loss_coef=10")  # fmt: skip
+    proc = run_tool(
+        str(ROOT / "tools" / "train_high_level.py"),
+        str(controller),
+        "--iterations",
+        "1",
+        "--envs",
+        "2",
+        "--set",
+        "policy.high.noise_hold=4",
+        "--set",
+        "ppo_high.epochs=1",
+        "--set",
+        "ppo_high.bounds_loss_coef=10",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     line = json.loads(proc.stdout.strip().splitlines()[-1])
     assert line["iteration"] == 1
@@ -46,9 +57,22 @@ def test_train_high_level_over_a_frozen_low_level(tmp_path):
 
 def test_reward_vs_period_scores_each_held_period(tmp_path):
     controller = untrained_pace_controller(tmp_path)
-    proc = run_tool(str(ROOT / "tools" / "reward_vs_period.py"), str(controller), "--command", "0.6", "--periods",
-                    "0.2,0.5", "--envs", "2", "--seconds", "1", "--warmup", "0.5",
-                    "--set", "costs.linear_velocity_error=forward")  # fmt: skip
+    proc = run_tool(
+        str(ROOT / "tools" / "reward_vs_period.py"),
+        str(controller),
+        "--command",
+        "0.6",
+        "--periods",
+        "0.2,0.5",
+        "--envs",
+        "2",
+        "--seconds",
+        "1",
+        "--warmup",
+        "0.5",
+        "--set",
+        "costs.linear_velocity_error=forward",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]  # after Warp's banner
     assert [line["period"] for line in lines] == [0.2, 0.5]
@@ -59,8 +83,20 @@ def test_reward_vs_period_scores_each_held_period(tmp_path):
 
 
 def test_profile_iteration_prints_the_split_and_the_tables():
-    proc = run_tool(str(ROOT / "tools" / "profile_iteration.py"), str(ROOT / "specs" / "pace.yaml"), "--device",
-                    "cpu", "--num-envs", "2", "--iterations", "2", "--top", "3", "--set", "train.rollout_steps=10")  # fmt: skip
+    proc = run_tool(
+        str(ROOT / "tools" / "profile_iteration.py"),
+        str(ROOT / "specs" / "pace.yaml"),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "2",
+        "--iterations",
+        "2",
+        "--top",
+        "3",
+        "--set",
+        "train.rollout_steps=10",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "rollout" in proc.stdout and "updates" in proc.stdout and "Self CPU" in proc.stdout
 
@@ -68,14 +104,31 @@ def test_profile_iteration_prints_the_split_and_the_tables():
 def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
     pytest.importorskip("rsl_rl")
     out = tmp_path / "compare.jsonl"
-    args = (str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "baseline.yaml"), "--num-envs", "2",
-            "--iterations", "4", "--seeds", "1", "--set", "train.rollout_steps=10", "--out", str(out),
-            "--learner", "rsl_rl", "--learner", "scalar=hgait policy.low.std_type=scalar")  # fmt: skip
+    args = (
+        str(ROOT / "tools" / "compare_rsl_rl.py"),
+        str(ROOT / "specs" / "baseline.yaml"),
+        "--num-envs",
+        "2",
+        "--iterations",
+        "4",
+        "--seeds",
+        "1",
+        "--set",
+        "train.rollout_steps=10",
+        "--out",
+        str(out),
+        "--learner",
+        "rsl_rl",
+        "--learner",
+        "scalar=hgait policy.low.std_type=scalar",
+    )
     proc = run_tool(*args)
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = [json.loads(line) for line in out.read_text().splitlines()]
     assert [(r["learner"], r["seed"], len(r["reward"]), len(r["tracking"])) for r in runs] == [
-        ("rsl_rl", 1, 4, 4), ("scalar", 1, 4, 4)]  # fmt: skip
+        ("rsl_rl", 1, 4, 4),
+        ("scalar", 1, 4, 4),
+    ]
     assert runs[1]["overrides"] == ["train.rollout_steps=10", "policy.low.std_type=scalar"]
     assert "| rsl_rl | 1 |" in proc.stdout and "| scalar | 1 |" in proc.stdout
     again = run_tool(*args)  # both runs are in the file: nothing trains again

@@ -20,8 +20,8 @@ import torch
 import warp as wp
 
 from gaitspec.io import load_spec, save_spec
-from hgait_warp.training.checkpoint import load_checkpoint
 from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training.checkpoint import load_checkpoint
 from hgait_warp.training.runner import Runner
 from hgait_warp.training.train import train
 
@@ -125,6 +125,7 @@ def test_resume_through_the_library_is_bit_identical(tmp_path):
     assert a["high"] is not None
     # both learners (parameters, Adam state, normaliser, generator, lr), the env and the curriculum
     assert_payloads_identical(a, b)
+
     # and the training curves agree too (metrics.jsonl continues the split run)
     def metrics(run: str) -> list[dict]:
         lines = (tmp_path / run / "metrics.jsonl").read_text().splitlines()
@@ -137,8 +138,20 @@ def test_resume_through_the_library_is_bit_identical(tmp_path):
 def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess.CompletedProcess]:
     """Run ``hgait`` command lines side by side (separate processes); wait for all of them."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200"}
-    procs = [(args, subprocess.Popen([sys.executable, "-m", "cli", *args], cwd=ROOT, env=env, text=True,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)) for args in commands]  # fmt: skip
+    procs = [
+        (
+            args,
+            subprocess.Popen(
+                [sys.executable, "-m", "cli", *args],
+                cwd=ROOT,
+                env=env,
+                text=True,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+            ),
+        )
+        for args in commands
+    ]
     done = []
     for args, proc in procs:
         out, err = proc.communicate(timeout=timeout)
@@ -160,8 +173,19 @@ def test_resume_through_the_cli_is_bit_identical(tmp_path):
     assert full.returncode == 0, full.stderr
     assert split.returncode == 0, split.stderr
     # resume without repeating --num-envs: the run's own budget (8 envs) must be kept, not the spec file's
-    (resumed,) = run_cli(("train", str(spec_file), "--device", "cpu", "--no-tensorboard", "--resume",
-                          str(tmp_path / "split"), "--iterations", "4"))  # fmt: skip
+    (resumed,) = run_cli(
+        (
+            "train",
+            str(spec_file),
+            "--device",
+            "cpu",
+            "--no-tensorboard",
+            "--resume",
+            str(tmp_path / "split"),
+            "--iterations",
+            "4",
+        )
+    )
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed" in resumed.stdout + resumed.stderr
     for out in (full, split, resumed):
@@ -209,7 +233,9 @@ class Recorder:
 
     def update(self):
         s = self.learner.storage
-        self.storage = {k: getattr(s, k).clone() for k in ("rewards", "dones", "timeouts", "valid", "values", "advantages")}
+        self.storage = {
+            k: getattr(s, k).clone() for k in ("rewards", "dones", "timeouts", "valid", "values", "advantages")
+        }
         return self._update()
 
     def close(self):

@@ -16,8 +16,8 @@ import time
 import torch
 
 from gaitspec.io import load_spec
-from hgait_warp.training.learners import make_learners
 from hgait_warp.ppo import PPO
+from hgait_warp.training.learners import make_learners
 
 
 def learners(spec, num_envs: int, device: str, cuda_graph: bool) -> dict[str, PPO]:
@@ -68,10 +68,20 @@ def main() -> None:
     graphed = learners(spec, n, args.device, cuda_graph=True)
     for level in eager:
         t_eager, t_graph = time_updates(eager[level], args.repeats), time_updates(graphed[level], args.repeats)
-        print(json.dumps({"learner": level, "num_envs": n, "samples": eager[level].storage.num_steps * n,
-                          "update_ms": round(t_eager * 1e3, 2), "update_graph_ms": round(t_graph * 1e3, 2),
-                          "speedup": round(t_eager / t_graph, 2), "device": str(torch.cuda.get_device_name())
-                          if args.device.startswith("cuda") else "cpu"}), flush=True)  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "learner": level,
+                    "num_envs": n,
+                    "samples": eager[level].storage.num_steps * n,
+                    "update_ms": round(t_eager * 1e3, 2),
+                    "update_graph_ms": round(t_graph * 1e3, 2),
+                    "speedup": round(t_eager / t_graph, 2),
+                    "device": str(torch.cuda.get_device_name()) if args.device.startswith("cuda") else "cpu",
+                }
+            ),
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

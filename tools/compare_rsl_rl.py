@@ -136,8 +136,13 @@ def main() -> int:
     parser.add_argument("--iterations", type=int, default=120)
     parser.add_argument("--seeds", default="1,2,3", help="e.g. 1,2,3 or 1-5 (as hgait sweep --seeds)")
     parser.add_argument("--learner", action="append", help="rsl_rl, hgait or NAME=hgait FIELD=VALUE ...")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="a spec override for every learner (as hgait train --set)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a spec override for every learner (as hgait train --set)",
+    )
     parser.add_argument("--out", type=Path, default=Path("compare_rsl_rl.jsonl"))
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--report", action="store_true", help="print the table of --out; train nothing")
@@ -163,14 +168,27 @@ def main() -> int:
             start = time.perf_counter()
             train = train_rsl_rl if kind == "rsl_rl" else train_hgait
             reward, tracking = train(spec, args.num_envs, args.iterations)
-            run = {"learner": name, "kind": kind, "overrides": args.set + overrides, "seed": seed, "spec": args.spec,
-                   "spec_hash": spec.hash(), "num_envs": args.num_envs, "iterations": args.iterations,
-                   "seconds": round(time.perf_counter() - start, 1), "reward": reward, "tracking": tracking}  # fmt: skip
+            run = {
+                "learner": name,
+                "kind": kind,
+                "overrides": args.set + overrides,
+                "seed": seed,
+                "spec": args.spec,
+                "spec_hash": spec.hash(),
+                "num_envs": args.num_envs,
+                "iterations": args.iterations,
+                "seconds": round(time.perf_counter() - start, 1),
+                "reward": reward,
+                "tracking": tracking,
+            }
             with args.out.open("a") as f:
                 f.write(json.dumps(run) + "\n")
             q = quarter_means(reward)
-            print(f"{name} seed {seed}: reward per quarter {' / '.join(f'{v:.3f}' for v in q)} "
-                  f"({run['seconds']:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"{name} seed {seed}: reward per quarter {' / '.join(f'{v:.3f}' for v in q)} ({run['seconds']:.0f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     print(table(read_runs(args.out)))
     return 0
 

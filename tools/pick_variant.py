@@ -42,16 +42,21 @@ def main() -> int:
     args = ap.parse_args()
     table = json.loads(PAPER.read_text())
     paper = {f"{c:g}": e for c, e in zip(table["commands"], table["tracking_error"][args.controller], strict=True)}
-    runs = {name: run for name, run in variants(json.loads(args.sweep.read_text())).items()
-            if Path(run["spec"]).stem == args.controller}  # fmt: skip
+    runs = {
+        name: run
+        for name, run in variants(json.loads(args.sweep.read_text())).items()
+        if Path(run["spec"]).stem == args.controller
+    }
     if not runs:
         print(f"{args.sweep}: no evaluated runs", file=sys.stderr)
         return 2
     ranked = sorted(runs, key=lambda name: score(runs[name], paper))
     for name in ranked:
         beats, power, worst = score(runs[name], paper)
-        print(f"# {name}: beats the paper at {-beats}/5, mean power 0.6-1.5 {power:.0f} W, worst error {worst:.3f}",
-              file=sys.stderr)
+        print(
+            f"# {name}: beats the paper at {-beats}/5, mean power 0.6-1.5 {power:.0f} W, worst error {worst:.3f}",
+            file=sys.stderr,
+        )
     best = runs[ranked[0]]
     opts = list(best["options"])
     if "--seed" in opts:  # the winner's own seed is not part of the recipe

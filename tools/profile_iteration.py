@@ -28,8 +28,12 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=16384)
     parser.add_argument("--iterations", type=int, default=2, help="profiled iterations (after 2 warm-up ones)")
     parser.add_argument("--top", type=int, default=20)
-    parser.add_argument("--cuda-graph", action=argparse.BooleanOptionalAction, default=True,
-                        help="replay the rollout and the updates as CUDA graphs (GPU; the default)")
+    parser.add_argument(
+        "--cuda-graph",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="replay the rollout and the updates as CUDA graphs (GPU; the default)",
+    )
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 
@@ -40,8 +44,10 @@ def main() -> None:
     rollout, update = iteration_split(runner, args.device, args.iterations)
     env_step = timed(runner.env.step, args.device, 20)
     steps = spec.train.rollout_steps
-    print(f"{args.num_envs} envs, {steps} steps per iteration: rollout {rollout * 1e3:.1f} ms "
-          f"(env steps {env_step * steps * 1e3:.1f} ms), updates {update * 1e3:.1f} ms")  # fmt: skip
+    print(
+        f"{args.num_envs} envs, {steps} steps per iteration: rollout {rollout * 1e3:.1f} ms "
+        f"(env steps {env_step * steps * 1e3:.1f} ms), updates {update * 1e3:.1f} ms"
+    )
 
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if args.device.startswith("cuda") else [])
     with profile(activities=activities) as prof:

@@ -31,26 +31,45 @@ def main() -> None:
     parser.add_argument("--warmup", type=float, default=2.0)
     parser.add_argument("--cost-scale", type=float, default=None, help="k_c (default: the spec's k_c0)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
-                        help="score under other costs, e.g. costs.linear_velocity_error=forward")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="score under other costs, e.g. costs.linear_velocity_error=forward",
+    )
     args = parser.parse_args()
 
     controller, spec = load(args.controller, args.device)
     spec = apply_overrides(spec, args.overrides)
     start = int(round(args.warmup / spec.timing.control_dt))
     for period in (float(p) for p in args.periods.split(",")):
-        run = rollout(controller, spec, np.full(args.envs, args.command), args.seconds, args.device,
-                      perturb_seconds=args.warmup / 2, period=period, cost_scale=args.cost_scale)  # fmt: skip
+        run = rollout(
+            controller,
+            spec,
+            np.full(args.envs, args.command),
+            args.seconds,
+            args.device,
+            perturb_seconds=args.warmup / 2,
+            period=period,
+            cost_scale=args.cost_scale,
+        )
         alive = run.alive[start:]
         terms = run.reward_terms[start:][alive]
-        print(json.dumps({
-            "period": period,
-            "reward": round(float(run.reward[start:][alive].mean()), 4),
-            "tracking_error": round(float(np.abs(run.velocity - run.command)[start:][alive].mean()), 4),
-            "speed": round(float(run.velocity[start:][alive].mean()), 3),
-            "velocity_yz": round(float(run.velocity_yz[start:][alive].mean()), 3),
-            "terms": {name: round(float(v), 4) for name, v in zip(TERM_NAMES, terms.mean(0))},
-        }), flush=True)  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "period": period,
+                    "reward": round(float(run.reward[start:][alive].mean()), 4),
+                    "tracking_error": round(float(np.abs(run.velocity - run.command)[start:][alive].mean()), 4),
+                    "speed": round(float(run.velocity[start:][alive].mean()), 3),
+                    "velocity_yz": round(float(run.velocity_yz[start:][alive].mean()), 3),
+                    "terms": {name: round(float(v), 4) for name, v in zip(TERM_NAMES, terms.mean(0))},
+                }
+            ),
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -16,9 +16,9 @@ import time
 import torch
 
 from gaitspec.overrides import apply_overrides
-from hgait_warp.sim.env import GaitEnv
 from hgait_warp.analysis.evaluate import load
 from hgait_warp.analysis.metrics import PAPER_COMMANDS
+from hgait_warp.sim.env import GaitEnv
 from hgait_warp.training.runner import Runner
 
 PROBE = PAPER_COMMANDS
@@ -69,10 +69,19 @@ def main() -> None:
         stats = runner.step()
         if it % 10 == 0 or it == args.iterations:
             periods = runner.high.act_inference(probe).squeeze(1).tolist()
-            print(json.dumps({"iteration": it, "tracking_error": round(stats.tracking_error, 3),
-                              "kl": round(stats.high["kl"], 5), "lr": stats.high["lr"],
-                              "period_at": dict(zip(map(str, PROBE), (round(p, 3) for p in periods))),
-                              "seconds": round(time.time() - start)}), flush=True)  # fmt: skip
+            print(
+                json.dumps(
+                    {
+                        "iteration": it,
+                        "tracking_error": round(stats.tracking_error, 3),
+                        "kl": round(stats.high["kl"], 5),
+                        "lr": stats.high["lr"],
+                        "period_at": dict(zip(map(str, PROBE), (round(p, 3) for p in periods))),
+                        "seconds": round(time.time() - start),
+                    }
+                ),
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -10,8 +10,8 @@ import importlib.metadata
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import mujoco_warp as mjw
 import torch
@@ -41,7 +41,9 @@ class BenchRow:
     update_eager_ms: float  # the same updates op by op, without their CUDA graphs (CPU: = update_ms)
     bytes_per_env: float  # device memory of env + learners, per env
     max_envs_estimate: int  # device memory free at start / bytes per env
-    randomized_env_steps_per_s: float = math.nan  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
+    randomized_env_steps_per_s: float = (
+        math.nan
+    )  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
     nominal_env_steps_per_s: float = math.nan  # the env step with it off
     randomization_cost: float = math.nan  # randomised / nominal step time - 1 (issue 19's budget: <= 0.05)
 
@@ -130,7 +132,9 @@ def physics_ceiling(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: i
     world = LaikagoWorld(spec, num_envs, device=device, **world_options)
     all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
     chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
-    elapsed = timed_chunks(lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device)
+    elapsed = timed_chunks(
+        lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device
+    )
     return num_envs * steps / elapsed
 
 
@@ -212,8 +216,16 @@ def eager_gait_step(env) -> Callable[[], None]:
         c10 = -0.25 * (g == stance).float().sum(1)
         terms = torch.stack([c1, c2, c3, c4, c5, c6, c7, c8, c9, c10], 1)
         reward = -k.time_scale * (terms * weights).sum(1) - k.termination_penalty * w.fell.float()
-        parts = [w.base_height.unsqueeze(1), w.up_b, w.q, w.lin_vel_b, w.ang_vel_b, w.qd,
-                 (2 * math.pi / t.freq).unsqueeze(1), theta / (2 * math.pi)]  # fmt: skip
+        parts = [
+            w.base_height.unsqueeze(1),
+            w.up_b,
+            w.q,
+            w.lin_vel_b,
+            w.ang_vel_b,
+            w.qd,
+            (2 * math.pi / t.freq).unsqueeze(1),
+            theta / (2 * math.pi),
+        ]
         if k.num_gaits > 1:
             parts.append(torch.nn.functional.one_hot(t.gait.long(), k.num_gaits).float())
         t.theta.copy_(theta)
@@ -228,20 +240,31 @@ def eager_gait_step(env) -> Callable[[], None]:
 
 # Everything the randomisation does per step and at resets, for specs that randomise nothing themselves.
 BENCH_RANDOMIZATION = {
-    "friction": (0.4, 1.2), "trunk_mass_scale": (0.8, 1.3), "trunk_com_offset": ((-0.03, 0.03),) * 3,
-    "motor_strength": (0.9, 1.1), "kp_scale": (0.9, 1.1), "kd_scale": (0.9, 1.1), "latency": (0, 2),
+    "friction": (0.4, 1.2),
+    "trunk_mass_scale": (0.8, 1.3),
+    "trunk_com_offset": ((-0.03, 0.03),) * 3,
+    "motor_strength": (0.9, 1.1),
+    "kp_scale": (0.9, 1.1),
+    "kd_scale": (0.9, 1.1),
+    "latency": (0, 2),
     "pushes": {"interval": 1.0, "velocity": (0.0, 0.5)},
-    "observation_noise": {"base_height": 0.01, "up": 0.05, "joint_pos": 0.01, "lin_vel": 0.1, "ang_vel": 0.2,
-                          "joint_vel": 1.5},
-}  # fmt: skip
+    "observation_noise": {
+        "base_height": 0.01,
+        "up": 0.05,
+        "joint_pos": 0.01,
+        "lin_vel": 0.1,
+        "ang_vel": 0.2,
+        "joint_vel": 1.5,
+    },
+}
 
 
 def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int, t_env: float) -> tuple[float, float]:
     """Env steps/s (randomised, nominal) of ``spec``'s env step: with its randomisation (or, if it has
     none, ``BENCH_RANDOMIZATION``) and without; ``t_env`` is the step time of ``spec`` as given."""
     from gaitspec.randomization import Randomization
-    from hgait_warp.sim.env import GaitEnv
     from hgait_warp.analysis.robustness import under
+    from hgait_warp.sim.env import GaitEnv
 
     randomized = spec.randomization.active
     other = under(spec, None if randomized else Randomization.model_validate(BENCH_RANDOMIZATION))
@@ -341,8 +364,14 @@ def versions() -> dict[str, str]:
     return out
 
 
-def run_bench(spec: GaitSpec, env_counts: list[int], device: str, repeats: int = 50, train_iterations: int = 3,
-              on_row: Callable[[BenchRow], None] | None = None) -> dict:  # fmt: skip
+def run_bench(
+    spec: GaitSpec,
+    env_counts: list[int],
+    device: str,
+    repeats: int = 50,
+    train_iterations: int = 3,
+    on_row: Callable[[BenchRow], None] | None = None,
+) -> dict:
     from hgait_warp.training.train import device_name, git_commit
 
     rows = []

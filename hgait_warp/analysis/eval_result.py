@@ -12,7 +12,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal, Optional
 
 import numpy as np
-
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
@@ -173,8 +172,10 @@ def controller_labels(evals: Sequence[Mapping[str, Any]]) -> list[str]:
     """A unique label per eval: its controller name, then ' (transition)', then ' [spec]', then
     ' #k' where names still collide."""
     labels = [str(e["controller"]) for e in evals]
-    for extra in (lambda e: f" ({e.get('transition')})" if e.get("transition") else "",
-                  lambda e: f" [{e.get('spec')}]" if e.get("spec") else ""):  # fmt: skip
+    for extra in (
+        lambda e: f" ({e.get('transition')})" if e.get("transition") else "",
+        lambda e: f" [{e.get('spec')}]" if e.get("spec") else "",
+    ):
         counts = {lbl: labels.count(lbl) for lbl in labels}
         labels = [lbl + extra(e) if counts[lbl] > 1 else lbl for lbl, e in zip(labels, evals)]
     seen: dict[str, int] = {}

@@ -22,7 +22,6 @@ from hgait_warp.training.controller_file import ControllerFileError
 from hgait_warp.training.export import load_controller
 
 
-
 def default_envs_per_command(device: str) -> int:
     """Envs per command when none are asked for: a GPU runs hundreds in the time a CPU runs a few."""
     return 256 if device.startswith("cuda") else 8
@@ -74,9 +73,19 @@ def load(path: Path, device: str) -> tuple[torch.jit.ScriptModule, GaitSpec]:
     return controller.to(device), spec_from_yaml(spec_yaml, source=f"{path}:spec.yaml")
 
 
-def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, seconds: float, device: str,
-            command_schedule=None, perturb_seconds: float = 0.0, perturb_std: float = 0.3,
-            seed: int = 0, period: float | None = None, cost_scale: float | None = None) -> Rollout:  # fmt: skip
+def rollout(
+    controller,
+    spec: GaitSpec,
+    commands: torch.Tensor | np.ndarray,
+    seconds: float,
+    device: str,
+    command_schedule=None,
+    perturb_seconds: float = 0.0,
+    perturb_std: float = 0.3,
+    seed: int = 0,
+    period: float | None = None,
+    cost_scale: float | None = None,
+) -> Rollout:
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
     by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
 
@@ -94,8 +103,12 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     cpg = spec.timing.cpg_decimation
     steps -= steps % cpg
     # No timeouts or resampling inside the evaluation window.
-    timing = spec.timing.model_copy(update={"episode_length": (steps + cpg) * spec.timing.control_dt,
-                                            "command_resample": (steps + cpg) * spec.timing.control_dt})  # fmt: skip
+    timing = spec.timing.model_copy(
+        update={
+            "episode_length": (steps + cpg) * spec.timing.control_dt,
+            "command_resample": (steps + cpg) * spec.timing.control_dt,
+        }
+    )
     spec = spec.model_copy(update={"timing": timing})
     commands = torch.as_tensor(np.asarray(commands), dtype=torch.float32, device=device)
     n = commands.shape[0]
@@ -109,8 +122,10 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     env.reset()
     t, w = env.torch, env.world.torch
     term_scale = -env.constants.time_scale * torch.tensor(env.constants.weights, device=device)
-    rec = {name: torch.zeros((steps, n), device=device)
-           for name in ("command", "velocity", "velocity_yz", "power", "period")}  # fmt: skip
+    rec = {
+        name: torch.zeros((steps, n), device=device)
+        for name in ("command", "velocity", "velocity_yz", "power", "period")
+    }
     rec["gait"] = torch.zeros((steps, n), dtype=torch.int32, device=device)
     rec["contact"] = torch.zeros((steps, n, 4), dtype=torch.bool, device=device)
     rec["alive"] = torch.zeros((steps, n), dtype=torch.bool, device=device)
@@ -148,9 +163,19 @@ def rollout(controller, spec: GaitSpec, commands: torch.Tensor | np.ndarray, sec
     return Rollout(dt=spec.timing.control_dt, mass=env.world.domain.mean_mass(env.world.mjm), **host)
 
 
-def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command: int = 64, seconds: float = 8.0,
-             warmup: float = 2.0, sweep_seconds: float = 12.0, period: float | None = None,
-             condition=None, robustness: bool = False, on_condition=None) -> dict:  # fmt: skip
+def evaluate(
+    path: Path,
+    device: str,
+    commands=PAPER_COMMANDS,
+    envs_per_command: int = 64,
+    seconds: float = 8.0,
+    warmup: float = 2.0,
+    sweep_seconds: float = 12.0,
+    period: float | None = None,
+    condition=None,
+    robustness: bool = False,
+    on_condition=None,
+) -> dict:
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
     sweep and a contact trace per command. ``period``: see ``rollout`` (the sweep too).
@@ -171,8 +196,9 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
     phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
-    per_command = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
-                                               gait_names=spec.gait_names or None)  # fmt: skip
+    per_command = metrics.summarize_by_command(
+        traj, warmup_steps, phase_vectors=phases, gait_names=spec.gait_names or None
+    )
     result = {
         "controller": spec.name,
         "spec": spec.name,
@@ -194,10 +220,18 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
         def ramp(step: int) -> float:
             return profile(step * spec.timing.control_dt)
 
-        sweep = rollout(controller, spec, np.full(sweep_envs, metrics.SWEEP[0]), sweep_seconds, device,
-                        command_schedule=ramp, period=period)  # fmt: skip
+        sweep = rollout(
+            controller,
+            spec,
+            np.full(sweep_envs, metrics.SWEEP[0]),
+            sweep_seconds,
+            device,
+            command_schedule=ramp,
+            period=period,
+        )
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     if robustness:
+
         def measure(conditioned: GaitSpec) -> list[dict]:
             run = rollout(controller, conditioned, cmds, seconds, device, perturb_seconds=warmup / 2, period=period)
             return metrics.summarize_by_command(run.as_trajectory(), warmup_steps)
@@ -207,10 +241,14 @@ def evaluate(path: Path, device: str, commands=PAPER_COMMANDS, envs_per_command:
     if provenance_file.exists():
         result["provenance"] = json.loads(provenance_file.read_text())
     result["evaluation"] = {  # how these numbers were made (the provenance above is the training's)
-        "device": device_name(device), "commit": git_commit(), "envs_per_command": envs_per_command,
-        "seconds": seconds, "warmup": warmup, "sweep_seconds": sweep_seconds, "fixed_period": period,
+        "device": device_name(device),
+        "commit": git_commit(),
+        "envs_per_command": envs_per_command,
+        "seconds": seconds,
+        "warmup": warmup,
+        "sweep_seconds": sweep_seconds,
+        "fixed_period": period,
         "randomization": spec.randomization.model_dump(mode="json") if spec.randomization.active else None,
         "trained_with_randomization": trained_randomization.active,
-    }  # fmt: skip
+    }
     return metrics.summary_to_jsonable(result)
-

@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 
-
 def duty_factor(contact: Any, mask: Any = None) -> np.ndarray:
     """Per leg fraction of steps in contact: Σ_t g[t, i] / (number of steps).
 

@@ -42,12 +42,12 @@ from typing import Any
 import numpy as np
 
 from hgait_warp.analysis.footfalls import (
-    footfall_from_samples,
+    Footfall,
     debounce_contact,
     duty_factor,
     expected_footfall_phases,
     fidelity_error,
-    Footfall,
+    footfall_from_samples,
     footfall_samples,
 )
 
@@ -159,6 +159,7 @@ def sweep_profile(seconds: float, lo: float = SWEEP[0], hi: float = SWEEP[1]):
     then ``hi`` (a sweep of 2 s or less steps from ``lo`` to ``hi`` at 1 s)."""
     span = max(seconds - 2.0, 1e-9)
     return lambda t: float(np.clip(lo + (hi - lo) * (t - 1.0) / span, lo, hi))
+
 
 def sweep_tracking_error(command: Any, velocity: Any, alive: Any = None, warmup_steps: int = 0) -> float:
     """Tracking error through a velocity sweep, m/s: mean |v − v_cmd| over all (alive) steps
@@ -382,11 +383,15 @@ def speed_power_pairs(
     for n in range(speed.shape[0]):
         if np.isnan(speed[n]) or (fallen[n] and not include_fallen):
             continue
-        out.append({"command": float(command[n]), "speed": float(speed[n]), "power": float(power[n]), "cot": float(cot[n])})
+        out.append(
+            {"command": float(command[n]), "speed": float(speed[n]), "power": float(power[n]), "cot": float(cot[n])}
+        )
     return out
 
 
-def sweep_trace(traj: Mapping[str, Any], env: int | None = None, gait_names: Sequence[str] | None = None) -> dict[str, Any]:
+def sweep_trace(
+    traj: Mapping[str, Any], env: int | None = None, gait_names: Sequence[str] | None = None
+) -> dict[str, Any]:
     """The ``sweep`` entry of an eval result from a ramp trajectory: {time, command, velocity,
     period, gait, alive, tracking_error}, one env's (``env``) or the mean over alive envs."""
     command = np.asarray(traj["command"], float)

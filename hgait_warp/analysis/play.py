@@ -152,12 +152,16 @@ class Player:
         self.n += 1
         qvel = self.robot.data.qvel
         return StepRecord(
-            t=self.n * dt, command=command, velocity=float(qvel[0]), velocity_yz=float(abs(qvel[1]) + abs(qvel[2])),
+            t=self.n * dt,
+            command=command,
+            velocity=float(qvel[0]),
+            velocity_yz=float(abs(qvel[1]) + abs(qvel[2])),
             power=result.energy / dt,
             period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
-            contact=self.robot.foot_contact(self.spec.costs.contact_height), fell=result.fell,
-        )  # fmt: skip
+            contact=self.robot.foot_contact(self.spec.costs.contact_height),
+            fell=result.fell,
+        )
 
     def gait_name(self, code: int) -> str:
         names = self.spec.gait_names
@@ -215,8 +219,9 @@ def _stack(trajs: list[dict]) -> dict:
 COMPARED = ("tracking_error", "speed", "power", "period", "fall_rate", "gait")
 
 
-def sim_to_sim(player: Player, commands: Sequence[float], seconds: float, warmup: float = 2.0,
-               sweep_seconds: float = 0.0) -> dict:  # fmt: skip
+def sim_to_sim(
+    player: Player, commands: Sequence[float], seconds: float, warmup: float = 2.0, sweep_seconds: float = 0.0
+) -> dict:
     """Per command (and through the 0.3 → 1.5 m/s sweep when ``sweep_seconds``) what the robot did in
     the C engine, with the eval's windowing: the first ``warmup`` s left out of every per-command mean
     (the sweep, as the eval's, counts every step)."""
@@ -226,12 +231,15 @@ def sim_to_sim(player: Player, commands: Sequence[float], seconds: float, warmup
         traj = _stack([rollout(player, c, seconds) for c in commands])
         warmup_steps = int(round(warmup / player.robot.control_dt))
         phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
-        result["per_command"] = metrics.summarize_by_command(traj, warmup_steps, phase_vectors=phases,
-                                                             gait_names=spec.gait_names or None)  # fmt: skip
+        result["per_command"] = metrics.summarize_by_command(
+            traj, warmup_steps, phase_vectors=phases, gait_names=spec.gait_names or None
+        )
     if sweep_seconds > 0:
         sweep = rollout(player, sweep_profile(sweep_seconds), sweep_seconds)
-        result["sweep"] = {"tracking_error": metrics.sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),
-                           "falls": int(metrics.fell(sweep["alive"]).sum())}  # fmt: skip
+        result["sweep"] = {
+            "tracking_error": metrics.sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),
+            "falls": int(metrics.fell(sweep["alive"]).sum()),
+        }
     return metrics.summary_to_jsonable(result)
 
 
@@ -246,8 +254,11 @@ def compare(mujoco_result: dict, warp_eval: dict | None) -> list[dict]:
         theirs = None if w is None else {k: w.get(k) for k in COMPARED}
         diff = None
         if theirs is not None:
-            diff = {k: mine[k] - theirs[k] for k in COMPARED
-                    if isinstance(mine[k], (int, float)) and isinstance(theirs[k], (int, float))}  # fmt: skip
+            diff = {
+                k: mine[k] - theirs[k]
+                for k in COMPARED
+                if isinstance(mine[k], (int, float)) and isinstance(theirs[k], (int, float))
+            }
         rows.append({"command": r["command"], "mujoco": mine, "warp": theirs, "difference": diff})
     return rows
 
@@ -265,8 +276,15 @@ class Smoothed:
         return self.value
 
 
-def run_viewer(player: Player, control: CommandControl, *, launch=None, realtime: bool = True,
-               seconds: float | None = None, on_status: Callable[[str], None] | None = None) -> int:  # fmt: skip
+def run_viewer(
+    player: Player,
+    control: CommandControl,
+    *,
+    launch=None,
+    realtime: bool = True,
+    seconds: float | None = None,
+    on_status: Callable[[str], None] | None = None,
+) -> int:
     """Play in a passive MuJoCo viewer until its window closes (or ``seconds`` of sim time). The
     keyboard (``control.key``) changes the command; a fall resets the robot. ``launch`` defaults to
     ``mujoco.viewer.launch_passive`` (tests pass a stand-in). Returns the control steps run."""

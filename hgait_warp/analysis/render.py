@@ -86,8 +86,7 @@ def probe_gl_backend(name: str, timeout: float = 60.0) -> str | None:
     """None if ``MUJOCO_GL=name`` renders offscreen in a fresh interpreter, else why not (one line)."""
     env = {**os.environ, "MUJOCO_GL": name}
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
-                              timeout=timeout)  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return f"no answer in {timeout:g} s"
     except OSError as exc:
@@ -106,8 +105,10 @@ def select_gl_backend() -> str:
     if requested:
         reason = probe_gl_backend(requested)
         if reason is not None:
-            raise NoGLBackend(f"MUJOCO_GL={requested} cannot render offscreen ({reason}); unset MUJOCO_GL to try "
-                              f"{' and '.join(GL_BACKENDS)}, or install EGL (libegl1) or OSMesa (libosmesa6)")  # fmt: skip
+            raise NoGLBackend(
+                f"MUJOCO_GL={requested} cannot render offscreen ({reason}); unset MUJOCO_GL to try "
+                f"{' and '.join(GL_BACKENDS)}, or install EGL (libegl1) or OSMesa (libosmesa6)"
+            )
         _activate(requested)
         return requested
     reasons = []
@@ -125,8 +126,11 @@ def _activate(name: str) -> None:
     MUJOCO_GL is enough; after it (mujoco picked its default, GLFW, at import) the renderer's
     GLContext class is swapped for the backend's own."""
     os.environ["MUJOCO_GL"] = name
-    modules = [sys.modules[m] for m in ("mujoco.rendering.classic.gl_context", "mujoco.gl_context", "mujoco")
-               if m in sys.modules]  # fmt: skip
+    modules = [
+        sys.modules[m]
+        for m in ("mujoco.rendering.classic.gl_context", "mujoco.gl_context", "mujoco")
+        if m in sys.modules
+    ]
     if not modules:
         return
     chosen = getattr(modules[0], "_MUJOCO_GL", None)
@@ -138,8 +142,10 @@ def _activate(name: str) -> None:
     try:
         context = importlib.import_module(f"mujoco.{name}").GLContext
     except Exception as exc:  # PyOpenGL already loaded for another platform, a missing library...
-        raise NoGLBackend(f"cannot switch this process to MUJOCO_GL={name} ({type(exc).__name__}: {exc}); "
-                          f"set MUJOCO_GL={name} before starting Python") from None  # fmt: skip
+        raise NoGLBackend(
+            f"cannot switch this process to MUJOCO_GL={name} ({type(exc).__name__}: {exc}); "
+            f"set MUJOCO_GL={name} before starting Python"
+        ) from None
     for module in modules:
         module.GLContext = context
 
@@ -173,16 +179,17 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     timeout or command resampling inside the window); stops at a fall."""
     import torch
 
-    from hgait_warp.sim.env import GaitEnv
     from hgait_warp.analysis.robustness import under
+    from hgait_warp.sim.env import GaitEnv
 
     dt = spec.timing.control_dt
     cpg = spec.timing.cpg_decimation
     steps = max(1, int(round(seconds / dt)))
     steps = int(math.ceil(steps / cpg)) * cpg
     window = (steps + cpg) * dt
-    spec = spec.model_copy(update={"timing": spec.timing.model_copy(update={"episode_length": window,
-                                                                             "command_resample": window})})  # fmt: skip
+    spec = spec.model_copy(
+        update={"timing": spec.timing.model_copy(update={"episode_length": window, "command_resample": window})}
+    )
     spec = under(spec, None)  # as hgait eval: the nominal robot, whatever the training randomised
     env = GaitEnv(spec, 1, device=device)
     env.fix_command(torch.tensor([command], dtype=torch.float32, device=device))
@@ -208,8 +215,16 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
         qpos, gait = qpos[: first + 1], gait[: first + 1]
         fell_at = (first + 1) * dt
     gait[0] = gait[1] if len(gait) > 1 else gait[0]
-    return Recording(qpos=qpos, gait=gait, dt=dt, command=float(command), fell_at=fell_at, name=spec.name,
-                     spec=spec, mjm=env.world.mjm)  # fmt: skip
+    return Recording(
+        qpos=qpos,
+        gait=gait,
+        dt=dt,
+        command=float(command),
+        fell_at=fell_at,
+        name=spec.name,
+        spec=spec,
+        mjm=env.world.mjm,
+    )
 
 
 def video_indices(rec: Recording, fps: float) -> np.ndarray:
@@ -226,7 +241,9 @@ def strip_indices(rec: Recording, frames: int) -> np.ndarray:
 # --------------------------------------------------------------------------- rendering
 def _replace_once(text: str, old: str, new: str) -> str:
     if text.count(old) != 1:
-        raise RuntimeError(f"render: the Laikago MJCF changed (expected one {old!r}); update hgait_warp/analysis/render.py")
+        raise RuntimeError(
+            f"render: the Laikago MJCF changed (expected one {old!r}); update hgait_warp/analysis/render.py"
+        )
     return text.replace(old, new)
 
 
@@ -255,10 +272,13 @@ def visual_model(spec, width: int, height: int, sim_model=None):
   </asset>"""
     xml = _replace_once(xml, "</default>", "</default>" + dressing)
     xml = _replace_once(xml, '<geom name="floor" ', '<geom name="floor" material="floor" ')
-    xml = _replace_once(xml, '<freejoint name="root"/>',
-                        '<freejoint name="root"/>\n      <light name="key" mode="trackcom" pos="0.6 -1.2 2.4" '
-                        'dir="-0.25 0.5 -1" diffuse="0.65 0.65 0.62" specular="0.1 0.1 0.1" cutoff="50" '
-                        'castshadow="true"/>')  # fmt: skip
+    xml = _replace_once(
+        xml,
+        '<freejoint name="root"/>',
+        '<freejoint name="root"/>\n      <light name="key" mode="trackcom" pos="0.6 -1.2 2.4" '
+        'dir="-0.25 0.5 -1" diffuse="0.65 0.65 0.62" specular="0.1 0.1 0.1" cutoff="50" '
+        'castshadow="true"/>',
+    )
     model = mujoco.MjModel.from_xml_string(xml)
     for g in range(model.ngeom):
         name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
@@ -266,9 +286,14 @@ def visual_model(spec, width: int, height: int, sim_model=None):
         if rgba is not None:
             model.geom_rgba[g] = rgba
     if sim_model is not None:
-        same = (model.nq == sim_model.nq and model.nbody == sim_model.nbody and model.njnt == sim_model.njnt
-                and np.allclose(model.body_pos, sim_model.body_pos) and np.allclose(model.body_quat, sim_model.body_quat)
-                and np.array_equal(model.jnt_qposadr, sim_model.jnt_qposadr))  # fmt: skip
+        same = (
+            model.nq == sim_model.nq
+            and model.nbody == sim_model.nbody
+            and model.njnt == sim_model.njnt
+            and np.allclose(model.body_pos, sim_model.body_pos)
+            and np.allclose(model.body_quat, sim_model.body_quat)
+            and np.array_equal(model.jnt_qposadr, sim_model.jnt_qposadr)
+        )
         if not same:
             raise RuntimeError("render: the visual model's kinematic tree differs from the simulated one")
     return model
@@ -317,8 +342,7 @@ def _text_overlay(height: int, width: int, items) -> np.ndarray:
     canvas = FigureCanvasAgg(fig)
     box = dict(boxstyle="round,pad=0.3", facecolor="black", alpha=0.55, linewidth=0)
     for x, y, text, ha, va, size_px in items:
-        fig.text(x / width, 1.0 - y / height, text, ha=ha, va=va, color="white", fontsize=size_px * 72 / dpi,
-                 bbox=box)  # fmt: skip
+        fig.text(x / width, 1.0 - y / height, text, ha=ha, va=va, color="white", fontsize=size_px * 72 / dpi, bbox=box)
     canvas.draw()
     rgba = np.asarray(canvas.buffer_rgba(), dtype=np.float32) / 255.0
     out = np.zeros((height, width, 4), dtype=np.float32)  # Agg may round the canvas size by a pixel
@@ -356,14 +380,23 @@ def strip_image(rec: Recording, frames: np.ndarray, indices) -> np.ndarray:
     for r in range(1, rows):
         strip[r * height - 1 : r * height + 1] = (40, 40, 40)
     size = max(9.0, height / 24)
-    items = [(8, 8, title(rec) + (f" · fell at {rec.fell_at:.2f} s" if rec.fell_at is not None else ""),
-              "left", "top", size)]  # fmt: skip
+    items = [
+        (8, 8, title(rec) + (f" · fell at {rec.fell_at:.2f} s" if rec.fell_at is not None else ""), "left", "top", size)
+    ]
     for i, k in enumerate(indices):
         r, c = divmod(i, cols)
         label = f"t = {k * rec.dt:.2f} s"
         gait = rec.gait_name(k)
-        items.append(((c + 1) * width - 8, (r + 1) * height - 8, f"{label} · {gait}" if gait else label, "right",
-                      "bottom", size * 0.8))  # fmt: skip
+        items.append(
+            (
+                (c + 1) * width - 8,
+                (r + 1) * height - 8,
+                f"{label} · {gait}" if gait else label,
+                "right",
+                "bottom",
+                size * 0.8,
+            )
+        )
     return _blend(strip, _text_overlay(strip.shape[0], strip.shape[1], items))
 
 
@@ -412,15 +445,19 @@ def video_writer(suffix: str) -> str:
             return "pillow"
         if _imageio() is not None:
             return "imageio"
-        raise NoVideoWriter("cannot write a .gif: neither Pillow nor imageio is installed (pip install pillow); "
-                            "--out FILE.png writes a frame strip instead")  # fmt: skip
+        raise NoVideoWriter(
+            "cannot write a .gif: neither Pillow nor imageio is installed (pip install pillow); "
+            "--out FILE.png writes a frame strip instead"
+        )
     if suffix == ".mp4":
         exe = _ffmpeg()
         if exe:
             return exe
         gif = " or FILE.gif" if (_pil() or _imageio()) is not None else ""
-        raise NoVideoWriter("cannot write an .mp4: no ffmpeg found (pip install imageio-ffmpeg, or install "
-                            f"ffmpeg); --out FILE.png{gif} works here")  # fmt: skip
+        raise NoVideoWriter(
+            "cannot write an .mp4: no ffmpeg found (pip install imageio-ffmpeg, or install "
+            f"ffmpeg); --out FILE.png{gif} works here"
+        )
     raise ValueError(f"{suffix}: not a video format ({', '.join(VIDEO_SUFFIXES)})")
 
 
@@ -439,15 +476,44 @@ def save_video(rec: Recording, frames: np.ndarray, fps: float, path: Path) -> st
     if writer == "pillow":
         image = _pil()
         pictures = [image.fromarray(f).quantize(colors=255, method=image.Quantize.MEDIANCUT) for f in frames]
-        pictures[0].save(path, save_all=True, append_images=pictures[1:], duration=max(20, round(1000 / fps)),
-                         loop=0, optimize=False, disposal=1)  # fmt: skip
+        pictures[0].save(
+            path,
+            save_all=True,
+            append_images=pictures[1:],
+            duration=max(20, round(1000 / fps)),
+            loop=0,
+            optimize=False,
+            disposal=1,
+        )
     elif writer == "imageio":
         _imageio().mimsave(path, list(frames), duration=1.0 / fps, loop=0)
     else:  # an ffmpeg binary: raw RGB frames through a pipe, H.264 for any player
         _, height, width, _ = frames.shape
-        cmd = [writer, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
-               "-r", f"{fps:g}", "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-c:v", "libx264",
-               "-pix_fmt", "yuv420p", "-movflags", "+faststart", str(path)]  # fmt: skip
+        cmd = [
+            writer,
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{width}x{height}",
+            "-r",
+            f"{fps:g}",
+            "-i",
+            "-",
+            "-vf",
+            "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-movflags",
+            "+faststart",
+            str(path),
+        ]
         proc = subprocess.run(cmd, input=np.ascontiguousarray(frames).tobytes(), capture_output=True)
         if proc.returncode != 0:
             lines = proc.stderr.decode(errors="replace").strip().splitlines()

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from hgait_warp.analysis.eval_result import column, fmt, number, numbers, paper_key, paper_tracking
+from hgait_warp.analysis.footfalls import footfall_phases
 from hgait_warp.analysis.metrics import (
     ENERGY_BIN_CENTERS,
     ENERGY_BIN_WIDTH,
@@ -20,12 +21,20 @@ from hgait_warp.analysis.metrics import (
     energy_by_speed_bins,
     sweep_tracking_error,
 )
-from hgait_warp.analysis.footfalls import footfall_phases
 
 MAX_CONTACT_SECONDS = 3.0
 COLORS = [
-    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22",
-]  # fmt: skip
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#7f7f7f",
+    "#bcbd22",
+]
 GAIT_COLORS = ["#a6cee3", "#fdbf6f", "#b2df8a", "#cab2d6", "#fb9a99", "#ffff99"]
 
 
@@ -61,8 +70,9 @@ def plot_tracking_error(evals, labels, colors, paper, path: Path) -> Path:
     ax.set_title("Velocity tracking error by command")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-              frameon=False)  # fmt: skip
+    ax.legend(
+        handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False
+    )
     return _save(fig, path)
 
 
@@ -97,8 +107,16 @@ def plot_energy(evals, labels, colors, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(f"Energy by measured speed ({ENERGY_BIN_WIDTH:g} m/s bins)")
-    fig.text(0.5, -0.02, "Empty bins are left out (no env ran at that speed); the paper gives these only as a figure.",
-             ha="center", va="top", fontsize=8, style="italic", color="0.35")  # fmt: skip
+    fig.text(
+        0.5,
+        -0.02,
+        "Empty bins are left out (no env ran at that speed); the paper gives these only as a figure.",
+        ha="center",
+        va="top",
+        fontsize=8,
+        style="italic",
+        color="0.35",
+    )
     return _save(fig, path)
 
 
@@ -119,8 +137,17 @@ def plot_cpg_period(evals, labels, colors, path: Path) -> Path | None:
     if not any_line:
         return None
     if any_stride:
-        ax.plot([], [], ls="none", marker="o", ms=11, mfc="none", mec="gray", mew=1.5,
-                label="rings: measured stride (FR touchdowns)")  # fmt: skip
+        ax.plot(
+            [],
+            [],
+            ls="none",
+            marker="o",
+            ms=11,
+            mfc="none",
+            mec="gray",
+            mew=1.5,
+            label="rings: measured stride (FR touchdowns)",
+        )
     ax.set_xlabel("command velocity (m/s)")
     ax.set_ylabel("period (s)")
     ax.set_title("CPG period chosen by the high level vs command")
@@ -210,7 +237,9 @@ def plot_sweeps(evals, labels, colors, path: Path) -> Path | None:
     return _save(fig, path)
 
 
-def plot_contacts(ev: Mapping[str, Any], label: str, path: Path, max_seconds: float = MAX_CONTACT_SECONDS) -> Path | None:
+def plot_contacts(
+    ev: Mapping[str, Any], label: str, path: Path, max_seconds: float = MAX_CONTACT_SECONDS
+) -> Path | None:
     """The appendix's contact plot: a horizontal bar per leg (FR, FL, RR, RL from the top) where
     the foot is on the ground, one panel per trace (gait or command)."""
     contacts = ev.get("contacts") or {}
@@ -222,7 +251,7 @@ def plot_contacts(ev: Mapping[str, Any], label: str, path: Path, max_seconds: fl
         dt = number(entry["dt"])
         c = np.asarray(entry["contact"], dtype=bool).reshape(-1, 4)
         c = c[: max(int(round(max_seconds / dt)), 1)]
-        for row, leg in enumerate(LEGS):
+        for row in range(len(LEGS)):
             col = c[:, row]
             runs = [(s * dt, (e - s) * dt) for s, e, v in _spans(col.astype(int)) if v == 1]
             ax.broken_barh(runs, (len(LEGS) - 1 - row - 0.35, 0.7), facecolor="#333333")
@@ -234,7 +263,9 @@ def plot_contacts(ev: Mapping[str, Any], label: str, path: Path, max_seconds: fl
         ax.set_ylabel("leg")
         foot = footfall_phases(c, dt, debounce_steps=2)
         pattern = " ".join(f"{leg} {fmt(p, 2)}" for leg, p in zip(LEGS[1:], foot.phase[1:]))
-        ax.set_title(f"{name}: touchdown phase vs FR (cycles): {pattern}; stride {fmt(foot.stride_period, 2)} s", fontsize=9)
+        ax.set_title(
+            f"{name}: touchdown phase vs FR (cycles): {pattern}; stride {fmt(foot.stride_period, 2)} s", fontsize=9
+        )
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle(f"{label}: foot contacts (black = stance)")
     fig.tight_layout()

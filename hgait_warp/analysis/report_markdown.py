@@ -44,8 +44,10 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
     lines += ["## Controllers", ""]
     rows = []
     for ev, label in zip(evals, labels):
-        listed = [", ".join(f"{k}: {v}" for k, v in block.items()) if isinstance(block, Mapping) else "—"
-                  for block in (ev.get("provenance"), ev.get("evaluation"))]  # fmt: skip
+        listed = [
+            ", ".join(f"{k}: {v}" for k, v in block.items()) if isinstance(block, Mapping) else "—"
+            for block in (ev.get("provenance"), ev.get("evaluation"))
+        ]
         meta = [str(ev.get(k, "—")) for k in ("spec", "controller_kind", "transition")]
         rows.append([label, *meta, *listed])
     lines += _md_table(["controller", "spec", "kind", "transition", "provenance (training)", "evaluation"], rows)
@@ -115,12 +117,22 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
             )
         lines += _md_table(
             [
-                "command (m/s)", "tracking error (m/s)", "paper (m/s)", "speed (m/s)", "power (W)", "COT",
-                "CPG period (s)", "stride (s)", "fall rate", "gait", "duty FR/FL/RR/RL",
-                "touchdown vs FR, cycles FR/FL/RR/RL", "fidelity error (cycles)",
+                "command (m/s)",
+                "tracking error (m/s)",
+                "paper (m/s)",
+                "speed (m/s)",
+                "power (W)",
+                "COT",
+                "CPG period (s)",
+                "stride (s)",
+                "fall rate",
+                "gait",
+                "duty FR/FL/RR/RL",
+                "touchdown vs FR, cycles FR/FL/RR/RL",
+                "fidelity error (cycles)",
             ],
             rows,
-        )  # fmt: skip
+        )
         lines.append("")
 
     swept = [(ev, label) for ev, label in zip(evals, labels) if ev.get("sweep")]
@@ -167,7 +179,8 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
                 ]
             )
         lines += _md_table(
-            ["controller", "transition", "tracking error through the sweep (m/s)", "mean over fixed commands (m/s)"], rows
+            ["controller", "transition", "tracking error through the sweep (m/s)", "mean over fixed commands (m/s)"],
+            rows,
         )
         lines.append("")
     return "\n".join(lines)

@@ -41,8 +41,10 @@ def robustness_axes(ev: Mapping[str, Any], where: str = "eval result") -> dict[s
 def plot_robustness(evals: Sequence[Mapping], labels: Sequence[str], colors: Sequence[str], path: Path) -> Path | None:
     """One column per axis: tracking error (top) and fall rate (bottom) per condition, a line per
     controller; None when no eval result has robustness curves."""
-    curves = [(robustness_axes(ev, f"eval result {i}"), label, color)
-              for i, (ev, label, color) in enumerate(zip(evals, labels, colors))]  # fmt: skip
+    curves = [
+        (robustness_axes(ev, f"eval result {i}"), label, color)
+        for i, (ev, label, color) in enumerate(zip(evals, labels, colors))
+    ]
     names = [a for a in AXIS_LABELS if any(a in axes for axes, _, _ in curves)]
     names += sorted({a for axes, _, _ in curves for a in axes} - set(names))
     if not names:
@@ -79,8 +81,12 @@ def robustness_markdown(evals: Sequence[Mapping], labels: Sequence[str]) -> str:
     if not names:
         return ""
     have = [i for i, axes in enumerate(per) if axes]
-    lines = ["## Robustness", "",
-             "Tracking error (m/s, mean over the fixed commands) / falls, one condition at a time, the rest nominal.", ""]  # fmt: skip
+    lines = [
+        "## Robustness",
+        "",
+        "Tracking error (m/s, mean over the fixed commands) / falls, one condition at a time, the rest nominal.",
+        "",
+    ]
     for axis in names:
         values = sorted({_value(r["value"]) for i in have for r in per[i].get(axis, [])})
         header = [AXIS_LABELS[axis], *(labels[i] for i in have)]
@@ -89,8 +95,12 @@ def robustness_markdown(evals: Sequence[Mapping], labels: Sequence[str]) -> str:
             cells = [f"{v:g}"]
             for i in have:
                 row = next((r for r in per[i].get(axis, []) if _value(r["value"]) == v), None)
-                err, falls = (_value(row.get("tracking_error")), _value(row.get("fall_rate"))) if row else (np.nan, np.nan)
-                cells.append("—" if np.isnan(err) else f"{err:.3f} / {falls:.0%}" if not np.isnan(falls) else f"{err:.3f}")
+                err, falls = (
+                    (_value(row.get("tracking_error")), _value(row.get("fall_rate"))) if row else (np.nan, np.nan)
+                )
+                cells.append(
+                    "—" if np.isnan(err) else f"{err:.3f} / {falls:.0%}" if not np.isnan(falls) else f"{err:.3f}"
+                )
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

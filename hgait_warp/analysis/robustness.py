@@ -25,14 +25,24 @@ AXES: dict[str, tuple[float, ...]] = {
     "push": (0.0, 0.25, 0.5, 0.75, 1.0),  # kick speed, m/s, every PUSH_INTERVAL s
     "latency": (0, 1, 2, 4, 8),  # physics steps
 }
-AXIS_UNITS = {"friction": "floor friction coefficient", "trunk_mass_scale": "trunk mass ×",
-              "push": "push kick (m/s)", "latency": "action latency (physics steps)"}  # fmt: skip
+AXIS_UNITS = {
+    "friction": "floor friction coefficient",
+    "trunk_mass_scale": "trunk mass ×",
+    "push": "push kick (m/s)",
+    "latency": "action latency (physics steps)",
+}
 PUSH_INTERVAL = 3.0  # s between kicks
 
 
-def conditions(base: Mapping | None = None, *, friction: float | None = None, mass_scale: float | None = None,
-               push: float | None = None, push_interval: float = PUSH_INTERVAL,
-               latency: int | None = None) -> Randomization:  # fmt: skip
+def conditions(
+    base: Mapping | None = None,
+    *,
+    friction: float | None = None,
+    mass_scale: float | None = None,
+    push: float | None = None,
+    push_interval: float = PUSH_INTERVAL,
+    latency: int | None = None,
+) -> Randomization:
     """An eval condition: ``base`` (a ``randomization:`` mapping, e.g. ranges) with each given value
     held fixed. Raises pydantic's ValidationError (with field paths) for a value out of bounds."""
     data = dict(base or {})
@@ -85,8 +95,12 @@ def summarize(per_command: Sequence[Mapping]) -> dict:
     }
 
 
-def curves(spec: GaitSpec, measure: Callable[[GaitSpec], list[dict]], axes: Mapping[str, Sequence[float]] | None = None,
-           on_condition: Callable[[str, float, dict], None] | None = None) -> dict:  # fmt: skip
+def curves(
+    spec: GaitSpec,
+    measure: Callable[[GaitSpec], list[dict]],
+    axes: Mapping[str, Sequence[float]] | None = None,
+    on_condition: Callable[[str, float, dict], None] | None = None,
+) -> dict:
     """``{axis: [{value, tracking_error, fall_rate, per_command}, ...]}``: ``measure(spec under the
     condition)`` (its per-command summaries) for every value of every axis (default ``AXES``)."""
     out: dict[str, list[dict]] = {}

@@ -68,10 +68,22 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
             power = [r["power"] for r in by_command[c] if r.get("power") is not None]
             ref = paper.get(c)
             beat = "—" if ref is None else f"{sum(e < ref for e in errors)}/{len(errors)}"
-            rows.append([f"{c:g}", Spread.of(errors).text(), "—" if ref is None else f"{ref:.3f}", beat,
-                         Spread.of(power).text(1)])  # fmt: skip
-        header = ["command (m/s)", "tracking error (m/s), median [min–max]", "paper (m/s)", "seeds better than the paper",
-                  "power (W), median [min–max]"]  # fmt: skip
+            rows.append(
+                [
+                    f"{c:g}",
+                    Spread.of(errors).text(),
+                    "—" if ref is None else f"{ref:.3f}",
+                    beat,
+                    Spread.of(power).text(1),
+                ]
+            )
+        header = [
+            "command (m/s)",
+            "tracking error (m/s), median [min–max]",
+            "paper (m/s)",
+            "seeds better than the paper",
+            "power (W), median [min–max]",
+        ]
         lines += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         lines.append("")

@@ -93,9 +93,17 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
     c = spec.costs
     noise = spec.randomization.observation_noise
     obs_noise_std = (
-        (noise.base_height,) + (noise.up,) * 3 + (noise.joint_pos,) * nj
-        + (noise.lin_vel,) * 3 + (noise.ang_vel,) * 3 + (noise.joint_vel,) * nj
-    ) if noise.active else ()  # fmt: skip
+        (
+            (noise.base_height,)
+            + (noise.up,) * 3
+            + (noise.joint_pos,) * nj
+            + (noise.lin_vel,) * 3
+            + (noise.ang_vel,) * 3
+            + (noise.joint_vel,) * nj
+        )
+        if noise.active
+        else ()
+    )
     return GaitConstants(
         obs_noise_std=tuple(float(x) for x in obs_noise_std),
         hierarchical=hierarchical,

@@ -56,8 +56,9 @@ class Graphed(Generic[T]):
     the next replay overwrites. ``capture_fn`` may wrap ``capture`` (Warp's launches: device.capture_graph);
     ``what`` names fn in the GraphCaptureError a failed capture raises."""
 
-    def __init__(self, what: str, fn: Callable[[], T], generators: Sequence[torch.Generator] = (),
-                 capture_fn: Capture = capture):  # fmt: skip
+    def __init__(
+        self, what: str, fn: Callable[[], T], generators: Sequence[torch.Generator] = (), capture_fn: Capture = capture
+    ):
         self.what, self.fn, self.generators, self.capture_fn = what, fn, list(generators), capture_fn
         self.graph: torch.cuda.CUDAGraph | None = None
         self._result: T | None = None

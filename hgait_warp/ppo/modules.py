@@ -37,8 +37,9 @@ INITS = get_args(PolicyNet.model_fields["init"].annotation)
 STD_TYPES = get_args(PolicyNet.model_fields["std_type"].annotation)
 
 
-def mlp(num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float,
-        init: str = "orthogonal") -> nn.Sequential:  # fmt: skip
+def mlp(
+    num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float, init: str = "orthogonal"
+) -> nn.Sequential:
     """Linear-activation stack. ``init`` 'orthogonal': gain sqrt(2) on hidden layers, ``output_gain`` on the
     last, zero biases; 'torch': nn.Linear's own initialisation (``output_gain`` unused)."""
     if activation not in ACTIVATIONS:

@@ -17,13 +17,22 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from .modules import ActorCritic
 from .graph import Graphed, capture
+from .modules import ActorCritic
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae
 
-__all__ = ["PPO", "gae", "ppo_loss", "bounds_loss", "gaussian_kl", "adaptive_lr", "masked_mean", "all_reduce_grads",
-           "union_batch_stats"]
+__all__ = [
+    "PPO",
+    "gae",
+    "ppo_loss",
+    "bounds_loss",
+    "gaussian_kl",
+    "adaptive_lr",
+    "masked_mean",
+    "all_reduce_grads",
+    "union_batch_stats",
+]
 
 LR_MIN, LR_MAX = 1e-5, 1e-2
 
@@ -96,9 +105,7 @@ def bounds_loss(mean: Tensor, low: Tensor, high: Tensor, weights: Tensor | None 
 
 def gaussian_kl(mu_old: Tensor, sigma_old: Tensor, mu: Tensor, sigma: Tensor) -> Tensor:
     """KL(N_old || N_new) per sample, summed over the action dimension."""
-    return (
-        torch.log(sigma / sigma_old) + (sigma_old**2 + (mu_old - mu) ** 2) / (2.0 * sigma**2) - 0.5
-    ).sum(-1)
+    return (torch.log(sigma / sigma_old) + (sigma_old**2 + (mu_old - mu) ** 2) / (2.0 * sigma**2) - 0.5).sum(-1)
 
 
 def adaptive_lr(lr: Tensor, kl: Tensor, desired_kl: float, lr_min: float = LR_MIN, lr_max: float = LR_MAX) -> Tensor:
@@ -123,8 +130,9 @@ def union_batch_stats(kl: Tensor, advantages: Tensor, valid: Tensor) -> tuple[Te
     """
     w = valid.to(torch.float64)
     a = advantages.to(torch.float64)
-    local = torch.stack([w.sum(), torch.where(w > 0, kl.to(torch.float64) * w, 0.0).sum(), (w * a).sum(),
-                         (w * a * a).sum()])  # fmt: skip
+    local = torch.stack(
+        [w.sum(), torch.where(w > 0, kl.to(torch.float64) * w, 0.0).sum(), (w * a).sum(), (w * a * a).sum()]
+    )
     total = local.clone()
     dist.all_reduce(total, op=dist.ReduceOp.SUM)
     n, kl_sum, a_sum, a2_sum = total
@@ -211,8 +219,9 @@ class PPO:
         self._acts = torch.zeros((), dtype=torch.long, device=self.device)
         self.action_bounds = None  # (low, high) [action_dim] where the env clamps the actions
         if action_bounds is not None:
-            low, high = (torch.as_tensor(b, dtype=torch.float32, device=self.device).reshape(action_dim)
-                         for b in action_bounds)  # fmt: skip
+            low, high = (
+                torch.as_tensor(b, dtype=torch.float32, device=self.device).reshape(action_dim) for b in action_bounds
+            )
             if not bool((low < high).all()):
                 raise ValueError(f"action_bounds: every low must lie below its high, got {action_bounds}")
             self.action_bounds = (low, high)
@@ -240,8 +249,21 @@ class PPO:
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
-        return cls(ac, cfg, num_envs, num_steps, obs_dim, action_dim, device, normalizer, grad_reducer, seed,
-                   noise_hold=net.noise_hold, action_bounds=action_bounds, cuda_graph=cuda_graph)  # fmt: skip
+        return cls(
+            ac,
+            cfg,
+            num_envs,
+            num_steps,
+            obs_dim,
+            action_dim,
+            device,
+            normalizer,
+            grad_reducer,
+            seed,
+            noise_hold=net.noise_hold,
+            action_bounds=action_bounds,
+            cuda_graph=cuda_graph,
+        )
 
     # ------------------------------------------------------------------ rollout
     def normalize(self, obs: Tensor) -> Tensor:
@@ -293,8 +315,11 @@ class PPO:
         update() snapshots and restores a fixed list of tensors in place."""
         for p in self.actor_critic.parameters():
             if p.requires_grad and not self.optimizer.state[p]:
-                self.optimizer.state[p] = {"step": torch.zeros((), dtype=torch.float32, device=self.device),
-                                           "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}  # fmt: skip
+                self.optimizer.state[p] = {
+                    "step": torch.zeros((), dtype=torch.float32, device=self.device),
+                    "exp_avg": torch.zeros_like(p),
+                    "exp_avg_sq": torch.zeros_like(p),
+                }
 
     def _update_state(self) -> list[Tensor]:
         """What an update changes, as tensors it changes in place: parameters, Adam's moments and step
@@ -359,8 +384,9 @@ class PPO:
         steps = torch.zeros((), device=self.device)
         rollout_stats = self._rollout_advantage_stats() if cfg.advantage_norm == "rollout" else None
         groups = [params] if cfg.grad_clip == "global" else self._network_params()
-        batches = self.storage.mini_batch_generator(cfg.minibatches, cfg.epochs, self.generator,
-                                                    reshuffle=cfg.shuffle == "epoch")  # fmt: skip
+        batches = self.storage.mini_batch_generator(
+            cfg.minibatches, cfg.epochs, self.generator, reshuffle=cfg.shuffle == "epoch"
+        )
         for batch in batches:
             log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
             advantage_stats, weight = rollout_stats, None
@@ -372,10 +398,20 @@ class PPO:
                 else:
                     kl = masked_mean(kl, batch.valid)
             losses = ppo_loss(
-                log_prob, batch.log_probs, batch.advantages, value, batch.values, batch.returns, entropy,
-                clip=cfg.clip, value_coef=cfg.value_coef, entropy_coef=cfg.entropy_coef,
-                clipped_value_loss=cfg.clipped_value_loss, weights=batch.valid, advantage_stats=advantage_stats,
-            )  # fmt: skip
+                log_prob,
+                batch.log_probs,
+                batch.advantages,
+                value,
+                batch.values,
+                batch.returns,
+                entropy,
+                clip=cfg.clip,
+                value_coef=cfg.value_coef,
+                entropy_coef=cfg.entropy_coef,
+                clipped_value_loss=cfg.clipped_value_loss,
+                weights=batch.valid,
+                advantage_stats=advantage_stats,
+            )
             if bounded:
                 losses["bounds"] = bounds_loss(mu, *self.action_bounds, weights=batch.valid)
                 losses["loss"] = losses["loss"] + cfg.bounds_loss_coef * losses["bounds"]
@@ -437,8 +473,11 @@ class PPO:
     def noise_state(self) -> dict:
         """Where the learner's randomness stands: its generator and the held noise draw (part of
         ``state_dict``; multi-GPU checkpoints keep one per rank)."""
-        return {"generator": self.generator.get_state(), "noise": self._noise.to("cpu", copy=True),
-                "acts": int(self._acts)}  # fmt: skip
+        return {
+            "generator": self.generator.get_state(),
+            "noise": self._noise.to("cpu", copy=True),
+            "acts": int(self._acts),
+        }
 
     def load_noise_state(self, state: dict) -> None:
         if "generator" in state:

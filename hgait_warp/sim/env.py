@@ -16,10 +16,10 @@ import torch
 import warp as wp
 
 from gaitspec import GaitSpec
-from hgait_warp.sim.device import capture_launches, use_shared_stream
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
+from hgait_warp.sim.device import capture_launches, use_shared_stream
 from hgait_warp.sim.randomization import NOISE_SALT, salted_seed
 from hgait_warp.sim.world import LaikagoWorld
 
@@ -88,9 +88,19 @@ class GaitEnv:
         self._launch(
             self.kernels.select_gait,
             inputs=[self.seed, reset_mask],
-            outputs=[b.step, b.rng_counter, b.command_fixed, b.command, b.freq, b.psi, b.offset, b.gait,
-                     b.prev_action, b.obs_high],
-        )  # fmt: skip
+            outputs=[
+                b.step,
+                b.rng_counter,
+                b.command_fixed,
+                b.command,
+                b.freq,
+                b.psi,
+                b.offset,
+                b.gait,
+                b.prev_action,
+                b.obs_high,
+            ],
+        )
         self.observe()
 
     def observe(self) -> None:
@@ -118,10 +128,24 @@ class GaitEnv:
         b, w = self.buf, self.world
         self._launch(
             self.kernels.costs,
-            inputs=[b.cost_scale, b.command, w.lin_vel_w, w.ang_vel_w, w.up_b, w.qd, w.tau, w.foot_pos, w.foot_vel,
-                    w.foot_contact, b.stance, b.action, b.prev_action, w.fell],
+            inputs=[
+                b.cost_scale,
+                b.command,
+                w.lin_vel_w,
+                w.ang_vel_w,
+                w.up_b,
+                w.qd,
+                w.tau,
+                w.foot_pos,
+                w.foot_vel,
+                w.foot_contact,
+                b.stance,
+                b.action,
+                b.prev_action,
+                w.fell,
+            ],
             outputs=[b.terms, b.reward],
-        )  # fmt: skip
+        )
 
     def gait_kernels(self) -> None:
         """The gait kernels of one low-level step without the physics (what ``hgait bench`` times)."""
@@ -139,9 +163,21 @@ class GaitEnv:
         self._launch(
             self.kernels.advance_episode,
             inputs=[b.action, w.fell, w.diverged],
-            outputs=[b.step, b.prev_action, b.terms, b.reward, b.done, b.timeout, b.valid, b.high_reward,
-                     b.high_alive, b.high_done, b.high_timeout, b.diverged_count],
-        )  # fmt: skip
+            outputs=[
+                b.step,
+                b.prev_action,
+                b.terms,
+                b.reward,
+                b.done,
+                b.timeout,
+                b.valid,
+                b.high_reward,
+                b.high_alive,
+                b.high_done,
+                b.high_timeout,
+                b.diverged_count,
+            ],
+        )
         w.reset_worlds(b.done)
         self._select_and_observe(b.done)
 

@@ -48,7 +48,9 @@ def robot_obs(model: mujoco.MjModel, data: mujoco.MjData, robot: Robot | None = 
     return np.concatenate([np.asarray(x, dtype=np.float64) for x in parts]).astype(np.float32)
 
 
-def pd_torque(q: np.ndarray, qd: np.ndarray, targets: np.ndarray, kp: float, kd: float, limit: np.ndarray) -> np.ndarray:
+def pd_torque(
+    q: np.ndarray, qd: np.ndarray, targets: np.ndarray, kp: float, kd: float, limit: np.ndarray
+) -> np.ndarray:
     """tau = clip(kp (target - q) - kd qd, +-limit): the joint PD of ``sim.joint_pd_torque``."""
     return np.clip(kp * (np.asarray(targets, float) - q) - kd * qd, -limit, limit)
 
@@ -106,8 +108,9 @@ class MujocoLaikago:
     def step(self, targets: np.ndarray) -> ControlStep:
         """One control step: ``decimation`` x (PD torque into ctrl, ``mj_step``) holding ``targets``."""
         m, d = self.model, self.data
-        energy, self.tau[:] = _pd_steps(m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr,
-                                        self._act, self.decimation)  # fmt: skip
+        energy, self.tau[:] = _pd_steps(
+            m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation
+        )
         # mj_step leaves the poses of the pre-integration state; the feet's height is read after it
         mujoco.mj_kinematics(m, d)
         return ControlStep(energy=energy, fell=self._touches(self._fall_geoms))
@@ -142,8 +145,9 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
     robot = spec.robot
     qa, da = laikago.joint_qpos_adr(model, robot), laikago.joint_dof_adr(model, robot)
     act = laikago.actuator_ids(model, robot)
-    energy, _ = _pd_steps(model, data, targets, robot.kp, robot.kd, laikago.torque_limits(robot), qa, da, act,
-                          spec.timing.decimation)  # fmt: skip
+    energy, _ = _pd_steps(
+        model, data, targets, robot.kp, robot.kd, laikago.torque_limits(robot), qa, da, act, spec.timing.decimation
+    )
     return energy
 
 

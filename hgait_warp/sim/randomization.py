@@ -156,15 +156,29 @@ class DomainRandomization:
     (physics steps), ``kick`` (N, 3) the last push's velocity change, ``ring`` (N, L, nj) the last
     L = latency max + 1 joint targets and ``ring_head`` (N,) int, the PD's write slot."""
 
-    def __init__(self, r: Randomization, m, mjm, trunk: int, q0: wp.array, nominal_friction: float, n: int,
-                 seed: int, device: str):  # fmt: skip
+    def __init__(
+        self,
+        r: Randomization,
+        m,
+        mjm,
+        trunk: int,
+        q0: wp.array,
+        nominal_friction: float,
+        n: int,
+        seed: int,
+        device: str,
+    ):
         self.config = r
         self.num_envs = n
         self.trunk = int(trunk)
         self.seed = salted_seed(seed, _SALT_DOMAIN)
         self.push_seed = salted_seed(seed, _SALT_PUSH)
         lo, hi = _bounds(r, nominal_friction)
-        self.writes = (int(r.friction is not None), int(r.trunk_mass_scale is not None), int(r.trunk_com_offset is not None))
+        self.writes = (
+            int(r.friction is not None),
+            int(r.trunk_mass_scale is not None),
+            int(r.trunk_com_offset is not None),
+        )
         ancestors, b = [], self.trunk
         while True:
             ancestors.append(b)
@@ -203,12 +217,33 @@ class DomainRandomization:
         wp.launch(
             sample_domain,
             dim=self.num_envs,
-            inputs=[mask, self.seed, self._lo, self._hi, r.latency[0], r.latency[1], *self.writes, self.trunk,
-                    self._ancestors, *self._nominal, self.q0],
-            outputs=[self.resets, self.sampled, self.latency, self.ring, self.ring_head, m.geom_friction, m.body_mass,
-                     m.body_subtreemass, m.body_inertia, m.body_ipos],
+            inputs=[
+                mask,
+                self.seed,
+                self._lo,
+                self._hi,
+                r.latency[0],
+                r.latency[1],
+                *self.writes,
+                self.trunk,
+                self._ancestors,
+                *self._nominal,
+                self.q0,
+            ],
+            outputs=[
+                self.resets,
+                self.sampled,
+                self.latency,
+                self.ring,
+                self.ring_head,
+                m.geom_friction,
+                m.body_mass,
+                m.body_subtreemass,
+                m.body_inertia,
+                m.body_ipos,
+            ],
             device=self.device,
-        )  # fmt: skip
+        )
 
     def push(self, step: wp.array, qvel: wp.array, control_dt: float) -> None:
         """The pushes due at the env's episode step ``step`` (capturable); nothing without pushes."""
@@ -238,4 +273,3 @@ class DomainRandomization:
         """The robot's mass averaged over the worlds' draws, kg (a host read: not for the hot loop)."""
         scale = float(self.sampled.numpy()[:, SAMPLED.index("trunk_mass_scale")].mean())
         return float(mjm.body_mass.sum() + mjm.body_mass[self.trunk] * (scale - 1.0))
-

@@ -60,7 +60,6 @@ from hgait_warp.sim.state_kernels import (
 )
 
 
-
 def robot_state_fields(nj: int) -> dict[str, tuple[tuple[int, ...], type]]:
     """The robot state the gait kernels read: name -> (per-world shape, dtype), in the order the state
     kernels (``robot_state``, ``reset_robot_state``) write it."""
@@ -163,8 +162,17 @@ class LaikagoWorld:
             role[laikago.fall_geom_ids(mjm)] = ROLE_FALL
             self._geom_role = ints(role)
             self._kp, self._kd = float(robot.kp), float(robot.kd)
-            self.domain = DomainRandomization(spec.randomization, self.m, mjm, laikago.trunk_body_id(mjm), self._q0,
-                                              float(robot.friction), n, self.seed, self.device)  # fmt: skip
+            self.domain = DomainRandomization(
+                spec.randomization,
+                self.m,
+                mjm,
+                laikago.trunk_body_id(mjm),
+                self._q0,
+                float(robot.friction),
+                n,
+                self.seed,
+                self.device,
+            )
 
             f32 = lambda *shape: wp.zeros(shape, dtype=float)  # noqa: E731
             i32 = lambda *shape: wp.zeros(shape, dtype=int)  # noqa: E731
@@ -206,11 +214,23 @@ class LaikagoWorld:
                     joint_pd_torque,
                     dim=self.num_envs,
                     inputs=[
-                        d.qpos, d.qvel, self.targets, self._qpos_adr, self._dof_adr, self._torque_limit,
-                        self._kp, self._kd, r.kp_scale, r.kd_scale, r.strength, r.latency, self.sim_dt, int(i == 0),
+                        d.qpos,
+                        d.qvel,
+                        self.targets,
+                        self._qpos_adr,
+                        self._dof_adr,
+                        self._torque_limit,
+                        self._kp,
+                        self._kd,
+                        r.kp_scale,
+                        r.kd_scale,
+                        r.strength,
+                        r.latency,
+                        self.sim_dt,
+                        int(i == 0),
                     ],
                     outputs=[r.ring, r.ring_head, d.ctrl, self.tau, self.energy, self._contacts_stale],
-                )  # fmt: skip
+                )
                 mjw.step(m, d)
 
     def update_state(self) -> None:
@@ -223,8 +243,13 @@ class LaikagoWorld:
                 contact_flags,
                 dim=self.naconmax,
                 inputs=[
-                    d.nacon, d.contact.geom, d.contact.worldid, d.contact.type, self._geom_role, self._contacts_stale,
-                ],  # fmt: skip
+                    d.nacon,
+                    d.contact.geom,
+                    d.contact.worldid,
+                    d.contact.type,
+                    self._geom_role,
+                    self._contacts_stale,
+                ],
                 outputs=[self.foot_contact, self.fell],
             )
             wp.launch(
@@ -246,10 +271,19 @@ class LaikagoWorld:
                 dim=self.num_envs,
                 inputs=[mask, self._qpos0],
                 outputs=[
-                    d.qpos, d.qvel, d.qacc, d.qacc_warmstart, d.qfrc_applied, d.ctrl, d.act, d.act_dot,
-                    d.xfrc_applied, d.time, self._contacts_stale,
+                    d.qpos,
+                    d.qvel,
+                    d.qacc,
+                    d.qacc_warmstart,
+                    d.qfrc_applied,
+                    d.ctrl,
+                    d.act,
+                    d.act_dot,
+                    d.xfrc_applied,
+                    d.time,
+                    self._contacts_stale,
                 ],
-            )  # fmt: skip
+            )
             wp.launch(
                 reset_robot_state,
                 dim=self.num_envs,
@@ -327,8 +361,16 @@ class LaikagoWorld:
             robot_state,
             dim=self.num_envs,
             inputs=[
-                d.qpos, d.qvel, d.geom_xpos, d.cvel, d.subtree_com, self._qpos_adr, self._dof_adr,
-                self._foot_geom, self._foot_body, self._root_body,
+                d.qpos,
+                d.qvel,
+                d.geom_xpos,
+                d.cvel,
+                d.subtree_com,
+                self._qpos_adr,
+                self._dof_adr,
+                self._foot_geom,
+                self._foot_body,
+                self._root_body,
             ],
             outputs=self.robot_state(),
         )

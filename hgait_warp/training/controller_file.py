@@ -115,7 +115,9 @@ def read_controller_module(path: Path) -> tuple[torch.nn.Module, str]:
     except ControllerFileError:
         raise
     except pickle.UnpicklingError as exc:
-        raise ControllerFileError(f"{path}: refused to load: {exc} (a controller holds only tensors and plain data)") from None
+        raise ControllerFileError(
+            f"{path}: refused to load: {exc} (a controller holds only tensors and plain data)"
+        ) from None
     except Exception as exc:  # noqa: BLE001 - a foreign zip, a truncated file, an archive without spec.yaml
         raise ControllerFileError(f"{path}: not an hgait controller ({type(exc).__name__}: {exc})") from None
     if not isinstance(root, _Record) or not CONTROLLER_CLASS.fullmatch(root.qualname):
@@ -124,7 +126,9 @@ def read_controller_module(path: Path) -> tuple[torch.nn.Module, str]:
     try:
         controller = _rebuild(spec, root)
     except (AttributeError, TypeError, ValueError, RuntimeError) as exc:  # a record that is not a controller's
-        raise ControllerFileError(f"{path}: not an hgait controller of its own spec ({str(exc).splitlines()[0]})") from None
+        raise ControllerFileError(
+            f"{path}: not an hgait controller of its own spec ({str(exc).splitlines()[0]})"
+        ) from None
     controller.requires_grad_(False)  # as export_controller scripts it
     return controller.eval(), spec_yaml
 
@@ -149,6 +153,8 @@ def _rebuild(spec, root: _Record) -> torch.nn.Module:
         high_actor = mlp(1, high.hidden, 1, high.activation, 1.0)
         high_norm = Normalizer(torch.zeros(1), torch.ones(1), clip(root.high_norm))
     metadata = getattr(root, "metadata", "")
-    controller = Controller(k, low_actor, low_norm, high_actor, high_norm, metadata if isinstance(metadata, str) else "")
+    controller = Controller(
+        k, low_actor, low_norm, high_actor, high_norm, metadata if isinstance(metadata, str) else ""
+    )
     controller.load_state_dict(_tensors(root), strict=True)
     return controller

@@ -217,8 +217,16 @@ def broadcast_modules(modules: Iterable[nn.Module | None]) -> None:
 def torchrun_command(nproc: int, cli_args: list[str]) -> list[str]:
     """``python -m torch.distributed.run --standalone --nproc-per-node N -m cli ARGS``; --standalone picks
     a free port on this host, so that two runs side by side do not collide."""
-    return [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={nproc}",
-            "-m", "cli", *cli_args]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        f"--nproc-per-node={nproc}",
+        "-m",
+        "cli",
+        *cli_args,
+    ]
 
 
 def launch(nproc: int, cli_args: list[str]) -> NoReturn:

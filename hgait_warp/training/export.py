@@ -13,15 +13,13 @@ import copy
 import io
 import math
 from pathlib import Path
-from typing import Dict, Tuple
 
 import torch
 from torch import Tensor, nn
 
 from gaitspec.io import dump_spec
-from hgait_warp.training.checkpoint import atomic_write_bytes
 from hgait_warp.gait.constants import GaitConstants
-
+from hgait_warp.training.checkpoint import atomic_write_bytes
 
 
 class Normalizer(nn.Module):
@@ -36,8 +34,15 @@ class Normalizer(nn.Module):
 
 
 class Controller(nn.Module):
-    def __init__(self, k: GaitConstants, low_actor: nn.Module, low_norm: Normalizer,
-                 high_actor: nn.Module | None, high_norm: Normalizer | None, metadata: str):  # fmt: skip
+    def __init__(
+        self,
+        k: GaitConstants,
+        low_actor: nn.Module,
+        low_norm: Normalizer,
+        high_actor: nn.Module | None,
+        high_norm: Normalizer | None,
+        metadata: str,
+    ):
         super().__init__()
         self.low_actor = low_actor
         self.low_norm = low_norm
@@ -72,7 +77,7 @@ class Controller(nn.Module):
         return torch.clamp(self.high_actor(self.high_norm(command)), self.period_lo, self.period_hi)
 
     @torch.jit.export
-    def initial_state(self, command: Tensor) -> Dict[str, Tensor]:
+    def initial_state(self, command: Tensor) -> dict[str, Tensor]:
         code = self.gait_code(command)
         n = command.shape[0]
         return {
@@ -96,13 +101,18 @@ class Controller(nn.Module):
         return nn.functional.softplus(x)
 
     @torch.jit.export
-    def step(self, robot_obs: Tensor, command: Tensor, state: Dict[str, Tensor]) -> Tuple[Tensor, Dict[str, Tensor]]:
+    def step(self, robot_obs: Tensor, command: Tensor, state: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         """Joint targets (N, nj) for robot observations (N, 26 or 34) and commands (N,)."""
         if not self.hierarchical:
             action = self.act_low(torch.cat([robot_obs, command.unsqueeze(1)], 1))
             targets = self.q0 + self.scale * action
-            return targets, {"n": state["n"] + 1, "freq": state["freq"], "psi": state["psi"],
-                             "offset": state["offset"], "gait": state["gait"]}  # fmt: skip
+            return targets, {
+                "n": state["n"] + 1,
+                "freq": state["freq"],
+                "psi": state["psi"],
+                "offset": state["offset"],
+                "gait": state["gait"],
+            }
         n, freq, psi, offset, gait = state["n"], state["freq"], state["psi"], state["offset"], state["gait"]
         t = n.double() * self.dt
         # synchronizer, when the high level acts
@@ -157,8 +167,14 @@ def export_controller(runner, path: Path, metadata: str = "") -> Path:
     if runner.high is not None:
         high_actor, high_norm = _actor_and_normalizer(runner.high)
     meta = metadata or f"hgait controller · spec {runner.spec.name} · {runner.spec.hash()[:12]} · it {runner.iteration}"
-    controller = Controller(runner.env.constants, low_actor, low_norm.cpu(), high_actor,
-                            high_norm.cpu() if high_norm is not None else None, meta)  # fmt: skip
+    controller = Controller(
+        runner.env.constants,
+        low_actor,
+        low_norm.cpu(),
+        high_actor,
+        high_norm.cpu() if high_norm is not None else None,
+        meta,
+    )
     # A controller only runs forward: without requires_grad its calls build no autograd graph, and the
     # TorchScript executor, once it has profiled calls made with grad enabled, does not fail on
     # inference-mode inputs later ("Inference tensors cannot be saved for backward").
@@ -193,5 +209,7 @@ def export_onnx_beside(path: Path) -> Path | None:
     try:
         return export_file(Path(path), target, "onnx")
     except Exception as exc:  # noqa: BLE001 - any exporter failure; the TorchScript file is written
-        warnings.warn(f"{target}: ONNX export failed ({type(exc).__name__}: {exc}); controller.pt is complete", stacklevel=2)
+        warnings.warn(
+            f"{target}: ONNX export failed ({type(exc).__name__}: {exc}); controller.pt is complete", stacklevel=2
+        )
         return None

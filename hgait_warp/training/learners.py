@@ -23,16 +23,45 @@ def period_bounds(spec: GaitSpec) -> tuple[list[float], list[float]]:
     return [spec.cpg.period[0]], [spec.cpg.period[1]]
 
 
-def make_learners(spec: GaitSpec, num_envs: int, device: torch.device | str, rank: int = 0,
-                  grad_reducer: GradReducer | None = None, cuda_graph: bool = False) -> tuple[PPO, PPO | None]:  # fmt: skip
+def make_learners(
+    spec: GaitSpec,
+    num_envs: int,
+    device: torch.device | str,
+    rank: int = 0,
+    grad_reducer: GradReducer | None = None,
+    cuda_graph: bool = False,
+) -> tuple[PPO, PPO | None]:
     """(low, high) for ``num_envs`` envs and a rollout of ``spec.train.rollout_steps`` low-level steps."""
     k, steps, critic = gait_constants(spec), spec.train.rollout_steps, spec.policy.critic_hidden
-    low = PPO.from_spec(spec.policy.low, critic, spec.ppo, num_envs, steps, k.num_obs_low, k.num_actions, device,
-                        grad_reducer=grad_reducer, seed=learner_seed(spec, rank, 0), cuda_graph=cuda_graph)  # fmt: skip
+    low = PPO.from_spec(
+        spec.policy.low,
+        critic,
+        spec.ppo,
+        num_envs,
+        steps,
+        k.num_obs_low,
+        k.num_actions,
+        device,
+        grad_reducer=grad_reducer,
+        seed=learner_seed(spec, rank, 0),
+        cuda_graph=cuda_graph,
+    )
     if not k.hierarchical:
         return low, None
     # Its output bias starts the period at the initial period.
-    high = PPO.from_spec(spec.policy.high, critic, spec.high_ppo(), num_envs, steps // k.cpg_decimation, 1, 1, device,
-                         output_bias=[spec.cpg.initial_period], grad_reducer=grad_reducer,
-                         seed=learner_seed(spec, rank, 1), action_bounds=period_bounds(spec), cuda_graph=cuda_graph)  # fmt: skip
+    high = PPO.from_spec(
+        spec.policy.high,
+        critic,
+        spec.high_ppo(),
+        num_envs,
+        steps // k.cpg_decimation,
+        1,
+        1,
+        device,
+        output_bias=[spec.cpg.initial_period],
+        grad_reducer=grad_reducer,
+        seed=learner_seed(spec, rank, 1),
+        action_bounds=period_bounds(spec),
+        cuda_graph=cuda_graph,
+    )
     return low, high

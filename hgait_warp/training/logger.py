@@ -41,8 +41,14 @@ def _clock(seconds: float) -> str:
 
 
 class TrainLogger:
-    def __init__(self, run_dir: Path, total_iterations: int, console: Console | None = None, tensorboard=True,
-                 wandb: dict | None = None):  # fmt: skip
+    def __init__(
+        self,
+        run_dir: Path,
+        total_iterations: int,
+        console: Console | None = None,
+        tensorboard=True,
+        wandb: dict | None = None,
+    ):
         """``wandb``: keyword arguments of ``wandb.init`` (project, name, config, mode ...) to log the
         same scalars to Weights & Biases (the optional ``wandb`` extra); None: no W&B."""
         self.run_dir = Path(run_dir)
@@ -60,10 +66,17 @@ class TrainLogger:
         self.start = time.perf_counter()
         self.first: int | None = None  # the first iteration logged by this process (a resume starts later)
         self.progress = Progress(
-            TextColumn("[bold]hgait"), BarColumn(bar_width=None), MofNCompleteColumn(), TextColumn("it ·"),
-            TimeElapsedColumn(), TextColumn("elapsed · ETA"), TimeRemainingColumn(), console=self.console,
-            auto_refresh=False, expand=True,
-        )  # fmt: skip
+            TextColumn("[bold]hgait"),
+            BarColumn(bar_width=None),
+            MofNCompleteColumn(),
+            TextColumn("it ·"),
+            TimeElapsedColumn(),
+            TextColumn("elapsed · ETA"),
+            TimeRemainingColumn(),
+            console=self.console,
+            auto_refresh=False,
+            expand=True,
+        )
         self.task = self.progress.add_task("train", total=total_iterations)
         self.live = Live(console=self.console, auto_refresh=False) if self.console.is_terminal else None
         if self.live is not None:
@@ -136,8 +149,13 @@ class TrainLogger:
         if math.ceil(len(rows) / cols) > lines:
             keep = lines * cols - 1
             rows = rows[:keep] + [(f"+{len(rows) - keep} more", "metrics.jsonl")]
-        table = Table(title=f"iteration {s.iteration}/{self.total} · {s.env_steps:,} env steps", box=None,
-                      show_header=False, padding=(0, 1), expand=False)  # fmt: skip
+        table = Table(
+            title=f"iteration {s.iteration}/{self.total} · {s.env_steps:,} env steps",
+            box=None,
+            show_header=False,
+            padding=(0, 1),
+            expand=False,
+        )
         for _ in range(cols):
             table.add_column(style="dim", no_wrap=True)
             table.add_column(justify="right", no_wrap=True)

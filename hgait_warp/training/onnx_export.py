@@ -56,8 +56,9 @@ class ControllerGraph(nn.Module):
         super().__init__()
         self.controller = controller
 
-    def forward(self, robot_obs: Tensor, command: Tensor, n: Tensor, freq: Tensor, psi: Tensor,
-                offset: Tensor, gait: Tensor) -> tuple[Tensor, ...]:  # fmt: skip
+    def forward(
+        self, robot_obs: Tensor, command: Tensor, n: Tensor, freq: Tensor, psi: Tensor, offset: Tensor, gait: Tensor
+    ) -> tuple[Tensor, ...]:
         c = self.controller
         code = c.gait_code(command)
         # n == 0: initial_state's values, whatever came in
@@ -73,8 +74,13 @@ class ControllerGraph(nn.Module):
 
 def zero_state(num: int, dtype=np.float64) -> dict[str, np.ndarray]:
     """The state inputs of a first call (numpy, for onnxruntime)."""
-    return {"n": np.zeros(num, np.int64), "freq": np.zeros(num, dtype), "psi": np.zeros(num, dtype),
-            "offset": np.zeros((num, 4), dtype), "gait": np.zeros(num, np.int64)}  # fmt: skip
+    return {
+        "n": np.zeros(num, np.int64),
+        "freq": np.zeros(num, dtype),
+        "psi": np.zeros(num, dtype),
+        "offset": np.zeros((num, 4), dtype),
+        "gait": np.zeros(num, np.int64),
+    }
 
 
 def metadata(spec: GaitSpec, controller: Controller) -> dict[str, str]:
@@ -111,9 +117,11 @@ def export_onnx(controller: Controller, spec: GaitSpec, path: Path) -> Path:
 
     graph = ControllerGraph(controller).eval()
     n = 2
-    example = (torch.zeros(n, controller.low_norm.mean.shape[0] - _cpg_obs(controller), dtype=torch.float32),
-               torch.full((n,), 0.5, dtype=torch.float32),
-               *(torch.from_numpy(v) for v in zero_state(n).values()))  # fmt: skip
+    example = (
+        torch.zeros(n, controller.low_norm.mean.shape[0] - _cpg_obs(controller), dtype=torch.float32),
+        torch.full((n,), 0.5, dtype=torch.float32),
+        *(torch.from_numpy(v) for v in zero_state(n).values()),
+    )
     batch = torch.export.Dim("batch", min=1)
     quiet = logging.getLogger("torch.onnx")
     level = quiet.level
@@ -121,9 +129,15 @@ def export_onnx(controller: Controller, spec: GaitSpec, path: Path) -> Path:
     with warnings.catch_warnings(), torch.no_grad(), _restore_level(quiet, level):
         warnings.simplefilter("ignore")
         program = torch.onnx.export(
-            graph, example, input_names=list(INPUTS), output_names=list(OUTPUTS), opset_version=OPSET,
-            dynamic_shapes=tuple({0: batch} for _ in INPUTS), dynamo=True, verbose=False,
-        )  # fmt: skip
+            graph,
+            example,
+            input_names=list(INPUTS),
+            output_names=list(OUTPUTS),
+            opset_version=OPSET,
+            dynamic_shapes=tuple({0: batch} for _ in INPUTS),
+            dynamo=True,
+            verbose=False,
+        )
     model = program.model_proto
     _exact_float64_constants(model, controller)
     for key, value in metadata(spec, controller).items():
@@ -145,15 +159,18 @@ def _exact_float64_constants(model, controller: Controller) -> int:
 
     exact = [2.0 * math.pi, math.pi, controller.dt, controller.max_step, (2.0 * math.pi) / controller.period_init]
     rounded = {float(np.float32(sign * c)): sign * c for c in exact for sign in (1.0, -1.0)}
-    tensors = list(model.graph.initializer) + [a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute
-                                               if a.name == "value"]  # fmt: skip
+    tensors = list(model.graph.initializer) + [
+        a.t for n in model.graph.node if n.op_type == "Constant" for a in n.attribute if a.name == "value"
+    ]
     replaced = 0
     for t in tensors:
         if t.data_type != onnx_double() or int(np.prod(t.dims)) != 1:
             continue
         value = float(numpy_helper.to_array(t).reshape(()))
         if value in rounded and rounded[value] != value:
-            t.CopyFrom(numpy_helper.from_array(np.array(rounded[value], dtype=np.float64).reshape(tuple(t.dims)), t.name))
+            t.CopyFrom(
+                numpy_helper.from_array(np.array(rounded[value], dtype=np.float64).reshape(tuple(t.dims)), t.name)
+            )
             replaced += 1
     return replaced
 
@@ -209,8 +226,7 @@ class OnnxController:
         return {k: torch.from_numpy(v) for k, v in zero_state(command.shape[0]).items()}
 
     def step(self, robot_obs: Tensor, command: Tensor, state: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
-        feed = {"robot_obs": robot_obs.numpy(), "command": command.numpy(),
-                **{k: state[k].numpy() for k in STATE}}  # fmt: skip
+        feed = {"robot_obs": robot_obs.numpy(), "command": command.numpy(), **{k: state[k].numpy() for k in STATE}}
         out = self.session.run(list(OUTPUTS), feed)
         return torch.from_numpy(out[0]), {k: torch.from_numpy(v) for k, v in zip(STATE, out[1:])}
 

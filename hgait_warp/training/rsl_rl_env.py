@@ -42,13 +42,21 @@ class GaitVecEnv(VecEnv):
     spec, fixed or a function of the command; must be None for an end-to-end spec.
     """
 
-    def __init__(self, spec: GaitSpec, num_envs: int | None = None, device: str = "cpu", seed: int | None = None,
-                 period: Period | None = None):  # fmt: skip
+    def __init__(
+        self,
+        spec: GaitSpec,
+        num_envs: int | None = None,
+        device: str = "cpu",
+        seed: int | None = None,
+        period: Period | None = None,
+    ):
         self.spec = spec
         self.env = GaitEnv(spec, num_envs or spec.train.num_envs, device=device, seed=seed)
         if self.env.hierarchical and period is None:
-            raise ValueError("period: a hierarchical spec needs a fixed or scripted CPG period (rsl_rl learns "
-                             "the low level only); e.g. period=0.5")  # fmt: skip
+            raise ValueError(
+                "period: a hierarchical spec needs a fixed or scripted CPG period (rsl_rl learns "
+                "the low level only); e.g. period=0.5"
+            )
         if not self.env.hierarchical and period is not None:
             raise ValueError("period: an end_to_end spec has no CPG; leave it None")
         if isinstance(period, (int, float)):
@@ -138,8 +146,12 @@ def rsl_rl_train_cfg(spec: GaitSpec, logger: str = "tensorboard") -> dict:
     update and unclipped, advantages normalised over the rollout)."""
     p, net = spec.ppo, spec.policy.low
     critic_hidden = spec.policy.critic_hidden or net.hidden
-    distribution = {"class_name": "GaussianDistribution", "init_std": net.init_std,
-                    "std_range": [max(net.min_std, 1e-6), 1e6], "learn_std": net.learn_std}  # fmt: skip
+    distribution = {
+        "class_name": "GaussianDistribution",
+        "init_std": net.init_std,
+        "std_range": [max(net.min_std, 1e-6), 1e6],
+        "learn_std": net.learn_std,
+    }
     return {
         "num_steps_per_env": spec.train.rollout_steps,
         "save_interval": spec.train.checkpoint_every,
@@ -167,8 +179,12 @@ def rsl_rl_train_cfg(spec: GaitSpec, logger: str = "tensorboard") -> dict:
 
 
 def _mlp(hidden, activation: str) -> dict:
-    return {"class_name": "MLPModel", "hidden_dims": list(hidden), "activation": _activation(activation),
-            "obs_normalization": True}  # fmt: skip
+    return {
+        "class_name": "MLPModel",
+        "hidden_dims": list(hidden),
+        "activation": _activation(activation),
+        "obs_normalization": True,
+    }
 
 
 def _activation(name: str) -> str:

@@ -29,8 +29,9 @@ class RunLock:
             ) from None
         except OSError as exc:  # a file system without flock (some network mounts): run, but say so
             self.release()
-            warnings.warn(f"{run_dir}: cannot lock ({exc.strerror or exc}); a second writer is not kept out",
-                          stacklevel=2)  # fmt: skip
+            warnings.warn(
+                f"{run_dir}: cannot lock ({exc.strerror or exc}); a second writer is not kept out", stacklevel=2
+            )
 
     def release(self) -> None:
         if self._fd is not None:

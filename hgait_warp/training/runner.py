@@ -18,22 +18,22 @@ learners all-reduce gradients, normaliser statistics and the logged sums, and st
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec
-from hgait_warp.training import distributed as hd
-from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from hgait_warp.sim.device import capture_graph
-from hgait_warp.sim.env import GaitEnv
 from hgait_warp.gait.costs import TERM_NAMES
-from hgait_warp.training.learners import learner_seed, make_learners
 from hgait_warp.ppo import PPO, all_reduce_grads
 from hgait_warp.ppo.graph import GraphCaptureError, Graphed
+from hgait_warp.sim.device import capture_graph
+from hgait_warp.sim.env import GaitEnv
+from hgait_warp.training import distributed as hd
+from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.training.learners import learner_seed, make_learners
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
 
@@ -81,8 +81,15 @@ class Runner:
     compute_returns / update, e.g. a trained controller's frozen low level; op by op only), and
     ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum)."""
 
-    def __init__(self, spec: GaitSpec, env: GaitEnv, cuda_graph: bool = True, *, low=None,
-                 curriculum: Callable[[float], float] | None = None):  # fmt: skip
+    def __init__(
+        self,
+        spec: GaitSpec,
+        env: GaitEnv,
+        cuda_graph: bool = True,
+        *,
+        low=None,
+        curriculum: Callable[[float], float] | None = None,
+    ):
         self.spec = spec
         self.env = env
         self.device = env.device
@@ -93,8 +100,12 @@ class Runner:
         self.low, self.high = make_learners(spec, n, env.device, self.rank, reducer, self.cuda_graph)
         hd.broadcast_modules(ppo.actor_critic for ppo in self.learners())  # every rank starts from rank 0's
         self.curriculum = curriculum or (lambda k_c: self.spec.curriculum.advance(k_c, self.spec.train.iterations))
-        self._rollout_graph = Graphed("the rollout", self._collect, [p.generator for p in self.learners()],
-                                      lambda fn, generators: capture_graph(self.device, fn, generators))  # fmt: skip
+        self._rollout_graph = Graphed(
+            "the rollout",
+            self._collect,
+            [p.generator for p in self.learners()],
+            lambda fn, generators: capture_graph(self.device, fn, generators),
+        )
         if low is not None:
             if self.cuda_graph:
                 raise ValueError("a given low-level learner runs op by op: pass cuda_graph=False")

@@ -84,8 +84,13 @@ def git_commit() -> str:
     if os.environ.get("HGAIT_COMMIT"):
         return os.environ["HGAIT_COMMIT"]
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)  # fmt: skip
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        )
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -120,7 +125,9 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
         # A corrupt or foreign checkpoint is reported now, before the (slow) env is built.
         payload = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
         if payload.get("compat_hash") != run_spec.compat_hash():
-            raise CheckpointError(f"{run_dir}: checkpoints/latest.pt was trained with another spec than the run's spec.yaml")
+            raise CheckpointError(
+                f"{run_dir}: checkpoints/latest.pt was trained with another spec than the run's spec.yaml"
+            )
         lock = _lock(run_dir)
         # A kill -9 during a checkpoint write leaves its temp file behind (latest.pt is intact).
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):
@@ -130,9 +137,13 @@ def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) ->
     if run_dir.exists() and any(run_dir.iterdir()):
         if not force:
             if (run_dir / "checkpoints" / "latest.pt").is_file():
-                raise RunDirExists(f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite")
-            raise RunDirExists(f"{run_dir}: folder exists and holds no checkpoint to resume; pass --force to "
-                               "start a run in it (hgait's own files there are replaced) or choose another --out")  # fmt: skip
+                raise RunDirExists(
+                    f"{run_dir}: run folder exists; pass --resume to continue it or --force to overwrite"
+                )
+            raise RunDirExists(
+                f"{run_dir}: folder exists and holds no checkpoint to resume; pass --force to "
+                "start a run in it (hgait's own files there are replaced) or choose another --out"
+            )
         lock = _lock(run_dir)
         # --force starts a new run: the old run's files go, or its metrics would be appended to and its
         # later model_<it>.pt would outlive it. Only hgait's own files: nothing else in the folder.
@@ -205,11 +216,23 @@ def _trim_metrics(path: Path, iteration: int) -> None:
     atomic_write_bytes(path, "".join(keep).encode())
 
 
-def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = False, force: bool = False,
-          console: Console | None = None, tensorboard: bool = True, export: bool = True,
-          max_time: float | None = None, cuda_graph: bool = True, *, iterations: int | None = None,
-          num_envs: int | None = None, checkpoint_every: int | None = None,
-          wandb: dict | None = None) -> TrainResult:  # fmt: skip
+def train(
+    spec: GaitSpec,
+    run_dir: Path,
+    device: str = "auto",
+    resume: bool = False,
+    force: bool = False,
+    console: Console | None = None,
+    tensorboard: bool = True,
+    export: bool = True,
+    max_time: float | None = None,
+    cuda_graph: bool = True,
+    *,
+    iterations: int | None = None,
+    num_envs: int | None = None,
+    checkpoint_every: int | None = None,
+    wandb: dict | None = None,
+) -> TrainResult:
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
 
@@ -250,8 +273,9 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = Fa
     spec, run_dir = hd.on_main(open_folder)
     progress = _Progress()
     try:
-        return _train(spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress,
-                      wandb)
+        return _train(
+            spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress, wandb
+        )
     except BaseException:
         if main and not resume and not progress.saved and not progress.trained:
             _remove_unstarted(run_dir)
@@ -261,9 +285,19 @@ def train(spec: GaitSpec, run_dir: Path, device: str = "auto", resume: bool = Fa
             lock.release()
 
 
-def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Console, tensorboard: bool,
-           export: bool, max_time: float | None, cuda_graph: bool, progress: _Progress,
-           wandb: dict | None = None) -> TrainResult:  # fmt: skip
+def _train(
+    spec: GaitSpec,
+    run_dir: Path,
+    device: str,
+    resume: bool,
+    console: Console,
+    tensorboard: bool,
+    export: bool,
+    max_time: float | None,
+    cuda_graph: bool,
+    progress: _Progress,
+    wandb: dict | None = None,
+) -> TrainResult:
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.export import export_controller, export_onnx_beside
@@ -296,16 +330,21 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
     def on_signal(signum: int, _frame) -> None:
         stop.append(signum)
         if finishing[0] and main:  # the checkpoint and the export complete first: seconds, not minutes
-            console.print(f"[yellow]{signal.Signals(signum).name}: saving the checkpoint and the controller "
-                          "first (a few seconds)[/]")  # fmt: skip
+            console.print(
+                f"[yellow]{signal.Signals(signum).name}: saving the checkpoint and the controller "
+                "first (a few seconds)[/]"
+            )
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     logger = None
     start = time.perf_counter()
     interrupted: Interrupted | None = None
     try:
-        logger = TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard,
-                             wandb=wandb) if main else None  # fmt: skip
+        logger = (
+            TrainLogger(run_dir, spec.train.iterations, console=console, tensorboard=tensorboard, wandb=wandb)
+            if main
+            else None
+        )
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
             progress.trained = True
@@ -313,8 +352,10 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
                 logger(stats)
             for level, values in (("low", stats.low), ("high", stats.high)):
                 if values.get("nan_restored") and main:
-                    console.print(f"[bold yellow]warning:[/] iteration {stats.iteration}: the {level}-level update "
-                                  "left a non-finite parameter and was undone (last good state restored)")  # fmt: skip
+                    console.print(
+                        f"[bold yellow]warning:[/] iteration {stats.iteration}: the {level}-level update "
+                        "left a non-finite parameter and was undone (last good state restored)"
+                    )
             if runner.iteration % spec.train.checkpoint_every == 0:
                 checkpoint(run_dir / "checkpoints" / f"model_{runner.iteration:06d}.pt")
             # Multi-GPU: a signal on any rank, or its clock, stops every rank at this iteration.
@@ -363,6 +404,8 @@ def _train(spec: GaitSpec, run_dir: Path, device: str, resume: bool, console: Co
     if interrupted is not None:
         raise interrupted
     if stop and main:  # a signal during the final checkpoint or the export, which completed
-        console.print(f"[yellow]{signal.Signals(stop[0]).name} came while the finished run was saved; "
-                      "its checkpoint, controller and provenance are complete[/]")  # fmt: skip
+        console.print(
+            f"[yellow]{signal.Signals(stop[0]).name} came while the finished run was saved; "
+            "its checkpoint, controller and provenance are complete[/]"
+        )
     return TrainResult(run_dir, runner.iteration, runner.env_steps, wall, controller)
