@@ -66,9 +66,9 @@ def make_costs(k: GaitConstants):
             e1 += wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
         c2 = -logistic_kernel(a_lin1 * e1) - logistic_kernel(a_lin2 * e1)
         # c3, c4: ||τ|| (or Σ |τ q̇|, costs.torque_norm), Σ q̇² (or Σ |q̇|, costs.joint_speed_norm)
-        tau2 = 0.0
-        power = 0.0
-        qd2 = 0.0
+        tau2 = float(0.0)
+        power = float(0.0)
+        qd2 = float(0.0)
         for j in range(nj):
             tau2 += tau[i, j] * tau[i, j]
             power += wp.abs(tau[i, j] * qd[i, j])
@@ -81,10 +81,10 @@ def make_costs(k: GaitConstants):
             c3 = kc * power
         c4 = kc * qd2
         # c5, c6, c7, c10 over the feet
-        c5 = 0.0
-        c6 = 0.0
-        c7 = 0.0
-        matches = 0.0
+        c5 = float(0.0)
+        c6 = float(0.0)
+        c7 = float(0.0)
+        matches = float(0.0)
         for leg in range(NUM_LEGS):
             vz = foot_vel[i, leg, 2]
             vt = wp.sqrt(foot_vel[i, leg, 0] * foot_vel[i, leg, 0] + foot_vel[i, leg, 1] * foot_vel[i, leg, 1])
@@ -108,12 +108,12 @@ def make_costs(k: GaitConstants):
         dz = 1.0 - up_b[i, 2]
         c8 = kc * wp.sqrt(dx * dx + dy * dy + dz * dz)
         # c9: ||a_{t−1} − a_t||
-        da2 = 0.0
+        da2 = float(0.0)
         for j in range(na):
             da = action[i, j] - prev_action[i, j]
             da2 += da * da
         c9 = kc * wp.sqrt(da2)
-        c10 = 0.0
+        c10 = float(0.0)
         if hierarchical:
             c10 = -0.25 * matches
 
@@ -127,7 +127,7 @@ def make_costs(k: GaitConstants):
         terms[i, 7] = c8
         terms[i, 8] = c9
         terms[i, 9] = c10
-        total = 0.0
+        total = float(0.0)
         for m in range(NUM_TERMS):
             total += w[m] * terms[i, m]
         r = -time_scale * total

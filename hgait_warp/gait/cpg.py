@@ -88,7 +88,7 @@ def make_select_gait(k: GaitConstants):
             rng_counter[i] = rng_counter[i] + 1
             command[i] = cmd_lo + cmd_span * wp.randf(rng)
         v = command[i]
-        band = 0
+        band = int(0)
         for b in range(num_bands - 1):
             if v > band_hi[b]:
                 band = b + 1

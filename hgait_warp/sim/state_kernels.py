@@ -78,7 +78,7 @@ def joint_pd_torque(
     s, and the target is the one of ``latency`` physics steps ago, from the world's ring of the last
     targets (written here each physics step)."""
     w = wp.tid()
-    e = 0.0
+    e = float(0.0)
     slots = ring.shape[1]
     head = ring_head[w]
     late = (head - latency[w] + slots) % slots
@@ -137,7 +137,7 @@ def robot_state(
     w = wp.tid()
 
     # divergence: any non-finite or absurd coordinate
-    bad = 0
+    bad = int(0)
     for i in range(qpos.shape[1]):
         if not wp.isfinite(qpos[w, i]):
             bad = 1
