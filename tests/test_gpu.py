@@ -49,7 +49,7 @@ def test_a_graph_freed_by_the_collector_does_not_break_a_capture():
 
     import warp as wp
 
-    from hgait_warp.ppo.graph import Graphed
+    from hgait_warp.cuda_graph import Graphed
     from hgait_warp.sim.device import capture_launches
 
     class Learner:  # a graph in a reference cycle, as PPO and Runner hold theirs

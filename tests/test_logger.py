@@ -9,8 +9,8 @@ import json
 import pytest
 from rich.console import Console
 
+from hgait_warp.training.iteration_stats import IterationStats
 from hgait_warp.training.logger import TrainLogger
-from hgait_warp.training.runner import IterationStats
 
 
 def stats(iteration: int) -> IterationStats:

@@ -13,6 +13,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from gaitspec.models import PolicyNet, Ppo
+from hgait_warp.cuda_graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo import (
     PPO,
     ActorCritic,
@@ -24,7 +25,6 @@ from hgait_warp.ppo import (
     gaussian_kl,
     ppo_loss,
 )
-from hgait_warp.ppo.graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo.modules import STD_FLOOR, gaussian_log_prob
 
 pytestmark = pytest.mark.usefixtures("one_thread")

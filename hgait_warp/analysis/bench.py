@@ -372,7 +372,7 @@ def run_bench(
     train_iterations: int = 3,
     on_row: Callable[[BenchRow], None] | None = None,
 ) -> dict:
-    from hgait_warp.training.train import device_name, git_commit
+    from hgait_warp.provenance import device_name, git_commit
 
     rows = []
     for n in env_counts:

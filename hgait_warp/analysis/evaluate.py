@@ -186,7 +186,7 @@ def evaluate(
     ``on_condition(axis, value, row)`` hears of each condition as it is measured."""
     from hgait_warp.analysis import metrics
     from hgait_warp.analysis import robustness as robust
-    from hgait_warp.training.train import device_name, git_commit
+    from hgait_warp.provenance import device_name, git_commit
 
     path = resolve_controller(path)
     controller, spec = load(path, device)

@@ -17,7 +17,8 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from .graph import Graphed, capture
+from hgait_warp.cuda_graph import Graphed, capture
+
 from .modules import ActorCritic
 from .normalizer import EmpiricalNormalization
 from .storage import RolloutStorage, gae

@@ -9,7 +9,7 @@ from typing import TypeVar
 import torch
 import warp as wp
 
-from hgait_warp.ppo.graph import capture, collector_held
+from hgait_warp.cuda_graph import capture, collector_held
 
 _configured: dict[str, torch.cuda.Stream] = {}
 T = TypeVar("T")
@@ -41,7 +41,7 @@ def resolve_device(name: str) -> str:
 
 
 def capture_graph(device: str, fn: Callable[[], T], generators: Sequence[torch.Generator] = ()) -> tuple[object, T]:
-    """``ppo.graph.capture`` of ``fn``'s torch ops and Warp launches together, on the shared stream of
+    """``cuda_graph.capture`` of ``fn``'s torch ops and Warp launches together, on the shared stream of
     ``device`` (``use_shared_stream`` first). Warp is told of the capture (``external=True``) so that
     MuJoCo Warp's solver loop becomes a conditional graph node instead of a host-synced loop."""
 

@@ -26,7 +26,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from hgait_warp.training.runner import IterationStats
+from hgait_warp.training.iteration_stats import IterationStats
 
 CELL_WIDTH = 34  # one (quantity, value) pair with its padding
 CHROME_ROWS = 5  # progress bar, table title and its blank lines, and a margin for the shell prompt

@@ -19,58 +19,23 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import dump_spec
+from hgait_warp.cuda_graph import GraphCaptureError, Graphed
 from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.ppo import PPO, all_reduce_grads
-from hgait_warp.ppo.graph import GraphCaptureError, Graphed
 from hgait_warp.sim.device import capture_graph
 from hgait_warp.sim.env import GaitEnv
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from hgait_warp.training.iteration_stats import IterationStats
 from hgait_warp.training.learners import learner_seed, make_learners
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
-
-
-@dataclass
-class IterationStats:
-    iteration: int
-    env_steps: int
-    steps_per_s: float
-    reward: float  # mean low-level reward per step
-    episode_reward: float  # mean return of episodes that ended this iteration
-    episode_length: float
-    tracking_error: float  # mean |v_x − v_cmd| over the rollout, m/s
-    cost_scale: float
-    terms: dict[str, float]
-    gait_share: dict[str, float]  # fraction of env-steps spent in each gait
-    low: dict[str, float]
-    high: dict[str, float] = field(default_factory=dict)
-    diverged: int = 0
-    falls: float = 0.0
-
-    def scalars(self) -> dict[str, float]:
-        out = {
-            "perf/steps_per_s": self.steps_per_s,
-            "train/reward": self.reward,
-            "train/episode_reward": self.episode_reward,
-            "train/episode_length": self.episode_length,
-            "train/tracking_error": self.tracking_error,
-            "train/cost_scale": self.cost_scale,
-            "train/falls_per_step": self.falls,
-            "train/diverged_worlds": float(self.diverged),
-        }
-        out.update({f"cost/{k}": v for k, v in self.terms.items()})
-        out.update({f"gait/{k}": v for k, v in self.gait_share.items()})
-        out.update({f"low/{k}": v for k, v in self.low.items()})
-        out.update({f"high/{k}": v for k, v in self.high.items()})
-        return out
 
 
 class Runner:

@@ -17,11 +17,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
 import shutil
 import signal
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +30,7 @@ from rich.console import Console
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, error_messages, load_spec, save_spec
 from gaitspec.models import Train
+from hgait_warp.provenance import device_name, git_commit
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import (
     CheckpointError,
@@ -77,29 +75,6 @@ class TrainResult:
     env_steps: int
     wall_time: float
     controller: Path | None
-
-
-def git_commit() -> str:
-    """The checkout's commit; ``HGAIT_COMMIT`` where the code runs from a copy without ``.git``."""
-    if os.environ.get("HGAIT_COMMIT"):
-        return os.environ["HGAIT_COMMIT"]
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def device_name(device: str) -> str:
-    if device.startswith("cuda") and torch.cuda.is_available():
-        return torch.cuda.get_device_name(torch.device(device))
-    return f"cpu ({platform.processor() or platform.machine()})"
 
 
 def prepare_run_dir(run_dir: Path, spec: GaitSpec, resume: bool, force: bool) -> tuple[GaitSpec, RunLock]:
