@@ -18,6 +18,7 @@ import torch
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
 from hgait_warp.analysis.metrics import PAPER_COMMANDS
+from hgait_warp.analysis.play_loop import evaluation_spec, play
 from hgait_warp.training.controller_file import ControllerFileError
 from hgait_warp.training.export import load_controller
 
@@ -102,14 +103,7 @@ def rollout(
     steps = int(round(seconds / spec.timing.control_dt))
     cpg = spec.timing.cpg_decimation
     steps -= steps % cpg
-    # No timeouts or resampling inside the evaluation window.
-    timing = spec.timing.model_copy(
-        update={
-            "episode_length": (steps + cpg) * spec.timing.control_dt,
-            "command_resample": (steps + cpg) * spec.timing.control_dt,
-        }
-    )
-    spec = spec.model_copy(update={"timing": timing})
+    spec = evaluation_spec(spec, steps)
     commands = torch.as_tensor(np.asarray(commands), dtype=torch.float32, device=device)
     n = commands.shape[0]
     env = GaitEnv(spec, n, device=device)
@@ -135,30 +129,24 @@ def rollout(
     perturb_steps = int(round(perturb_seconds / spec.timing.control_dt))
     gen = torch.Generator(device=device).manual_seed(seed)
     contact_height = spec.costs.contact_height
-    with torch.inference_mode():
-        for step in range(steps):
-            if command_schedule is not None:
-                env.fix_command(command_schedule(step))
-            if step % cpg == 0:
-                if not env.hierarchical:
-                    env.step_high()
-                else:
-                    env.step_high(fixed_period if fixed_period is not None else controller.act_high(t.obs_high))
-            action = controller.act_low(t.obs)
-            if step < perturb_steps:
-                action = action + perturb_std * torch.randn(action.shape, generator=gen, device=device)
-            env.step(action)
-            alive &= ~(t.done.bool() & ~t.timeout.bool())
-            rec["command"][step] = t.command
-            rec["velocity"][step] = w.lin_vel_w[:, 0]
-            rec["velocity_yz"][step] = w.lin_vel_w[:, 1:].abs().sum(-1)
-            rec["power"][step] = w.energy / spec.timing.control_dt
-            rec["period"][step] = 2 * math.pi / t.freq if env.hierarchical else float("nan")
-            rec["gait"][step] = t.gait if env.hierarchical else -1  # an end-to-end policy has no gait code
-            rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
-            rec["alive"][step] = alive
-            rec["reward"][step] = t.reward
-            rec["reward_terms"][step] = t.terms * term_scale
+
+    def perturb(step: int, action: torch.Tensor) -> torch.Tensor:
+        if step < perturb_steps:
+            return action + perturb_std * torch.randn(action.shape, generator=gen, device=device)
+        return action
+
+    for step in play(env, controller, steps, period=fixed_period, command_schedule=command_schedule, perturb=perturb):
+        alive &= ~(t.done.bool() & ~t.timeout.bool())
+        rec["command"][step] = t.command
+        rec["velocity"][step] = w.lin_vel_w[:, 0]
+        rec["velocity_yz"][step] = w.lin_vel_w[:, 1:].abs().sum(-1)
+        rec["power"][step] = w.energy / spec.timing.control_dt
+        rec["period"][step] = 2 * math.pi / t.freq if env.hierarchical else float("nan")
+        rec["gait"][step] = t.gait if env.hierarchical else -1  # an end-to-end policy has no gait code
+        rec["contact"][step] = (w.foot_contact != 0) & (w.foot_pos[..., 2] < contact_height)
+        rec["alive"][step] = alive
+        rec["reward"][step] = t.reward
+        rec["reward_terms"][step] = t.terms * term_scale
     host = {k: v.cpu().numpy() for k, v in rec.items()}
     return Rollout(dt=spec.timing.control_dt, mass=env.world.domain.mean_mass(env.world.mjm), **host)
 

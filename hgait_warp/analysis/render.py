@@ -179,6 +179,7 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     timeout or command resampling inside the window); stops at a fall."""
     import torch
 
+    from hgait_warp.analysis.play_loop import evaluation_spec, play
     from hgait_warp.analysis.robustness import under
     from hgait_warp.sim.env import GaitEnv
 
@@ -186,10 +187,7 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     cpg = spec.timing.cpg_decimation
     steps = max(1, int(round(seconds / dt)))
     steps = int(math.ceil(steps / cpg)) * cpg
-    window = (steps + cpg) * dt
-    spec = spec.model_copy(
-        update={"timing": spec.timing.model_copy(update={"episode_length": window, "command_resample": window})}
-    )
+    spec = evaluation_spec(spec, steps)
     spec = under(spec, None)  # as hgait eval: the nominal robot, whatever the training randomised
     env = GaitEnv(spec, 1, device=device)
     env.fix_command(torch.tensor([command], dtype=torch.float32, device=device))
@@ -200,14 +198,10 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     fell = torch.zeros(steps, dtype=torch.bool, device=device)
     qpos[0] = w.qpos[0]
     gait[0] = t.gait[0]
-    with torch.inference_mode():
-        for step in range(steps):
-            if step % cpg == 0:
-                env.step_high(controller.act_high(t.obs_high) if env.hierarchical else None)
-            env.step(controller.act_low(t.obs))
-            qpos[step + 1] = w.qpos[0]
-            gait[step + 1] = t.gait[0]
-            fell[step] = t.done[0].bool() & ~t.timeout[0].bool()
+    for step in play(env, controller, steps):
+        qpos[step + 1] = w.qpos[0]
+        gait[step + 1] = t.gait[0]
+        fell[step] = t.done[0].bool() & ~t.timeout[0].bool()
     qpos, gait, fell = qpos.cpu().numpy().astype(np.float64), gait.cpu().numpy(), fell.cpu().numpy()
     fell_at = None
     if fell.any():  # the world was reset to the standing pose in the step it fell: keep what came before
