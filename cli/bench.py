@@ -19,9 +19,10 @@ from cli.common import (
     load_spec_or_exit,
     resolve_device_or_exit,
 )
+from gaitspec.catalogue import paper_spec
 from gaitspec.models import MAX_ENVS
 
-DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml"
+DEFAULT_SPEC = paper_spec("multigait")
 
 
 def _env_counts(text: str) -> list[int]:

@@ -27,8 +27,8 @@ from cli.common import (
 from cli.eval import MAX_SECONDS
 from cli.side_by_side import hgait_command, run_side_by_side
 from cli.train import CPU_ITERATIONS, CPU_NUM_ENVS
+from gaitspec.catalogue import paper_spec
 
-SPECS = Path(__file__).resolve().parents[1] / "specs"
 EXPERIMENTS = {1: ("trot", "pace", "bound"), 2: ("multigait", "multigait-smooth", "baseline")}
 
 
@@ -93,7 +93,7 @@ def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | N
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import RunDirExists, train
 
-    spec = load_spec_or_exit(SPECS / f"{name}.yaml")
+    spec = load_spec_or_exit(paper_spec(name))
     spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
     err.print(f"[bold]training {name}[/] → {out / name}")
     try:
@@ -114,9 +114,7 @@ def _train_side_by_side(names, dev: str, out: Path, budget: dict, max_time: floa
     flags += [f"--max-time={max_time}"] if max_time is not None else []
     for name in names:
         err.print(f"[bold]training {name}[/] → {out / name} (log: {out / f'{name}.log'})")
-    commands = {
-        name: hgait_command("train", str(SPECS / f"{name}.yaml"), f"--out={out / name}", *flags) for name in names
-    }
+    commands = {name: hgait_command("train", str(paper_spec(name)), f"--out={out / name}", *flags) for name in names}
     failed = run_side_by_side(commands, {name: out / f"{name}.log" for name in names})
     if failed:
         fail(f"training {', '.join(failed)} failed; see {', '.join(str(out / f'{n}.log') for n in failed)}", FAILURE)

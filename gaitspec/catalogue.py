@@ -7,6 +7,8 @@ offsets are equal swing together.
 from __future__ import annotations
 
 import math
+from importlib import resources
+from pathlib import Path
 
 from gaitspec.models import Gait
 
@@ -27,3 +29,9 @@ def gait(name: str) -> Gait:
         return CATALOGUE[name].model_copy(deep=True)
     except KeyError:
         raise KeyError(f"no gait {name!r} in the catalogue (known: {', '.join(CATALOGUE)})") from None
+
+
+def paper_spec(name: str) -> Path:
+    """The spec file ``name`` (e.g. ``multigait``) of the experiments shipped with hgait (``specs/``,
+    package data of gaitspec)."""
+    return Path(str(resources.files("gaitspec").joinpath("specs", f"{name}.yaml")))
