@@ -106,7 +106,7 @@ def bench(
             f"iteration: rollout {r.rollout_ms:.0f} ms (env {r.rollout_env_ms:.0f}; op by op "
             f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms (op by op {r.update_eager_ms:.0f})"
         )
-        # domain randomisation's price on the env step (issue 19)
+        # domain randomisation's price on the env step
         err.print(
             f"  randomisation: env {r.randomized_env_steps_per_s:,.0f}/s vs {r.nominal_env_steps_per_s:,.0f}/s "
             f"off ({r.randomization_cost:+.1%} step time)"

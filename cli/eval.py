@@ -153,7 +153,7 @@ def evaluate(
     console.print(f"written to {target}")
 
 
-# --------------------------------------------------------------------------- robustness (issue 19)
+# --------------------------------------------------------------------------- robustness
 def _condition(friction, mass_scale, push, push_interval, latency, randomization):
     """The eval condition of the options (None: the nominal robot) and a file-name suffix for it."""
     import yaml

@@ -78,7 +78,7 @@ def _cpg_too_fast(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     return [smap.problem(("cpg", "period"), message, "warning")]
 
 
-# --------------------------------------------------------------------------- randomization (issue 19)
+# --------------------------------------------------------------------------- randomization
 def _pushes_never_happen(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     pushes = spec.randomization.pushes
     if pushes is None or pushes.interval < spec.timing.episode_length:

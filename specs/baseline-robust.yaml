@@ -1,5 +1,5 @@
 # Paper experiment 2's end-to-end baseline trained for robustness: the same domain randomisation, pushes
-# and sensor noise as specs/multigait-robust.yaml (issue 19). Everything else is specs/baseline.yaml's.
+# and sensor noise as specs/multigait-robust.yaml. Everything else is specs/baseline.yaml's.
 name: baseline-robust
 description: End-to-end single policy (the paper's baseline) under domain randomisation and pushes.
 controller: end_to_end

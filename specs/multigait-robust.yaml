@@ -1,6 +1,6 @@
 # Paper experiment 2 (multigait, jump) trained for robustness: each world draws its own floor friction,
 # trunk payload and CoM, motor strength, PD gains and action latency at every reset, is kicked every 3 s
-# and senses with noise (issue 19). Everything else is specs/multigait.yaml's.
+# and senses with noise. Everything else is specs/multigait.yaml's.
 name: multigait-robust
 description: multigait (trot / pace / bound by speed, phase jump) under domain randomisation and pushes.
 gaits:
@@ -18,8 +18,7 @@ ppo: {schedule: adaptive, learning_rate: 1.0e-3}
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.05, learn_std: true, noise_hold: 20}
 costs: {linear_velocity_error: forward}
-# The ranges cover the conditions the controller should survive (issue 19's targets: friction 0.4-1.2,
-# trunk mass x0.8-x1.3, 0.5 m/s kicks every 3 s); latency up to 5 ms (2 physics steps).
+# The ranges cover the conditions the controller should survive; latency up to 5 ms (2 physics steps).
 randomization:
   friction: [0.4, 1.2]
   trunk_mass_scale: [0.8, 1.3]

@@ -17,12 +17,11 @@ transition:
 # depends on it (k_c after n iterations: 0.3^(0.999^n)).
 train: {num_envs: 8192, iterations: 470}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3}
-# Our design for the CPG policy (issue 5, tools/sweeps/high-level-c.txt): its exploration noise is held
+# Our design for the CPG policy: its exploration noise is held
 # for 1 s (20 steps), so that the speed a period gives can show in the return, and its std is learnt
 # from 0.2 (the paper: white noise, std 0.1 fixed).
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.05, learn_std: true, noise_hold: 20}
 # c2 scores the forward velocity error |v_x - v_cmd| alone, as the paper's code does (its text: |v - v^|_1
-# over x, y, z, which made the reward prefer the shortest period at 1.2 m/s however badly it tracked;
-# issue 5, tools/sweeps/high-level-e.txt). This is what trained results/multigait.
+# over x, y, z, under which the reward prefers the shortest period however badly it tracks).
 costs: {linear_velocity_error: forward}

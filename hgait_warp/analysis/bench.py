@@ -45,7 +45,7 @@ class BenchRow:
         math.nan
     )  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
     nominal_env_steps_per_s: float = math.nan  # the env step with it off
-    randomization_cost: float = math.nan  # randomised / nominal step time - 1 (issue 19's budget: <= 0.05)
+    randomization_cost: float = math.nan  # randomised / nominal step time - 1
 
 
 def array_bytes(*objects, _seen: set | None = None) -> int:
@@ -280,9 +280,8 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     from hgait_warp.training.runner import Runner
 
     # Bare mjw.step on a world of its own (freed before the memory figures), reset every 0.1 s so that
-    # its contact load is the env's (standing robots; the env resets the fallen). Timed on the env's
-    # world without resets, the unpowered robots sink and the ceiling read low (H100,
-    # 16 384 envs: 14.4 M/s, while the full env step alone implied 16.1 M physics steps/s).
+    # its contact load is the env's (standing robots; the env resets the fallen): without resets the
+    # unpowered robots sink, and the contacts of robots lying down read the ceiling low.
     physics_rate = physics_ceiling(spec, num_envs, device, steps=repeats * spec.timing.decimation)
     _sync(device)
     cuda = device.startswith("cuda")

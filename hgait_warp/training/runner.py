@@ -3,13 +3,13 @@
 Every iteration collects ``rollout_steps`` low-level steps from all envs. The CPG policy acts every
 ``cpg_decimation`` low-level steps and is rewarded with the sum of the low-level rewards of its
 sub-steps; the local feedback policy acts every low-level step. Both update once per iteration, and
-the cost curriculum advances once: k_c ← k_c^k_d. The end-to-end controller (the paper's baseline)
+the cost curriculum advances once: k_c ← k_c^rate (``Curriculum.advance``). The end-to-end controller (the paper's baseline)
 trains the low-level learner alone. The rollout is device-only: observations, actions, rewards and
 dones move between the Warp buffers and the torch storage without host copies or syncs. With
 ``cuda_graph`` on a GPU the whole rollout (both policies' acts, every env step, the storage writes, GAE
 and the logged sums) is captured into one CUDA graph at the second iteration and replayed from then on,
-and so is each learner's update (ppo.py): both issue thousands of small torch ops. (The default: on an
-H100 at 16 384 envs the updates take 84 ms instead of 335, the rollout 295 instead of 306; BENCHMARKS.md.)
+and so is each learner's update (ppo.py): both issue thousands of small torch ops, which one graph
+launch replaces (the gain is in BENCHMARKS.md).
 
 Under torch.distributed (one process per GPU, see distributed.py) each rank runs its own ``env``; the
 learners all-reduce gradients, normaliser statistics and the logged sums, and stay identical.
@@ -236,7 +236,7 @@ class Runner:
 
     def load(self, path: Path) -> None:
         # Onto the CPU: load_state_dict copies tensors to their module's device, and a generator's state
-        # must stay a CPU ByteTensor (loading it onto a GPU broke --resume of CUDA runs).
+        # must stay a CPU ByteTensor, also for a run on a GPU.
         payload = load_checkpoint(path, map_location="cpu")
         try:
             self._load(path, payload)
