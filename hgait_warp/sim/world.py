@@ -255,8 +255,8 @@ class LaikagoWorld:
             wp.launch(
                 record_overflow,
                 dim=self.num_envs,
-                inputs=[d.nefc, d.nacon, d.ncollision, d.overflow],
-                outputs=[self._overflow_stats, self.diverged],
+                inputs=[d.nefc, d.nacon, d.ncollision],
+                outputs=[d.overflow, self._overflow_stats, self.diverged],
             )
 
     def reset_worlds(self, mask: wp.array) -> None:
