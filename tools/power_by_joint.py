@@ -2,7 +2,7 @@
 
     python tools/power_by_joint.py results/multigait [--commands 0.3,0.6,0.9,1.2,1.5] [--seconds 5] [--warmup 2]
 
-One Laikago on MuJoCo's C engine (``hgait_warp.play.Player``, the loop of ``hgait play``), the joint PD
+One Laikago on MuJoCo's C engine (``hgait_warp.analysis.play.Player``, the loop of ``hgait play``), the joint PD
 at the physics rate as in training; prints per command the measured speed, the CPG period, the total
 power and each joint's share (W).
 """
@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 import torch
 
-from hgait_warp import play
-from hgait_warp.mujoco_loop import pd_torque
-from hgait_warp.robot import joint_names
+from hgait_warp.analysis import play
+from hgait_warp.sim.mujoco_loop import pd_torque
+from hgait_warp.sim.robot import joint_names
 
 
 def power_by_joint(player: play.Player, command: float, seconds: float, warmup: float) -> dict:
