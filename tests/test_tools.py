@@ -148,3 +148,11 @@ def test_compare_rsl_rl_quarter_means_by_hand():
     runs = [{"learner": "a", "seed": s, "reward": [v * s for v in values], "tracking": values} for s in (1, 2, 3)]
     stats = summarise(runs)["a"]
     assert stats["seeds"] == [1, 2, 3] and stats["reward"][0] == (6.0, 3.0, 9.0)  # median, min, max
+
+
+@pytest.mark.parametrize("tool", sorted(p.name for p in (ROOT / "tools").glob("*.py")))
+def test_every_tool_starts(tool):
+    # The tools import the library by module path: a move in hgait_warp must take them along.
+    proc = run_tool(str(ROOT / "tools" / tool), "--help")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "usage:" in proc.stdout

@@ -45,8 +45,12 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
         if k >= skip:
             speed.append(float(d.qvel[robot._free_dof]))
     freq = player.state.get("freq") if isinstance(player.state, dict) else None
-    return {"command": command, "speed": float(np.mean(speed)), "power": per_joint / n,
-            "period": 2 * math.pi / float(freq[0]) if freq is not None else math.nan}  # fmt: skip
+    return {
+        "command": command,
+        "speed": float(np.mean(speed)),
+        "power": per_joint / n,
+        "period": 2 * math.pi / float(freq[0]) if freq is not None else math.nan,
+    }
 
 
 def main() -> int:
