@@ -53,7 +53,7 @@ def play(
         float,
         typer.Option(
             min=0.0,
-            help="sideways impulse on the robot, N·s, every --push-interval s (its velocity change: N·s / robot mass)",
+            help="sideways velocity kick of the trunk, m/s, every --push-interval s (as hgait eval's --push)",
         ),
     ] = 0.0,
     push_interval: Annotated[float, typer.Option(min=0.05, help="seconds between pushes (as hgait eval's)")] = 3.0,
@@ -90,7 +90,6 @@ def play(
         "friction": friction,
         "mass_scale": mass_scale,
         "push": push,
-        "push_velocity": push / player.robot.mass if push else None,  # m/s: hgait eval's --push
         "push_interval": push_interval if push else None,
     }
     if headless:

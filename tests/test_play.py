@@ -97,9 +97,9 @@ def test_perturbations_change_the_model_and_pushes_the_velocity():
     assert robot.model.body_mass[trunk] == pytest.approx(1.5 * plain.model.body_mass[trunk])
     np.testing.assert_allclose(robot.model.body_inertia[trunk], 1.5 * plain.model.body_inertia[trunk])
     v0 = robot.data.qvel[:3].copy()
-    robot.push(np.array([0.0, 10.0, 0.0]))
-    np.testing.assert_allclose(robot.data.qvel[:3] - v0, [0.0, 10.0 / robot.mass, 0.0])
-    pushes = pl.Pushes(impulse=5.0, every=0.5)
+    robot.kick(np.array([0.0, 0.5, 0.0]))
+    np.testing.assert_allclose(robot.data.qvel[:3] - v0, [0.0, 0.5, 0.0])
+    pushes = pl.Pushes(velocity=5.0, every=0.5)
     times = [i for i in range(200) if pushes.at(i, 0.01) is not None]
     assert times == [50, 100, 150]
     assert abs(pushes.at(50, 0.01)[1]) == 5.0 and pushes.at(50, 0.01)[1] == -pushes.at(100, 0.01)[1]  # alternating

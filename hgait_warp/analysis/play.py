@@ -81,20 +81,20 @@ def load(path: str | Path) -> tuple[object, GaitSpec, Path]:
 # --------------------------------------------------------------------------- the player
 @dataclass
 class Pushes:
-    """An impulse of ``impulse`` N s on the robot every ``every`` s (from ``every`` on), sideways
-    (world y), alternating left and right."""
+    """A kick of ``velocity`` m/s to the trunk every ``every`` s (from ``every`` on), sideways (world y),
+    alternating left and right: the unit of ``hgait eval --push`` and of the spec's pushes."""
 
-    impulse: float = 0.0
+    velocity: float = 0.0
     every: float = 2.0
 
     def at(self, step: int, dt: float) -> np.ndarray | None:
-        if self.impulse <= 0:
+        if self.velocity <= 0:
             return None
         k = max(1, round(self.every / dt))
         if step == 0 or step % k:
             return None
         sign = 1.0 if (step // k) % 2 else -1.0
-        return np.array([0.0, sign * self.impulse, 0.0])
+        return np.array([0.0, sign * self.velocity, 0.0])
 
 
 @dataclass
@@ -141,9 +141,9 @@ class Player:
 
     def step(self, command: float) -> StepRecord:
         dt = self.robot.control_dt
-        impulse = self.pushes.at(self.n, dt)
-        if impulse is not None:
-            self.robot.push(impulse)
+        kick = self.pushes.at(self.n, dt)
+        if kick is not None:
+            self.robot.kick(kick)
         obs = torch.from_numpy(self.robot.observe()).unsqueeze(0)
         cmd = torch.tensor([command], dtype=torch.float32)
         with torch.inference_mode():

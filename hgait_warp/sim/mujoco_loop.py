@@ -133,9 +133,9 @@ class MujocoLaikago:
     def forward_velocity(self) -> float:
         return float(self.data.qvel[self._free_dof])
 
-    def push(self, impulse: np.ndarray) -> None:
-        """An impulse (N s, world frame) on the whole robot: its trunk velocity jumps by impulse / mass."""
-        self.data.qvel[self._free_dof : self._free_dof + 3] += np.asarray(impulse, float) / self.mass
+    def kick(self, velocity: np.ndarray) -> None:
+        """A velocity change (m/s, world frame) of the trunk's free joint, as the MuJoCo Warp pushes add."""
+        self.data.qvel[self._free_dof : self._free_dof + 3] += np.asarray(velocity, float)
 
 
 def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndarray, spec: GaitSpec) -> float:
