@@ -78,6 +78,9 @@ def files(tmp_path_factory):
     f["garbage"].write_bytes(bytes(range(256)) * 4)
     f["a_file"] = root / "a-file.txt"
     f["a_file"].write_text("x\n")
+    f["onnx"] = root / "onnx" / "controller.onnx"  # what hgait export writes; only its name matters here
+    f["onnx"].parent.mkdir()
+    f["onnx"].write_bytes(b"\x08\x07onnx")
     latest = load_checkpoint(f["run"] / "checkpoints" / "latest.pt")
 
     def run_with(name: str, payload: dict | None = None, raw: bytes | None = None) -> Path:
@@ -152,6 +155,7 @@ CASES = [
     ("eval {missing}", 2, "no such controller"),
     ("eval {folder}", 2, "no such controller"),
     ("eval {corrupt_controller}", 2, "not an hgait controller"),
+    ("eval {onnx} --device cpu", 2, "an ONNX controller is for deployment"),
     ("eval {run}/checkpoints/latest.pt --device cpu", 2, "not an hgait controller"),
     ("eval {run} --device cpu --commands abc", 2, "--commands"),
     ("eval {run} --device nonsense", 2, "nonsense"),

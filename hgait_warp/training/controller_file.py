@@ -104,6 +104,11 @@ def read_controller(path: Path) -> tuple[torch.nn.Module, str]:
 def read_controller_module(path: Path) -> tuple[torch.nn.Module, str]:
     """``read_controller`` before scripting: the in-process ``export.Controller`` (what the ONNX export
     traces) and the spec YAML."""
+    if Path(path).suffix.lower() == ".onnx":  # deployment's format: no spec inside to rebuild the policies from
+        raise ControllerFileError(
+            f"{path}: an ONNX controller is for deployment (onnxruntime); evaluate and play read the TorchScript "
+            "controller.pt written beside it (or its run folder)"
+        )
     try:
         with zipfile.ZipFile(path) as archive:
             pickles = [n for n in archive.namelist() if n.count("/") == 1 and n.endswith("/data.pkl")]
