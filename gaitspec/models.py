@@ -280,9 +280,16 @@ class Curriculum(Strict):
             return self.k_d
         return (math.log(self.k_c_final) / math.log(self.k_c0)) ** (1.0 / iterations)
 
-    def advance(self, k_c: float, iterations: int) -> float:
-        """k_c after one more iteration of a run of ``iterations`` iterations."""
-        return k_c ** self.rate(iterations)
+    def advance(self, k_c: float, done: int, iterations: int) -> float:
+        """k_c after iteration ``done`` + 1 of a run of ``iterations`` iterations. 'budget': the exponent
+        that takes this k_c to k_c_final in the iterations left (``rate`` when nothing changed), so a run
+        resumed under another budget still ends at k_c_final; past the budget k_c stays."""
+        if self.schedule == "iteration":
+            return k_c**self.k_d
+        left = iterations - done
+        if left <= 0 or k_c >= self.k_c_final:
+            return k_c
+        return k_c ** ((math.log(self.k_c_final) / math.log(k_c)) ** (1.0 / left))
 
 
 # --------------------------------------------------------------------------- learning

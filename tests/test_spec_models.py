@@ -302,6 +302,7 @@ def test_the_budget_schedule_reaches_k_c_final_at_the_end_of_the_budget():
         assert 0.3 ** (rate ** (iterations // 2)) < 0.95  # and rises to it, never past it before the end
     # the paper's schedule keeps its fixed exponent whatever the budget
     assert gaitspec.Curriculum(k_d=0.999).rate(470) == 0.999
+    assert gaitspec.Curriculum(k_d=0.999).advance(0.5, 10, 470) == 0.5**0.999
     assert 0.3 ** (0.999**470) == pytest.approx(0.472, abs=1e-3)  # where the 470-iteration runs ended
 
 
@@ -313,3 +314,21 @@ def test_the_budget_schedule_is_validated_and_hashed():
     assert budget.hash() != spec.hash() and budget.compat_hash() != spec.compat_hash()
     # the paper's schedule stays out of the hash at its defaults: shipped provenance keeps matching
     assert "schedule" not in json.dumps(spec.model_dump(mode="json", exclude=spec._unset_since_v1())["curriculum"])
+
+
+def test_the_budget_schedule_ends_at_k_c_final_when_a_resume_changes_the_budget():
+    # advance(k_c, done, N) takes k_c to k_c_final in the N - done iterations left: unchanged budget = the
+    # closed form k_c0 ** (rate ** n); a budget raised or cut on resume still ends at k_c_final; past it, held
+    c = gaitspec.Curriculum(schedule="budget", k_c0=0.3, k_c_final=0.97)
+    k_c, rate = 0.3, c.rate(360)
+    for n in range(360):
+        k_c = c.advance(k_c, n, 360)
+        assert k_c == pytest.approx(0.3 ** (rate ** (n + 1)), rel=1e-12)
+    for first, budget in ((300, 500), (300, 320), (100, 360)):
+        k_c = 0.3
+        for n in range(first):
+            k_c = c.advance(k_c, n, 360)
+        for n in range(first, budget):
+            k_c = c.advance(k_c, n, budget)
+        assert k_c == pytest.approx(0.97, rel=1e-12), (first, budget)
+    assert c.advance(0.97, 360, 360) == 0.97 and c.advance(0.5, 400, 360) == 0.5

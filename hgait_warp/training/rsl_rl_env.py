@@ -122,7 +122,7 @@ class GaitVecEnv(VecEnv):
         rate, for a run of ``spec.train.iterations`` iterations under ``schedule: budget``); the diverged-world
         counter folded into ``diverged_total``; every 10 iterations the contact-buffer overflow check
         (it raises, naming the size to set). Host syncs: once per iteration only."""
-        self.cost_scale = self.spec.curriculum.advance(self.cost_scale, self.spec.train.iterations)
+        self.cost_scale = self.spec.curriculum.advance(self.cost_scale, self.iterations, self.spec.train.iterations)
         self.env.set_cost_scale(self.cost_scale)
         self.diverged_total += self.env.take_diverged_count()
         self._diverged_seen.zero_()

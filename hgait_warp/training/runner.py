@@ -64,7 +64,9 @@ class Runner:
         reducer = all_reduce_grads if self.world_size > 1 else None
         self.low, self.high = make_learners(spec, n, env.device, self.rank, reducer, self.cuda_graph)
         hd.broadcast_modules(ppo.actor_critic for ppo in self.learners())  # every rank starts from rank 0's
-        self.curriculum = curriculum or (lambda k_c: self.spec.curriculum.advance(k_c, self.spec.train.iterations))
+        self.curriculum = curriculum or (
+            lambda k_c: self.spec.curriculum.advance(k_c, self.iteration, self.spec.train.iterations)
+        )
         self._rollout_graph = Graphed(
             "the rollout",
             self._collect,
