@@ -21,6 +21,7 @@ from cli.common import (
     resolve_device_or_exit,
 )
 from gaitspec.models import MAX_ENVS
+from hgait_warp.analysis.robustness import PUSH_INTERVAL
 
 MAX_SECONDS = 600.0  # per rollout: its records are (steps, envs) arrays on the device
 
@@ -75,6 +76,14 @@ def evaluate(
     check_number("--period", period, 0.01, 100.0)
     if warmup >= seconds:
         fail(f"--warmup {warmup} must be shorter than --seconds {seconds}")
+    if robustness and seconds <= PUSH_INTERVAL:  # the push axis needs a kick inside the run
+        fail(
+            f"--robustness: --seconds {seconds} leaves no push in the run (kicks every {PUSH_INTERVAL:g} s from the reset)"
+        )
+    if push and push_interval >= seconds:
+        fail(
+            f"--push {push}: --push-interval {push_interval} s is not shorter than --seconds {seconds}: no kick would land"
+        )
     velocities = parse_commands("--commands", commands)
     if envs is not None and envs * len(velocities) > MAX_ENVS:
         fail(f"--envs {envs}: {envs} × {len(velocities)} commands is more than {MAX_ENVS:,} envs")
