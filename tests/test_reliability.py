@@ -157,7 +157,7 @@ CASES = [
     ("eval {corrupt_controller}", 2, "not an hgait controller"),
     ("eval {onnx} --device cpu", 2, "an ONNX controller is for deployment"),
     ("eval {run} --seconds 3 --robustness", 2, "leaves no push in the run"),
-    ("eval {run} --seconds 2 --push 0.5", 2, "no kick would land"),
+    ("eval {run} --seconds 2.5 --push 0.5", 2, "no kick would land"),
     ("eval {run}/checkpoints/latest.pt --device cpu", 2, "not an hgait controller"),
     ("eval {run} --device cpu --commands abc", 2, "--commands"),
     ("eval {run} --device nonsense", 2, "nonsense"),
