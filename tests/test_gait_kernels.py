@@ -33,8 +33,8 @@ def arr(x, dtype=wp.float32):
     return wp.array(np.ascontiguousarray(x), dtype=dtype, device=DEVICE)
 
 
-def launch(kernel, *inputs):
-    wp.launch(kernel, dim=N, inputs=list(inputs), device=DEVICE)
+def launch(kernel, inputs=(), outputs=()):
+    wp.launch(kernel, dim=N, inputs=list(inputs), outputs=list(outputs), device=DEVICE)
 
 
 def f32(x):
@@ -63,22 +63,23 @@ def check_costs(spec: GaitSpec, rng) -> None:
     terms, reward = wp.zeros((N, 10), dtype=wp.float32, device=DEVICE), wp.zeros(N, dtype=wp.float32, device=DEVICE)
     launch(
         kn.costs,
-        arr([k_c]),
-        arr(v),
-        arr(state["lin_vel_w"]),
-        arr(state["ang_vel_w"]),
-        arr(state["up_b"]),
-        arr(state["qd"]),
-        arr(state["tau"]),
-        arr(state["foot_pos"]),
-        arr(state["foot_vel"]),
-        arr(state["foot_contact"], wp.int32),
-        arr(stance, wp.int32),
-        arr(action),
-        arr(prev),
-        arr(fell, wp.int32),
-        terms,
-        reward,
+        inputs=[
+            arr([k_c]),
+            arr(v),
+            arr(state["lin_vel_w"]),
+            arr(state["ang_vel_w"]),
+            arr(state["up_b"]),
+            arr(state["qd"]),
+            arr(state["tau"]),
+            arr(state["foot_pos"]),
+            arr(state["foot_vel"]),
+            arr(state["foot_contact"], wp.int32),
+            arr(stance, wp.int32),
+            arr(action),
+            arr(prev),
+            arr(fell, wp.int32),
+        ],
+        outputs=[terms, reward],
     )
     g = ref.contact_measured(state["foot_contact"], state["foot_pos"][..., 2], spec)
     G = stance if spec.controller == "hierarchical" else None
@@ -98,7 +99,7 @@ def check_cpg(spec: GaitSpec, rng) -> None:
     lo, hi = spec.cpg.period
     raw = f32(rng.uniform(lo - 0.2, hi + 0.2, (N, 1)))
     freq_w, psi_w = arr(B), arr(psi)
-    launch(kn.synchronize, arr(raw), arr(n, wp.int32), freq_w, psi_w)
+    launch(kn.synchronize, inputs=[arr(raw), arr(n, wp.int32)], outputs=[freq_w, psi_w])
     B_ref, _ = ref.synchronize(B, psi, raw[:, 0], n, spec)
     np.testing.assert_allclose(freq_w.numpy(), B_ref, rtol=1e-6)
     # ψ with the float32 B_new the env stores (checked just above): (B − B_new)·t would amplify
@@ -111,7 +112,11 @@ def check_cpg(spec: GaitSpec, rng) -> None:
     theta_w = wp.zeros((N, 4), dtype=wp.float32, device=DEVICE)
     stance_w = wp.zeros((N, 4), dtype=wp.int32, device=DEVICE)
     targets_w = wp.zeros((N, k.nj), dtype=wp.float32, device=DEVICE)
-    launch(kn.joint_targets, arr(action), arr(n, wp.int32), arr(B), arr(psi), arr(d), theta_w, stance_w, targets_w)
+    launch(
+        kn.joint_targets,
+        inputs=[arr(action), arr(n, wp.int32), arr(B), arr(psi), arr(d)],
+        outputs=[theta_w, stance_w, targets_w],
+    )
     theta_ref = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
     np.testing.assert_allclose(targets_w.numpy(), ref.joint_targets(action, theta_ref, spec), rtol=RTOL, atol=ATOL)
     if k.hierarchical:
@@ -131,18 +136,18 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     obs_high = wp.zeros((N, 1), dtype=wp.float32, device=DEVICE)
     launch(
         kn.select_gait,
-        0,
-        arr(np.zeros(N), wp.int32),
-        arr(n, wp.int32),
-        arr(np.zeros(N), wp.int32),
-        arr(np.full(N, -1.0)),
-        v_w,
-        arr(B),
-        arr(psi),
-        offset_w,
-        code_w,
-        wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
-        obs_high,
+        inputs=[0, arr(np.zeros(N), wp.int32), arr(np.full(N, -1.0))],
+        outputs=[
+            arr(n, wp.int32),
+            arr(np.zeros(N), wp.int32),
+            v_w,
+            arr(B),
+            arr(psi),
+            offset_w,
+            code_w,
+            wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+            obs_high,
+        ],
     )
     if k.hierarchical:
         d_ref, code_ref = ref.transition(d, code_old, v, spec)
@@ -162,15 +167,8 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     code = rng.integers(0, k.num_gaits, N)
     launch(
         kn.observe_low,
-        arr(qpos),
-        arr(qvel),
-        arr(v),
-        arr(n, wp.int32),
-        arr(B),
-        arr(psi),
-        arr(d),
-        arr(code, wp.int32),
-        obs_w,
+        inputs=[arr(qpos), arr(qvel), arr(v), arr(n, wp.int32), arr(B), arr(psi), arr(d), arr(code, wp.int32)],
+        outputs=[obs_w],
     )
     w, x, y, z = quat.T
     rot = np.stack(
@@ -212,28 +210,32 @@ def check_episode(spec: GaitSpec, rng) -> None:
     fell = rng.random((S, N)) < 0.1
     z = lambda dtype=wp.float32: wp.zeros(N, dtype=dtype, device=DEVICE)  # noqa: E731
     high_reward, alive, high_done, high_timeout = z(), z(wp.int32), z(wp.int32), z(wp.int32)
-    launch(begin_cpg_window, high_reward, alive, high_done, high_timeout)
+    launch(begin_cpg_window, outputs=[high_reward, alive, high_done, high_timeout])
     n = arr(np.zeros(N), wp.int32)
     dones = []
     for s in range(S):
         done, timeout, valid = z(wp.int32), z(wp.int32), z(wp.int32)
         launch(
             kn.advance_episode,
-            wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
-            arr(fell[s], wp.int32),
-            arr(np.zeros(N), wp.int32),
-            n,
-            wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
-            wp.zeros((N, 10), dtype=wp.float32, device=DEVICE),
-            arr(rewards[s]),
-            done,
-            timeout,
-            valid,
-            high_reward,
-            alive,
-            high_done,
-            high_timeout,
-            wp.zeros(1, dtype=wp.int32, device=DEVICE),
+            inputs=[
+                wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+                arr(fell[s], wp.int32),
+                arr(np.zeros(N), wp.int32),
+            ],
+            outputs=[
+                n,
+                wp.zeros((N, k.num_actions), dtype=wp.float32, device=DEVICE),
+                wp.zeros((N, 10), dtype=wp.float32, device=DEVICE),
+                arr(rewards[s]),
+                done,
+                timeout,
+                valid,
+                high_reward,
+                alive,
+                high_done,
+                high_timeout,
+                wp.zeros(1, dtype=wp.int32, device=DEVICE),
+            ],
         )
         dones.append(done.numpy())
     np.testing.assert_allclose(high_reward.numpy(), ref.reward_high(rewards, np.array(dones)), rtol=1e-5, atol=1e-5)
@@ -319,10 +321,10 @@ def test_synchronizer_keeps_cpg_continuous_across_random_period_changes():
     action = arr(np.ones((N, 5)))
     for step in range(0, 400, spec.timing.cpg_decimation):
         n = arr(np.full(N, step), wp.int32)
-        launch(kn.joint_targets, action, n, freq, psi_w, offset, theta_w, stance, targets)
+        launch(kn.joint_targets, inputs=[action, n, freq, psi_w, offset], outputs=[theta_w, stance, targets])
         before = np.sin(theta_w.numpy().astype(np.float64))
-        launch(kn.synchronize, arr(rng.uniform(0.0, 1.2, (N, 1))), n, freq, psi_w)
-        launch(kn.joint_targets, action, n, freq, psi_w, offset, theta_w, stance, targets)
+        launch(kn.synchronize, inputs=[arr(rng.uniform(0.0, 1.2, (N, 1))), n], outputs=[freq, psi_w])
+        launch(kn.joint_targets, inputs=[action, n, freq, psi_w, offset], outputs=[theta_w, stance, targets])
         after = np.sin(theta_w.numpy().astype(np.float64))
         assert np.abs(after - before).max() < 1e-4, f"CPG jumps at step {step}"
     del dt
@@ -349,20 +351,24 @@ def _sweep_max_target_change(mode: str) -> tuple[float, float]:
         n = arr(np.full(N, step * 7 + 1), wp.int32)  # never a resampling step
         launch(
             kn.select_gait,
-            0,
-            arr(np.zeros(N), wp.int32),
-            n,
-            arr(np.zeros(N), wp.int32),
-            arr(np.full(N, v_sweep[step])),
-            arr(np.zeros(N)),
-            freq,
-            psi,
-            offset,
-            code,
-            wp.zeros((N, 5), dtype=wp.float32, device=DEVICE),
-            wp.zeros((N, 1), dtype=wp.float32, device=DEVICE),
+            inputs=[0, arr(np.zeros(N), wp.int32), arr(np.full(N, v_sweep[step]))],
+            outputs=[
+                n,
+                arr(np.zeros(N), wp.int32),
+                arr(np.zeros(N)),
+                freq,
+                psi,
+                offset,
+                code,
+                wp.zeros((N, 5), dtype=wp.float32, device=DEVICE),
+                wp.zeros((N, 1), dtype=wp.float32, device=DEVICE),
+            ],
         )
-        launch(kn.joint_targets, action, arr(np.zeros(N), wp.int32), freq, psi, offset, theta, stance, targets)
+        launch(
+            kn.joint_targets,
+            inputs=[action, arr(np.zeros(N), wp.int32), freq, psi, offset],
+            outputs=[theta, stance, targets],
+        )
         thighs = targets.numpy()[0, 0::2].astype(np.float64)
         cpg = np.sin(theta.numpy()[0].astype(np.float64))
         if prev is not None:
@@ -421,3 +427,56 @@ def test_costs_with_the_power_torque_norm_match_reference():
     spec = load_spec(SPECS[0])
     spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"torque_norm": "power"})})
     check_costs(spec, np.random.default_rng(13))
+
+
+# --------------------------------------------------------------------------- the launch boundary
+def _kind(name: str) -> int:
+    """0: a model constant (plain name), 1: data the kernel reads (``_in``), 2: data it writes (``_out``)."""
+    return 2 if name.endswith("_out") else 1 if name.endswith("_in") else 0
+
+
+@pytest.mark.slow
+def test_env_launches_pass_each_buffer_under_its_own_name(monkeypatch):
+    """Every gait-kernel launch of a low-level and a high-level step, with observation noise on: the
+    kernel's parameters are grouped model / ``_in`` / ``_out``, the inputs fill exactly the model and
+    ``_in`` ones and the outputs the ``_out`` ones, and each array is the env (or world) buffer whose
+    name is the parameter's stem."""
+    from hgait_warp.sim.env import GaitEnv
+
+    spec = GaitSpec.model_validate(
+        {
+            "name": "launch-names",
+            "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
+            "randomization": {"observation_noise": {"joint_vel": 0.5}},
+        }
+    )
+    env = GaitEnv(spec, 2)
+    buffers = {**vars(env.buf), **{n: a for n, a in vars(env.world).items() if isinstance(a, wp.array)}}
+    buffers.update(qpos=env.world.qpos, qvel=env.world.qvel)
+    name_of = {id(a): n for n, a in buffers.items()}
+    masks = {"reset_mask": {"done", "all_envs"}}  # the worlds to reset: the finished ones, or all
+    kernels = {id(k): name for name, k in vars(env.kernels).items() if hasattr(k, "adj")}
+    kernels[id(begin_cpg_window)] = "begin_cpg_window"
+    seen = {}
+    real_launch = wp.launch
+
+    def recording_launch(kernel, *args, inputs=(), outputs=(), **kwargs):
+        if id(kernel) in kernels:
+            seen[kernels[id(kernel)]] = ([a.label for a in kernel.adj.args], list(inputs), list(outputs))
+        return real_launch(kernel, *args, inputs=inputs, outputs=outputs, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", recording_launch)
+    env.step_high()
+    env.step()
+    assert set(seen) == set(kernels.values())
+    for key, (params, inputs, outputs) in seen.items():
+        kinds = [_kind(p) for p in params]
+        assert kinds == sorted(kinds), f"{key}: parameters not grouped model / _in / _out: {params}"
+        assert [_kind(p) for p in params[: len(inputs)]] == [k for k in kinds if k < 2], key
+        assert len(inputs) + len(outputs) == len(params), key
+        for param, value in zip(params, inputs + outputs):
+            if _kind(param) == 0:
+                assert not isinstance(value, wp.array), f"{key}.{param}: a model constant is a scalar"
+                continue
+            stem = param.rsplit("_", 1)[0]
+            assert name_of.get(id(value)) in masks.get(stem, {stem}), f"{key}.{param} gets {name_of.get(id(value))}"

@@ -328,7 +328,8 @@ def test_observation_noise_has_the_stated_spread():
         wp.launch(
             kn.observe_low,
             dim=n,
-            inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait, b.obs],
+            inputs=[w.qpos, w.qvel, b.command, b.step, b.freq, b.psi, b.offset, b.gait],
+            outputs=[b.obs],
             device=env.device,
         )
         diffs.append((noisy - env.torch.obs).numpy())

@@ -5,6 +5,11 @@
 table, band edges, weights and parameters are compile-time constants. Kernels are cached by the
 constants' identity: the same spec twice compiles once, and specs that differ in any baked number
 get their own kernels (Warp hashes the captured constants into each module's name).
+
+As in MuJoCo Warp (and ``sim/state_kernels.py``), a kernel's parameters come in three groups: the
+model (launch-time constants such as a seed), the per-env data it only reads (``_in``), and the data
+it writes (``_out``, read first or not), in the order of the launch's ``inputs=`` and ``outputs=``.
+A parameter's stem is the name of the env buffer passed to it (``GaitEnv.buf``, ``LaikagoWorld``).
 """
 
 from __future__ import annotations

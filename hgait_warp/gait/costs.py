@@ -38,44 +38,50 @@ def make_costs(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def costs(
-        cost_scale: wp.array(dtype=wp.float32),
-        command: wp.array(dtype=wp.float32),
-        lin_vel_w: wp.array2d(dtype=wp.float32),
-        ang_vel_w: wp.array2d(dtype=wp.float32),
-        up_b: wp.array2d(dtype=wp.float32),
-        qd: wp.array2d(dtype=wp.float32),
-        tau: wp.array2d(dtype=wp.float32),
-        foot_pos: wp.array3d(dtype=wp.float32),
-        foot_vel: wp.array3d(dtype=wp.float32),
-        foot_contact: wp.array2d(dtype=wp.int32),
-        stance: wp.array2d(dtype=wp.int32),
-        action: wp.array2d(dtype=wp.float32),
-        prev_action: wp.array2d(dtype=wp.float32),
-        fell: wp.array(dtype=wp.int32),
-        terms: wp.array2d(dtype=wp.float32),
-        reward: wp.array(dtype=wp.float32),
+        # Data in:
+        cost_scale_in: wp.array(dtype=wp.float32),
+        command_in: wp.array(dtype=wp.float32),
+        lin_vel_w_in: wp.array2d(dtype=wp.float32),
+        ang_vel_w_in: wp.array2d(dtype=wp.float32),
+        up_b_in: wp.array2d(dtype=wp.float32),
+        qd_in: wp.array2d(dtype=wp.float32),
+        tau_in: wp.array2d(dtype=wp.float32),
+        foot_pos_in: wp.array3d(dtype=wp.float32),
+        foot_vel_in: wp.array3d(dtype=wp.float32),
+        foot_contact_in: wp.array2d(dtype=wp.int32),
+        stance_in: wp.array2d(dtype=wp.int32),
+        action_in: wp.array2d(dtype=wp.float32),
+        prev_action_in: wp.array2d(dtype=wp.float32),
+        fell_in: wp.array(dtype=wp.int32),
+        # Data out:
+        terms_out: wp.array2d(dtype=wp.float32),
+        reward_out: wp.array(dtype=wp.float32),
     ):
         i = wp.tid()
-        kc = cost_scale[0]
+        kc = cost_scale_in[0]
         # c1: K_angular(k_c ||ω − ω̂||²), ω̂ = 0
-        w2 = ang_vel_w[i, 0] * ang_vel_w[i, 0] + ang_vel_w[i, 1] * ang_vel_w[i, 1] + ang_vel_w[i, 2] * ang_vel_w[i, 2]
+        w2 = (
+            ang_vel_w_in[i, 0] * ang_vel_w_in[i, 0]
+            + ang_vel_w_in[i, 1] * ang_vel_w_in[i, 1]
+            + ang_vel_w_in[i, 2] * ang_vel_w_in[i, 2]
+        )
         c1 = -logistic_kernel(a_ang * kc * w2)
         # c2: K_linear(|v − v̂|₁), v̂ = (v_cmd, 0, 0); or of |v_x − v_cmd| alone (costs.linear_velocity_error)
-        e1 = wp.abs(lin_vel_w[i, 0] - command[i])
+        e1 = wp.abs(lin_vel_w_in[i, 0] - command_in[i])
         if not forward_only:
-            e1 += wp.abs(lin_vel_w[i, 1]) + wp.abs(lin_vel_w[i, 2])
+            e1 += wp.abs(lin_vel_w_in[i, 1]) + wp.abs(lin_vel_w_in[i, 2])
         c2 = -logistic_kernel(a_lin1 * e1) - logistic_kernel(a_lin2 * e1)
         # c3, c4: ||τ|| (or Σ |τ q̇|, costs.torque_norm), Σ q̇² (or Σ |q̇|, costs.joint_speed_norm)
         tau2 = float(0.0)
         power = float(0.0)
         qd2 = float(0.0)
         for j in range(nj):
-            tau2 += tau[i, j] * tau[i, j]
-            power += wp.abs(tau[i, j] * qd[i, j])
+            tau2 += tau_in[i, j] * tau_in[i, j]
+            power += wp.abs(tau_in[i, j] * qd_in[i, j])
             if joint_speed_abs:
-                qd2 += wp.abs(qd[i, j])
+                qd2 += wp.abs(qd_in[i, j])
             else:
-                qd2 += qd[i, j] * qd[i, j]
+                qd2 += qd_in[i, j] * qd_in[i, j]
         c3 = kc * wp.sqrt(tau2)
         if torque_power:
             c3 = kc * power
@@ -86,53 +92,55 @@ def make_costs(k: GaitConstants):
         c7 = float(0.0)
         matches = float(0.0)
         for leg in range(NUM_LEGS):
-            vz = foot_vel[i, leg, 2]
-            vt = wp.sqrt(foot_vel[i, leg, 0] * foot_vel[i, leg, 0] + foot_vel[i, leg, 1] * foot_vel[i, leg, 1])
-            z = foot_pos[i, leg, 2]
-            g = foot_contact[i, leg] != 0 and z < h_contact
+            vz = foot_vel_in[i, leg, 2]
+            vt = wp.sqrt(
+                foot_vel_in[i, leg, 0] * foot_vel_in[i, leg, 0] + foot_vel_in[i, leg, 1] * foot_vel_in[i, leg, 1]
+            )
+            z = foot_pos_in[i, leg, 2]
+            g = foot_contact_in[i, leg] != 0 and z < h_contact
             c5 += vz * vz
             if g:
                 c7 += vt
             else:
                 gap = wp.max(0.0, h_clear - z)
                 c6 += gap * gap * vt
-            s = stance[i, leg] != 0
+            s = stance_in[i, leg] != 0
             if g == s:
                 matches += 1.0
         c5 = kc * c5
         c6 = kc * c6
         c7 = kc * c7
         # c8: ||e_z − φ_g||
-        dx = up_b[i, 0]
-        dy = up_b[i, 1]
-        dz = 1.0 - up_b[i, 2]
+        dx = up_b_in[i, 0]
+        dy = up_b_in[i, 1]
+        dz = 1.0 - up_b_in[i, 2]
         c8 = kc * wp.sqrt(dx * dx + dy * dy + dz * dz)
         # c9: ||a_{t−1} − a_t||
         da2 = float(0.0)
         for j in range(na):
-            da = action[i, j] - prev_action[i, j]
+            da = action_in[i, j] - prev_action_in[i, j]
             da2 += da * da
         c9 = kc * wp.sqrt(da2)
         c10 = float(0.0)
         if hierarchical:
             c10 = -0.25 * matches
 
-        terms[i, 0] = c1
-        terms[i, 1] = c2
-        terms[i, 2] = c3
-        terms[i, 3] = c4
-        terms[i, 4] = c5
-        terms[i, 5] = c6
-        terms[i, 6] = c7
-        terms[i, 7] = c8
-        terms[i, 8] = c9
-        terms[i, 9] = c10
+        terms_out[i, 0] = c1
+        terms_out[i, 1] = c2
+        terms_out[i, 2] = c3
+        terms_out[i, 3] = c4
+        terms_out[i, 4] = c5
+        terms_out[i, 5] = c6
+        terms_out[i, 6] = c7
+        terms_out[i, 7] = c8
+        terms_out[i, 8] = c9
+        terms_out[i, 9] = c10
         total = float(0.0)
         for m in range(NUM_TERMS):
-            total += w[m] * terms[i, m]
+            total += w[m] * terms_out[i, m]
         r = -time_scale * total
-        if fell[i] != 0:
+        if fell_in[i] != 0:
             r -= penalty
-        reward[i] = r
+        reward_out[i] = r
 
     return costs

@@ -60,34 +60,37 @@ def make_select_gait(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def select_gait(
+        # Model:
         seed: int,
-        reset: wp.array(dtype=wp.int32),
-        step: wp.array(dtype=wp.int32),
-        rng_counter: wp.array(dtype=wp.int32),
-        command_fixed: wp.array(dtype=wp.float32),
-        command: wp.array(dtype=wp.float32),
-        freq: wp.array(dtype=wp.float32),
-        psi: wp.array(dtype=wp.float32),
-        offset: wp.array2d(dtype=wp.float32),
-        gait: wp.array(dtype=wp.int32),
-        prev_action: wp.array2d(dtype=wp.float32),
-        obs_high: wp.array2d(dtype=wp.float32),
+        # Data in:
+        reset_mask_in: wp.array(dtype=wp.int32),
+        command_fixed_in: wp.array(dtype=wp.float32),
+        # Data out:
+        step_out: wp.array(dtype=wp.int32),
+        rng_counter_out: wp.array(dtype=wp.int32),
+        command_out: wp.array(dtype=wp.float32),
+        freq_out: wp.array(dtype=wp.float32),
+        psi_out: wp.array(dtype=wp.float32),
+        offset_out: wp.array2d(dtype=wp.float32),
+        gait_out: wp.array(dtype=wp.int32),
+        prev_action_out: wp.array2d(dtype=wp.float32),
+        obs_high_out: wp.array2d(dtype=wp.float32),
     ):
         i = wp.tid()
-        fresh = reset[i] != 0
+        fresh = reset_mask_in[i] != 0
         if fresh:
-            step[i] = 0
-            freq[i] = b_init
-            psi[i] = 0.0
+            step_out[i] = 0
+            freq_out[i] = b_init
+            psi_out[i] = 0.0
             for j in range(na):
-                prev_action[i, j] = 0.0
-        if command_fixed[i] >= 0.0:
-            command[i] = command_fixed[i]
-        elif step[i] % resample_steps == 0:
-            rng = wp.rand_init(seed, i * 7919 + rng_counter[i] * 104729)
-            rng_counter[i] = rng_counter[i] + 1
-            command[i] = cmd_lo + cmd_span * wp.randf(rng)
-        v = command[i]
+                prev_action_out[i, j] = 0.0
+        if command_fixed_in[i] >= 0.0:
+            command_out[i] = command_fixed_in[i]
+        elif step_out[i] % resample_steps == 0:
+            rng = wp.rand_init(seed, i * 7919 + rng_counter_out[i] * 104729)
+            rng_counter_out[i] = rng_counter_out[i] + 1
+            command_out[i] = cmd_lo + cmd_span * wp.randf(rng)
+        v = command_out[i]
         band = int(0)
         for b in range(num_bands - 1):
             if v > band_hi[b]:
@@ -95,12 +98,14 @@ def make_select_gait(k: GaitConstants):
         code = band_code[band]
         for leg in range(NUM_LEGS):
             target = table[code, leg]
-            if fresh or (not smooth and code != gait[i]):
-                offset[i, leg] = target
+            if fresh or (not smooth and code != gait_out[i]):
+                offset_out[i, leg] = target
             elif smooth:
-                offset[i, leg] = offset[i, leg] + wp.clamp(wrap_pi(target - offset[i, leg]), -max_step, max_step)
-        gait[i] = code
-        obs_high[i, 0] = v
+                offset_out[i, leg] = offset_out[i, leg] + wp.clamp(
+                    wrap_pi(target - offset_out[i, leg]), -max_step, max_step
+                )
+        gait_out[i] = code
+        obs_high_out[i, 0] = v
 
     return select_gait
 
@@ -112,19 +117,21 @@ def make_synchronize(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def synchronize(
-        action_high: wp.array2d(dtype=wp.float32),
-        step: wp.array(dtype=wp.int32),
-        freq: wp.array(dtype=wp.float32),
-        psi: wp.array(dtype=wp.float32),
+        # Data in:
+        action_high_in: wp.array2d(dtype=wp.float32),
+        step_in: wp.array(dtype=wp.int32),
+        # Data out:
+        freq_out: wp.array(dtype=wp.float32),
+        psi_out: wp.array(dtype=wp.float32),
     ):
         i = wp.tid()
-        period = wp.clamp(action_high[i, 0], t_lo, t_hi)
+        period = wp.clamp(action_high_in[i, 0], t_lo, t_hi)
         b_new = wp.float32(TWO_PI) / period
-        t = wp.float64(step[i]) * wp.float64(dt)
-        shifted = wp.float64(psi[i]) + (wp.float64(freq[i]) - wp.float64(b_new)) * t
+        t = wp.float64(step_in[i]) * wp.float64(dt)
+        shifted = wp.float64(psi_out[i]) + (wp.float64(freq_out[i]) - wp.float64(b_new)) * t
         two_pi = wp.float64(TWO_PI)
-        psi[i] = wp.float32(shifted - two_pi * wp.floor(shifted / two_pi))
-        freq[i] = b_new
+        psi_out[i] = wp.float32(shifted - two_pi * wp.floor(shifted / two_pi))
+        freq_out[i] = b_new
 
     return synchronize
 
@@ -141,29 +148,31 @@ def make_joint_targets(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def joint_targets(
-        action: wp.array2d(dtype=wp.float32),
-        step: wp.array(dtype=wp.int32),
-        freq: wp.array(dtype=wp.float32),
-        psi: wp.array(dtype=wp.float32),
-        offset: wp.array2d(dtype=wp.float32),
-        theta: wp.array2d(dtype=wp.float32),
-        stance: wp.array2d(dtype=wp.int32),
-        targets: wp.array2d(dtype=wp.float32),
+        # Data in:
+        action_in: wp.array2d(dtype=wp.float32),
+        step_in: wp.array(dtype=wp.int32),
+        freq_in: wp.array(dtype=wp.float32),
+        psi_in: wp.array(dtype=wp.float32),
+        offset_in: wp.array2d(dtype=wp.float32),
+        # Data out:
+        theta_out: wp.array2d(dtype=wp.float32),
+        stance_out: wp.array2d(dtype=wp.int32),
+        targets_out: wp.array2d(dtype=wp.float32),
     ):
         i = wp.tid()
         if hierarchical:
-            amp = amplitude(action[i, 0], mode)
+            amp = amplitude(action_in[i, 0], mode)
             for leg in range(NUM_LEGS):
-                th = leg_phase_angle(freq[i], psi[i], offset[i, leg], step[i], dt)
-                theta[i, leg] = th
-                stance[i, leg] = wp.where(wp.cos(th) > 0.0, 1, 0)
+                th = leg_phase_angle(freq_in[i], psi_in[i], offset_in[i, leg], step_in[i], dt)
+                theta_out[i, leg] = th
+                stance_out[i, leg] = wp.where(wp.cos(th) > 0.0, 1, 0)
                 base = leg * per_leg
-                targets[i, base + thigh] = q0[base + thigh] + scale * amp * wp.sin(th)
-                targets[i, base + thigh + 1] = q0[base + thigh + 1] + scale * action[i, 1 + leg]
+                targets_out[i, base + thigh] = q0[base + thigh] + scale * amp * wp.sin(th)
+                targets_out[i, base + thigh + 1] = q0[base + thigh + 1] + scale * action_in[i, 1 + leg]
                 if per_leg == 3:
-                    targets[i, base] = q0[base] + scale * action[i, 1 + NUM_LEGS + leg]
+                    targets_out[i, base] = q0[base] + scale * action_in[i, 1 + NUM_LEGS + leg]
         else:
             for j in range(nj):
-                targets[i, j] = q0[j] + scale * action[i, j]
+                targets_out[i, j] = q0[j] + scale * action_in[i, j]
 
     return joint_targets

@@ -23,38 +23,42 @@ def make_observe_low(k: GaitConstants):
 
     @wp.kernel(enable_backward=False, module="unique")
     def observe_low(
-        qpos: wp.array2d(dtype=wp.float32),
-        qvel: wp.array2d(dtype=wp.float32),
-        command: wp.array(dtype=wp.float32),
-        step: wp.array(dtype=wp.int32),
-        freq: wp.array(dtype=wp.float32),
-        psi: wp.array(dtype=wp.float32),
-        offset: wp.array2d(dtype=wp.float32),
-        gait: wp.array(dtype=wp.int32),
-        obs: wp.array2d(dtype=wp.float32),
+        # Data in:
+        qpos_in: wp.array2d(dtype=wp.float32),
+        qvel_in: wp.array2d(dtype=wp.float32),
+        command_in: wp.array(dtype=wp.float32),
+        step_in: wp.array(dtype=wp.int32),
+        freq_in: wp.array(dtype=wp.float32),
+        psi_in: wp.array(dtype=wp.float32),
+        offset_in: wp.array2d(dtype=wp.float32),
+        gait_in: wp.array(dtype=wp.int32),
+        # Data out:
+        obs_out: wp.array2d(dtype=wp.float32),
     ):
         i = wp.tid()
-        rot = wp.quat_to_matrix(wp.quat(qpos[i, 4], qpos[i, 5], qpos[i, 6], qpos[i, 3]))  # MuJoCo: w first
+        rot = wp.quat_to_matrix(wp.quat(qpos_in[i, 4], qpos_in[i, 5], qpos_in[i, 6], qpos_in[i, 3]))  # MuJoCo: w first
         rot_t = wp.transpose(rot)
         up = rot_t * wp.vec3(0.0, 0.0, 1.0)
-        v_b = rot_t * wp.vec3(qvel[i, 0], qvel[i, 1], qvel[i, 2])  # free-joint linear velocity is world frame
-        obs[i, 0] = qpos[i, 2]
+        v_b = rot_t * wp.vec3(qvel_in[i, 0], qvel_in[i, 1], qvel_in[i, 2])  # free-joint linear velocity is world frame
+        obs_out[i, 0] = qpos_in[i, 2]
         for c in range(3):
-            obs[i, 1 + c] = up[c]
-            obs[i, 4 + nj + c] = v_b[c]
-            obs[i, 7 + nj + c] = qvel[i, 3 + c]  # free-joint angular velocity is body frame
+            obs_out[i, 1 + c] = up[c]
+            obs_out[i, 4 + nj + c] = v_b[c]
+            obs_out[i, 7 + nj + c] = qvel_in[i, 3 + c]  # free-joint angular velocity is body frame
         for j in range(nj):
-            obs[i, 4 + j] = qpos[i, 7 + j]
-            obs[i, 10 + nj + j] = qvel[i, 6 + j]
+            obs_out[i, 4 + j] = qpos_in[i, 7 + j]
+            obs_out[i, 10 + nj + j] = qvel_in[i, 6 + j]
         if hierarchical:
-            obs[i, cpg_at] = TWO_PI / freq[i]
+            obs_out[i, cpg_at] = TWO_PI / freq_in[i]
             for leg in range(NUM_LEGS):
-                obs[i, cpg_at + 1 + leg] = leg_phase_angle(freq[i], psi[i], offset[i, leg], step[i], dt) / TWO_PI
+                obs_out[i, cpg_at + 1 + leg] = (
+                    leg_phase_angle(freq_in[i], psi_in[i], offset_in[i, leg], step_in[i], dt) / TWO_PI
+                )
             if one_hot:
                 for g in range(num_gaits):
-                    obs[i, cpg_at + 1 + NUM_LEGS + g] = wp.where(gait[i] == g, 1.0, 0.0)
+                    obs_out[i, cpg_at + 1 + NUM_LEGS + g] = wp.where(gait_in[i] == g, 1.0, 0.0)
         else:
-            obs[i, cpg_at] = command[i]
+            obs_out[i, cpg_at] = command_in[i]
 
     return observe_low
 
@@ -72,12 +76,18 @@ def make_observation_noise(k: GaitConstants):
     std = wp.constant(wp.types.vector(count, wp.float32)(*k.obs_noise_std))
 
     @wp.kernel(enable_backward=False, module="unique")
-    def observation_noise(seed: int, draws: wp.array(dtype=wp.int32), obs: wp.array2d(dtype=wp.float32)):
+    def observation_noise(
+        # Model:
+        noise_seed: int,
+        # Data out:
+        noise_draws_out: wp.array(dtype=wp.int32),
+        obs_out: wp.array2d(dtype=wp.float32),
+    ):
         i = wp.tid()
-        state = stream(seed, draws[i], i)
-        draws[i] = draws[i] + 1
+        state = stream(noise_seed, noise_draws_out[i], i)
+        noise_draws_out[i] = noise_draws_out[i] + 1
         for c in range(count):
             if std[c] > 0.0:
-                obs[i, c] = obs[i, c] + std[c] * wp.randn(state)
+                obs_out[i, c] = obs_out[i, c] + std[c] * wp.randn(state)
 
     return observation_noise

@@ -87,11 +87,10 @@ class GaitEnv:
         b = self.buf
         self._launch(
             self.kernels.select_gait,
-            inputs=[self.seed, reset_mask],
+            inputs=[self.seed, reset_mask, b.command_fixed],
             outputs=[
                 b.step,
                 b.rng_counter,
-                b.command_fixed,
                 b.command,
                 b.freq,
                 b.psi,
