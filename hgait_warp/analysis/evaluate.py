@@ -18,7 +18,7 @@ import torch
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
 from hgait_warp.analysis.metrics import PAPER_COMMANDS
-from hgait_warp.analysis.play_loop import evaluation_spec, play
+from hgait_warp.sim.play_loop import evaluation_spec, play
 from hgait_warp.training.controller_file import ControllerFileError
 from hgait_warp.training.export import load_controller
 

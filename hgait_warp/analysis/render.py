@@ -179,9 +179,9 @@ def record(controller, spec, command: float, seconds: float, device: str) -> Rec
     timeout or command resampling inside the window); stops at a fall."""
     import torch
 
-    from hgait_warp.analysis.play_loop import evaluation_spec, play
     from hgait_warp.analysis.robustness import under
     from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.sim.play_loop import evaluation_spec, play
 
     dt = spec.timing.control_dt
     cpg = spec.timing.cpg_decimation

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 
@@ -30,6 +31,7 @@ from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.ppo import PPO, all_reduce_grads
 from hgait_warp.sim.device import capture_graph
 from hgait_warp.sim.env import GaitEnv
+from hgait_warp.sim.play_loop import play
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgait_warp.training.iteration_stats import IterationStats
@@ -114,35 +116,33 @@ class Runner:
         }
         lin_vel = self.env.world.torch.lin_vel_w
         ones = torch.ones(env.num_envs, device=dev)
-        windows = self.spec.train.rollout_steps // env.cpg_decimation
+        cpg = env.cpg_decimation
+        steps = self.spec.train.rollout_steps // cpg * cpg
+        # the learners as the play loop's controller: each act samples and holds the transition
+        learners = SimpleNamespace(act_low=low.act, act_high=high.act if high is not None else None)
         with torch.inference_mode():
-            for _ in range(windows):
-                if high is not None:
-                    env.step_high(high.act(t.obs_high))
-                else:
-                    env.step_high()
-                self._high_valid.fill_(True)
-                for _ in range(env.cpg_decimation):
-                    env.step(low.act(t.obs))
-                    done = t.done.bool()
-                    valid = t.valid.bool()
-                    low.process_env_step(t.reward, done, t.timeout.bool(), valid)
-                    # a high-level sample is invalid if any of its sub-steps was (a diverged world)
-                    self._high_valid &= valid
-                    # logging, on device
-                    acc["reward"] += t.reward.mean()
-                    acc["terms"] += t.terms.mean(0)
-                    acc["track"] += (lin_vel[:, 0] - t.command).abs().mean()
-                    acc["gait"].scatter_add_(0, t.gait.long(), ones)  # bincount would sync
-                    self._ep_return += t.reward
-                    self._ep_length += 1
-                    acc["ended"] += done.sum()
-                    acc["ended_return"] += (self._ep_return * done).sum()
-                    acc["ended_length"] += (self._ep_length * done).sum()
-                    acc["falls"] += (done & ~t.timeout.bool()).float().mean()
-                    self._ep_return.masked_fill_(done, 0.0)
-                    self._ep_length.masked_fill_(done, 0.0)
-                if high is not None:
+            for step in play(env, learners, steps):
+                if step % cpg == 0:
+                    self._high_valid.fill_(True)
+                done = t.done.bool()
+                valid = t.valid.bool()
+                low.process_env_step(t.reward, done, t.timeout.bool(), valid)
+                # a high-level sample is invalid if any of its sub-steps was (a diverged world)
+                self._high_valid &= valid
+                # logging, on device
+                acc["reward"] += t.reward.mean()
+                acc["terms"] += t.terms.mean(0)
+                acc["track"] += (lin_vel[:, 0] - t.command).abs().mean()
+                acc["gait"].scatter_add_(0, t.gait.long(), ones)  # bincount would sync
+                self._ep_return += t.reward
+                self._ep_length += 1
+                acc["ended"] += done.sum()
+                acc["ended_return"] += (self._ep_return * done).sum()
+                acc["ended_length"] += (self._ep_length * done).sum()
+                acc["falls"] += (done & ~t.timeout.bool()).float().mean()
+                self._ep_return.masked_fill_(done, 0.0)
+                self._ep_length.masked_fill_(done, 0.0)
+                if high is not None and (step + 1) % cpg == 0:  # the high-level step's last sub-step
                     high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), self._high_valid)
             low.compute_returns(t.obs)
             if high is not None:

@@ -1,8 +1,14 @@
-"""The evaluation window and the one loop that plays a trained controller in a GaitEnv.
+"""The one loop that steps a GaitEnv with a two-level controller, and the evaluation window.
 
-``hgait eval`` (``evaluate.rollout``) and ``hgait render`` (``render.record``) both step the same way:
-the high level acts every ``cpg_decimation`` steps (or a held period takes its place), the low level
-acts every step, deterministically; neither times out nor resamples its command inside the window.
+Training (``Runner.rollout``), ``hgait eval`` (``evaluate.rollout``) and ``hgait render``
+(``render.record``) all step the same way: the high level acts every ``cpg_decimation`` steps (or a
+held period takes its place), the low level acts every step, and the caller reads each step's
+outcome from the env's buffers at the yield. Training's controller is its two learners (sampling,
+recording what they did); evaluation's and rendering's a trained controller, deterministic, in the
+evaluation window: no timeout and no command resampling inside it.
+
+The loop branches on step indices only and reads nothing back to the host, so a CUDA graph can
+capture it whole (the training rollout's graph does).
 """
 
 from __future__ import annotations
@@ -30,8 +36,9 @@ def play(
     command_schedule: Callable[[int], torch.Tensor] | None = None,
     perturb: Callable[[int, torch.Tensor], torch.Tensor] | None = None,
 ) -> Iterator[int]:
-    """Step ``env`` ``steps`` times with ``controller`` (``act_high``, ``act_low``); yields each step's
-    index after it, with the env's buffers holding its outcome (read them then; under inference mode).
+    """Step ``env`` ``steps`` times with ``controller`` (``act_high``, ``act_low``: observation in,
+    action out); yields each step's index after it, with the env's buffers holding its outcome (read
+    them then; under inference mode). A high-level step starts at every multiple of ``cpg_decimation``.
 
     ``period`` (N, 1) is held in place of the high level's choice; ``command_schedule(step)`` gives the
     commands of a step; ``perturb(step, action)`` returns the action the env takes."""
