@@ -1,9 +1,10 @@
 """The Warp kernels of the batched world: joint PD, robot state, contact and fall flags, overflow
 bookkeeping, and the per-world resets (``world.LaikagoWorld`` launches them).
 
-As in MuJoCo Warp, a kernel's parameters are the model (constants: addresses, limits, gains) and the
-per-world data it reads (``_in``), then the data it writes (``_out``), in the order of the launch's
-``inputs=`` and ``outputs=``."""
+As in MuJoCo Warp, a kernel's parameters are the model (constants: addresses, limits, gains), then
+the per-world data it reads (``_in``), then the data it writes (``_out``, read first or not), in the
+order of the launch's ``inputs=`` and ``outputs=``, each named after the buffer passed to it. The
+robot state is one table (``robot_state_fields``) and one struct of its buffers (``RobotState``)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,47 @@ import mujoco_warp as mjw
 import warp as wp
 
 NUM_FEET = wp.constant(4)
+
+
+def robot_state_fields(nj: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    """The robot state the gait kernels read: name -> (per-world shape, dtype), the one list of it
+    (``RobotState``, the world's buffers and their order all come from here)."""
+    vec, feet = (3,), (NUM_FEET, 3)
+    return {
+        "base_pos": (vec, float),
+        "base_height": ((), float),
+        "up_b": (vec, float),
+        "lin_vel_w": (vec, float),
+        "ang_vel_w": (vec, float),
+        "lin_vel_b": (vec, float),
+        "ang_vel_b": (vec, float),
+        "q": ((nj,), float),
+        "qd": ((nj,), float),
+        "foot_pos": (feet, float),
+        "foot_vel": (feet, float),
+        "foot_contact": ((NUM_FEET,), int),
+        "fell": ((), int),
+        "diverged": ((), int),
+    }
+
+
+ROBOT_STATE = tuple(robot_state_fields(0))
+
+# The robot-state buffers as one Warp struct of (N, ...) arrays, its fields built from the table: the
+# state kernels take it whole, so the field list is written once (Warp needs typed parameters).
+RobotState = wp.struct(
+    type(
+        "RobotState",
+        (),
+        {
+            "__module__": __name__,
+            "__annotations__": {
+                name: wp.array(dtype=dtype, ndim=1 + len(shape))
+                for name, (shape, dtype) in robot_state_fields(0).items()
+            },
+        },
+    )
+)
 
 # geom roles in the contact kernel
 ROLE_NONE = wp.constant(-1)
@@ -54,20 +96,23 @@ def _finite_or_zero(x: float) -> float:
 
 @wp.kernel
 def joint_pd_torque(
-    qpos_in: wp.array2d(dtype=float),
-    qvel_in: wp.array2d(dtype=float),
-    targets_in: wp.array2d(dtype=float),
+    # Model:
     qpos_adr: wp.array(dtype=int),
     dof_adr: wp.array(dtype=int),
     torque_limit: wp.array(dtype=float),
     kp: float,
     kd: float,
+    sim_dt: float,
+    first_substep: int,
+    # Data in:
+    qpos_in: wp.array2d(dtype=float),
+    qvel_in: wp.array2d(dtype=float),
+    targets_in: wp.array2d(dtype=float),
     kp_scale_in: wp.array(dtype=float),
     kd_scale_in: wp.array(dtype=float),
     strength_in: wp.array(dtype=float),
     latency_in: wp.array(dtype=int),
-    sim_dt: float,
-    first_substep: int,
+    # Data out:
     ring_out: wp.array3d(dtype=float),
     ring_head_out: wp.array(dtype=int),
     ctrl_out: wp.array2d(dtype=float),
@@ -109,31 +154,20 @@ def joint_pd_torque(
 
 @wp.kernel
 def robot_state(
-    qpos_in: wp.array2d(dtype=float),
-    qvel_in: wp.array2d(dtype=float),
-    geom_xpos_in: wp.array2d(dtype=wp.vec3),
-    cvel_in: wp.array2d(dtype=wp.spatial_vector),
-    subtree_com_in: wp.array2d(dtype=wp.vec3),
+    # Model:
     qpos_adr: wp.array(dtype=int),
     dof_adr: wp.array(dtype=int),
     foot_geom: wp.array(dtype=int),
     foot_body: wp.array(dtype=int),
     root_body: int,
-    # out
-    base_pos_out: wp.array2d(dtype=float),
-    base_height_out: wp.array(dtype=float),
-    up_b_out: wp.array2d(dtype=float),
-    lin_vel_w_out: wp.array2d(dtype=float),
-    ang_vel_w_out: wp.array2d(dtype=float),
-    lin_vel_b_out: wp.array2d(dtype=float),
-    ang_vel_b_out: wp.array2d(dtype=float),
-    q_out: wp.array2d(dtype=float),
-    qd_out: wp.array2d(dtype=float),
-    foot_pos_out: wp.array3d(dtype=float),
-    foot_vel_out: wp.array3d(dtype=float),
-    foot_contact_out: wp.array2d(dtype=int),
-    fell_out: wp.array(dtype=int),
-    diverged_out: wp.array(dtype=int),
+    # Data in:
+    qpos_in: wp.array2d(dtype=float),
+    qvel_in: wp.array2d(dtype=float),
+    geom_xpos_in: wp.array2d(dtype=wp.vec3),
+    cvel_in: wp.array2d(dtype=wp.spatial_vector),
+    subtree_com_in: wp.array2d(dtype=wp.vec3),
+    # Data out:
+    state_out: RobotState,
 ):
     """Base, joint and foot state of world w from qpos/qvel and the refreshed kinematics.
 
@@ -156,7 +190,7 @@ def robot_state(
         bad = 1
     if p[2] < BASE_Z_MIN or p[2] > BASE_Z_MAX:
         bad = 1
-    diverged_out[w] = bad
+    state_out.diverged[w] = bad
 
     # free joint: qpos = (pos, quat wxyz), qvel = (linear world-frame, angular body-frame)
     rot = wp.quat(qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6], qpos_in[w, 3])  # Warp quats are xyzw
@@ -166,17 +200,17 @@ def robot_state(
     v_b = wp.quat_rotate_inv(rot, v_w)
     om_w = wp.quat_rotate(rot, om_b)
     for c in range(3):
-        base_pos_out[w, c] = _finite_or_zero(p[c])
-        up_b_out[w, c] = _finite_or_zero(up[c])
-        lin_vel_w_out[w, c] = _finite_or_zero(v_w[c])
-        ang_vel_w_out[w, c] = _finite_or_zero(om_w[c])
-        lin_vel_b_out[w, c] = _finite_or_zero(v_b[c])
-        ang_vel_b_out[w, c] = _finite_or_zero(om_b[c])
-    base_height_out[w] = _finite_or_zero(p[2])
+        state_out.base_pos[w, c] = _finite_or_zero(p[c])
+        state_out.up_b[w, c] = _finite_or_zero(up[c])
+        state_out.lin_vel_w[w, c] = _finite_or_zero(v_w[c])
+        state_out.ang_vel_w[w, c] = _finite_or_zero(om_w[c])
+        state_out.lin_vel_b[w, c] = _finite_or_zero(v_b[c])
+        state_out.ang_vel_b[w, c] = _finite_or_zero(om_b[c])
+    state_out.base_height[w] = _finite_or_zero(p[2])
 
-    for j in range(q_out.shape[1]):
-        q_out[w, j] = _finite_or_zero(qpos_in[w, qpos_adr[j]])
-        qd_out[w, j] = _finite_or_zero(qvel_in[w, dof_adr[j]])
+    for j in range(state_out.q.shape[1]):
+        state_out.q[w, j] = _finite_or_zero(qpos_in[w, qpos_adr[j]])
+        state_out.qd[w, j] = _finite_or_zero(qvel_in[w, dof_adr[j]])
 
     # feet: centre of the sphere; its velocity from the calf's spatial velocity (MuJoCo's cvel is
     # (angular, linear) at the subtree COM of the root body, in world orientation)
@@ -186,20 +220,23 @@ def robot_state(
         s = cvel_in[w, foot_body[f]]
         vf = wp.spatial_bottom(s) + wp.cross(wp.spatial_top(s), x - com)
         for c in range(3):
-            foot_pos_out[w, f, c] = _finite_or_zero(x[c])
-            foot_vel_out[w, f, c] = _finite_or_zero(vf[c])
-        foot_contact_out[w, f] = 0
-    fell_out[w] = 0
+            state_out.foot_pos[w, f, c] = _finite_or_zero(x[c])
+            state_out.foot_vel[w, f, c] = _finite_or_zero(vf[c])
+        state_out.foot_contact[w, f] = 0
+    state_out.fell[w] = 0
 
 
 @wp.kernel
 def contact_flags(
+    # Model:
+    geom_role: wp.array(dtype=int),
+    # Data in:
     nacon_in: wp.array(dtype=int),
     contact_geom_in: wp.array(dtype=wp.vec2i),
     contact_worldid_in: wp.array(dtype=int),
     contact_type_in: wp.array(dtype=int),
-    geom_role: wp.array(dtype=int),
     contacts_stale_in: wp.array(dtype=int),
+    # Data out:
     foot_contact_out: wp.array2d(dtype=int),
     fell_out: wp.array(dtype=int),
 ):
@@ -225,40 +262,45 @@ def contact_flags(
 
 @wp.kernel
 def record_overflow(
+    # Data in:
     nefc_in: wp.array(dtype=int),
     nacon_in: wp.array(dtype=int),
     ncollision_in: wp.array(dtype=int),
+    # Data out:
     overflow_out: wp.array(dtype=int),
-    stats_out: wp.array(dtype=int),
+    overflow_stats_out: wp.array(dtype=int),
     diverged_out: wp.array(dtype=int),
 ):
     """Keep the largest sizes seen and the overflow bits, which a reset would otherwise lose. A world
     whose constraint rows overflowed, and every world when the contact pool did, is flagged diverged
     (reset, counted) and the bit cleared, so that the next overflow is seen again."""
     w = wp.tid()
-    if nefc_in[w] > stats_out[STAT_NEFC]:  # plain read first: few atomics on the one shared slot
-        wp.atomic_max(stats_out, STAT_NEFC, nefc_in[w])
+    if nefc_in[w] > overflow_stats_out[STAT_NEFC]:  # plain read first: few atomics on the one shared slot
+        wp.atomic_max(overflow_stats_out, STAT_NEFC, nefc_in[w])
     bits = overflow_out[w]
     if (bits & NEFC_BIT) != 0:
         diverged_out[w] = 1
         overflow_out[w] = bits & ~NEFC_BIT
-        wp.atomic_add(stats_out, STAT_NEFC_WORLDS, 1)
+        wp.atomic_add(overflow_stats_out, STAT_NEFC_WORLDS, 1)
     if (bits & POOL_BITS) != 0:  # MuJoCo Warp sets these in every world
         diverged_out[w] = 1
         overflow_out[w] = overflow_out[w] & ~POOL_BITS
         if w == 0:
-            wp.atomic_add(stats_out, STAT_POOL_STEPS, 1)
+            wp.atomic_add(overflow_stats_out, STAT_POOL_STEPS, 1)
     if (bits & BAD_OVERFLOW) != 0:
-        wp.atomic_or(stats_out, STAT_BITS, bits & BAD_OVERFLOW)
+        wp.atomic_or(overflow_stats_out, STAT_BITS, bits & BAD_OVERFLOW)
     if w == 0:
-        wp.atomic_max(stats_out, STAT_NACON, nacon_in[0])
-        wp.atomic_max(stats_out, STAT_NCOLLISION, ncollision_in[0])
+        wp.atomic_max(overflow_stats_out, STAT_NACON, nacon_in[0])
+        wp.atomic_max(overflow_stats_out, STAT_NCOLLISION, ncollision_in[0])
 
 
 @wp.kernel
 def reset_physics_state(
-    mask_in: wp.array(dtype=int),
+    # Model:
     qpos0: wp.array(dtype=float),
+    # Data in:
+    mask_in: wp.array(dtype=int),
+    # Data out:
     qpos_out: wp.array2d(dtype=float),
     qvel_out: wp.array2d(dtype=float),
     qacc_out: wp.array2d(dtype=float),
@@ -268,7 +310,7 @@ def reset_physics_state(
     act_out: wp.array2d(dtype=float),
     act_dot_out: wp.array2d(dtype=float),
     xfrc_applied_out: wp.array2d(dtype=wp.spatial_vector),
-    sim_time_out: wp.array(dtype=float),
+    time_out: wp.array(dtype=float),
     contacts_stale_out: wp.array(dtype=int),
 ):
     """MuJoCo state of a masked world back to qpos0 at rest: every per-world array that the next
@@ -290,33 +332,23 @@ def reset_physics_state(
         act_dot_out[w, i] = 0.0
     for b in range(xfrc_applied_out.shape[1]):
         xfrc_applied_out[w, b] = wp.spatial_vector(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    sim_time_out[w] = 0.0
+    time_out[w] = 0.0
     contacts_stale_out[w] = 1
 
 
 @wp.kernel
 def reset_robot_state(
-    mask_in: wp.array(dtype=int),
+    # Model:
     q0: wp.array(dtype=float),
     nominal_vec: wp.array2d(dtype=float),
     nominal_feet: wp.array3d(dtype=float),
+    # Data in:
+    mask_in: wp.array(dtype=int),
+    # Data out:
     targets_out: wp.array2d(dtype=float),
     tau_out: wp.array2d(dtype=float),
     energy_out: wp.array(dtype=float),
-    base_pos_out: wp.array2d(dtype=float),
-    base_height_out: wp.array(dtype=float),
-    up_b_out: wp.array2d(dtype=float),
-    lin_vel_w_out: wp.array2d(dtype=float),
-    ang_vel_w_out: wp.array2d(dtype=float),
-    lin_vel_b_out: wp.array2d(dtype=float),
-    ang_vel_b_out: wp.array2d(dtype=float),
-    q_out: wp.array2d(dtype=float),
-    qd_out: wp.array2d(dtype=float),
-    foot_pos_out: wp.array3d(dtype=float),
-    foot_vel_out: wp.array3d(dtype=float),
-    foot_contact_out: wp.array2d(dtype=int),
-    fell_out: wp.array(dtype=int),
-    diverged_out: wp.array(dtype=int),
+    state_out: RobotState,
 ):
     """Robot-state buffers of a masked world to the nominal state (what ``update_state`` computes at
     qpos0, recorded once at construction), targets to the nominal pose, no torque, no contact."""
@@ -324,23 +356,23 @@ def reset_robot_state(
     if mask_in[w] == 0:
         return
     for c in range(3):
-        base_pos_out[w, c] = nominal_vec[0, c]
-        up_b_out[w, c] = nominal_vec[1, c]
-        lin_vel_w_out[w, c] = 0.0
-        ang_vel_w_out[w, c] = 0.0
-        lin_vel_b_out[w, c] = 0.0
-        ang_vel_b_out[w, c] = 0.0
-    base_height_out[w] = nominal_vec[0, 2]
+        state_out.base_pos[w, c] = nominal_vec[0, c]
+        state_out.up_b[w, c] = nominal_vec[1, c]
+        state_out.lin_vel_w[w, c] = 0.0
+        state_out.ang_vel_w[w, c] = 0.0
+        state_out.lin_vel_b[w, c] = 0.0
+        state_out.ang_vel_b[w, c] = 0.0
+    state_out.base_height[w] = nominal_vec[0, 2]
     for j in range(q0.shape[0]):
         targets_out[w, j] = q0[j]
-        q_out[w, j] = q0[j]
-        qd_out[w, j] = 0.0
+        state_out.q[w, j] = q0[j]
+        state_out.qd[w, j] = 0.0
         tau_out[w, j] = 0.0
     for f in range(NUM_FEET):
         for c in range(3):
-            foot_pos_out[w, f, c] = nominal_feet[0, f, c]
-            foot_vel_out[w, f, c] = 0.0
-        foot_contact_out[w, f] = 0
+            state_out.foot_pos[w, f, c] = nominal_feet[0, f, c]
+            state_out.foot_vel[w, f, c] = 0.0
+        state_out.foot_contact[w, f] = 0
     energy_out[w] = 0.0
-    fell_out[w] = 0
-    diverged_out[w] = 0
+    state_out.fell[w] = 0
+    state_out.diverged[w] = 0

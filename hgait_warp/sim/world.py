@@ -42,6 +42,7 @@ from hgait_warp.sim.sizing import default_sizes, standing_rows
 from hgait_warp.sim.state_kernels import (
     NUM_FEET,
     OVERFLOW,
+    ROBOT_STATE,
     ROLE_FALL,
     ROLE_NONE,
     STAT_BITS,
@@ -50,6 +51,7 @@ from hgait_warp.sim.state_kernels import (
     STAT_NEFC,
     STAT_NEFC_WORLDS,
     STAT_POOL_STEPS,
+    RobotState,
     SimulationOverflowError,
     contact_flags,
     joint_pd_torque,
@@ -57,32 +59,8 @@ from hgait_warp.sim.state_kernels import (
     reset_physics_state,
     reset_robot_state,
     robot_state,
+    robot_state_fields,
 )
-
-
-def robot_state_fields(nj: int) -> dict[str, tuple[tuple[int, ...], type]]:
-    """The robot state the gait kernels read: name -> (per-world shape, dtype), in the order the state
-    kernels (``robot_state``, ``reset_robot_state``) write it."""
-    vec, feet = (3,), (NUM_FEET, 3)
-    return {
-        "base_pos": (vec, float),
-        "base_height": ((), float),
-        "up_b": (vec, float),
-        "lin_vel_w": (vec, float),
-        "ang_vel_w": (vec, float),
-        "lin_vel_b": (vec, float),
-        "ang_vel_b": (vec, float),
-        "q": ((nj,), float),
-        "qd": ((nj,), float),
-        "foot_pos": (feet, float),
-        "foot_vel": (feet, float),
-        "foot_contact": ((NUM_FEET,), int),
-        "fell": ((), int),
-        "diverged": ((), int),
-    }
-
-
-ROBOT_STATE = tuple(robot_state_fields(0))
 
 
 class LaikagoWorld:
@@ -102,6 +80,7 @@ class LaikagoWorld:
       diverged (N,) int32    non-finite or absurd state
       energy (N,)            sum |tau . qd| * sim_dt over the last simulate()
       qpos (N, nq), qvel (N, nv)    MuJoCo's own state (free joint first: pos, quat wxyz | lin world, ang body)
+      state                  the robot-state buffers above (base_pos ... diverged) as one ``RobotState``
     Legs are [FR, FL, RR, RL]; joints leg by leg, (hip,) thigh, calf.
     """
 
@@ -179,8 +158,10 @@ class LaikagoWorld:
             self.targets = f32(n, nj)
             self.tau = f32(n, nj)
             self.energy = f32(n)
+            self.state = RobotState()  # the robot-state buffers as the state kernels take them
             for name, (shape, dtype) in robot_state_fields(nj).items():
                 setattr(self, name, wp.zeros((n, *shape), dtype=dtype))
+                setattr(self.state, name, getattr(self, name))
             self.qpos = self.d.qpos
             self.qvel = self.d.qvel
             self._overflow_stats = i32(6)
@@ -200,10 +181,6 @@ class LaikagoWorld:
         self.buffers = {name: getattr(self, name) for name in names}
         self.torch = SimpleNamespace(**{name: wp.to_torch(arr) for name, arr in self.buffers.items()})
 
-    def robot_state(self) -> list[wp.array]:
-        """The robot-state buffers in ``ROBOT_STATE`` order (the order of the kernels' outputs)."""
-        return [getattr(self, name) for name in ROBOT_STATE]
-
     # ------------------------------------------------------------------ hot loop (capturable)
     def simulate(self) -> None:
         """One control step: ``decimation`` x (joint PD into ctrl + energy, ``mjw.step``)."""
@@ -214,20 +191,20 @@ class LaikagoWorld:
                     joint_pd_torque,
                     dim=self.num_envs,
                     inputs=[
-                        d.qpos,
-                        d.qvel,
-                        self.targets,
                         self._qpos_adr,
                         self._dof_adr,
                         self._torque_limit,
                         self._kp,
                         self._kd,
+                        self.sim_dt,
+                        int(i == 0),
+                        d.qpos,
+                        d.qvel,
+                        self.targets,
                         r.kp_scale,
                         r.kd_scale,
                         r.strength,
                         r.latency,
-                        self.sim_dt,
-                        int(i == 0),
                     ],
                     outputs=[r.ring, r.ring_head, d.ctrl, self.tau, self.energy, self._contacts_stale],
                 )
@@ -243,11 +220,11 @@ class LaikagoWorld:
                 contact_flags,
                 dim=self.naconmax,
                 inputs=[
+                    self._geom_role,
                     d.nacon,
                     d.contact.geom,
                     d.contact.worldid,
                     d.contact.type,
-                    self._geom_role,
                     self._contacts_stale,
                 ],
                 outputs=[self.foot_contact, self.fell],
@@ -269,7 +246,7 @@ class LaikagoWorld:
             wp.launch(
                 reset_physics_state,
                 dim=self.num_envs,
-                inputs=[mask, self._qpos0],
+                inputs=[self._qpos0, mask],
                 outputs=[
                     d.qpos,
                     d.qvel,
@@ -287,8 +264,8 @@ class LaikagoWorld:
             wp.launch(
                 reset_robot_state,
                 dim=self.num_envs,
-                inputs=[mask, self._q0, self._nominal_vec, self._nominal_feet],
-                outputs=[self.targets, self.tau, self.energy, *self.robot_state()],
+                inputs=[self._q0, self._nominal_vec, self._nominal_feet, mask],
+                outputs=[self.targets, self.tau, self.energy, self.state],
             )
 
     # ------------------------------------------------------------------ host side (not in the hot loop)
@@ -361,16 +338,16 @@ class LaikagoWorld:
             robot_state,
             dim=self.num_envs,
             inputs=[
-                d.qpos,
-                d.qvel,
-                d.geom_xpos,
-                d.cvel,
-                d.subtree_com,
                 self._qpos_adr,
                 self._dof_adr,
                 self._foot_geom,
                 self._foot_body,
                 self._root_body,
+                d.qpos,
+                d.qvel,
+                d.geom_xpos,
+                d.cvel,
+                d.subtree_com,
             ],
-            outputs=self.robot_state(),
+            outputs=[self.state],
         )
