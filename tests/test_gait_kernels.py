@@ -435,48 +435,72 @@ def _kind(name: str) -> int:
     return 2 if name.endswith("_out") else 1 if name.endswith("_in") else 0
 
 
+def _buffer_names(*scopes) -> dict[int, set[str]]:
+    """id -> the names (leading underscore dropped, with a scope's prefix) under which each Warp array
+    of the (prefix, object) scopes is held."""
+    names: dict[int, set[str]] = {}
+    for prefix, obj in scopes:
+        for name, value in vars(obj).items():
+            if isinstance(value, wp.array):
+                names.setdefault(id(value), set()).add(prefix + name.lstrip("_"))
+    return names
+
+
 @pytest.mark.slow
 def test_env_launches_pass_each_buffer_under_its_own_name(monkeypatch):
-    """Every gait-kernel launch of a low-level and a high-level step, with observation noise on: the
-    kernel's parameters are grouped model / ``_in`` / ``_out``, the inputs fill exactly the model and
-    ``_in`` ones and the outputs the ``_out`` ones, and each array is the env (or world) buffer whose
-    name is the parameter's stem."""
+    """Every launch of our kernels (gait, world and randomisation) in a reset, a high- and a low-level
+    step of an env with randomised dynamics, pushes and observation noise: the kernel's parameters
+    are grouped model / ``_in`` / ``_out``, the inputs fill exactly the model and ``_in`` ones and the
+    outputs the ``_out`` ones, and each ``_in`` / ``_out`` array is the env, world, MuJoCo Warp or
+    randomisation buffer whose name is the parameter's stem."""
     from hgait_warp.sim.env import GaitEnv
+
+    seen = {}
+    real_launch = wp.launch
+
+    def recording_launch(kernel, *args, inputs=(), outputs=(), **kwargs):
+        if kernel.func.__module__.startswith("hgait_warp."):
+            seen.setdefault(kernel.func.__name__, []).append(
+                ([a.label for a in kernel.adj.args], list(inputs), list(outputs))
+            )
+        return real_launch(kernel, *args, inputs=inputs, outputs=outputs, **kwargs)
 
     spec = GaitSpec.model_validate(
         {
             "name": "launch-names",
             "gaits": {"trot": {"phase": ["pi", 0, 0, "pi"]}},
-            "randomization": {"observation_noise": {"joint_vel": 0.5}},
+            "randomization": {
+                "friction": [0.6, 1.0],
+                "trunk_mass_scale": [0.9, 1.1],
+                "trunk_com_offset": [[-0.01, 0.01], [-0.01, 0.01], [-0.01, 0.01]],
+                "latency": [0, 1],
+                "pushes": {"interval": 0.02, "velocity": [0.1, 0.2]},
+                "observation_noise": {"joint_vel": 0.5},
+            },
         }
     )
     env = GaitEnv(spec, 2)
-    buffers = {**vars(env.buf), **{n: a for n, a in vars(env.world).items() if isinstance(a, wp.array)}}
-    buffers.update(qpos=env.world.qpos, qvel=env.world.qvel)
-    name_of = {id(a): n for n, a in buffers.items()}
-    masks = {"reset_mask": {"done", "all_envs"}}  # the worlds to reset: the finished ones, or all
-    kernels = {id(k): name for name, k in vars(env.kernels).items() if hasattr(k, "adj")}
-    kernels[id(begin_cpg_window)] = "begin_cpg_window"
-    seen = {}
-    real_launch = wp.launch
-
-    def recording_launch(kernel, *args, inputs=(), outputs=(), **kwargs):
-        if id(kernel) in kernels:
-            seen[kernels[id(kernel)]] = ([a.label for a in kernel.adj.args], list(inputs), list(outputs))
-        return real_launch(kernel, *args, inputs=inputs, outputs=outputs, **kwargs)
-
     monkeypatch.setattr(wp, "launch", recording_launch)
+    env.reset()
     env.step_high()
     env.step()
-    assert set(seen) == set(kernels.values())
-    for key, (params, inputs, outputs) in seen.items():
-        kinds = [_kind(p) for p in params]
-        assert kinds == sorted(kinds), f"{key}: parameters not grouped model / _in / _out: {params}"
-        assert [_kind(p) for p in params[: len(inputs)]] == [k for k in kinds if k < 2], key
-        assert len(inputs) + len(outputs) == len(params), key
-        for param, value in zip(params, inputs + outputs):
-            if _kind(param) == 0:
-                assert not isinstance(value, wp.array), f"{key}.{param}: a model constant is a scalar"
-                continue
-            stem = param.rsplit("_", 1)[0]
-            assert name_of.get(id(value)) in masks.get(stem, {stem}), f"{key}.{param} gets {name_of.get(id(value))}"
+    w = env.world
+    names = _buffer_names(("", env.buf), ("", w), ("", w.d), ("contact_", w.d.contact), ("", w.m), ("", w.domain))
+    names[id(w.state)] = {"state"}  # the robot state's buffers as one struct
+    aliases = {"mask": {"done", "all_envs"}, "reset_mask": {"done", "all_envs"}}  # the worlds to reset
+    gait = {"select_gait", "synchronize", "joint_targets", "costs", "advance_episode", "observe_low"}
+    world = {"joint_pd_torque", "robot_state", "contact_flags", "record_overflow", "reset_physics_state"}
+    assert gait | world | {"observation_noise", "begin_cpg_window", "reset_robot_state"} <= set(seen)
+    assert {"sample_domain", "push_trunk"} <= set(seen)
+    for key, launches in seen.items():
+        for params, inputs, outputs in launches:
+            kinds = [_kind(p) for p in params]
+            assert kinds == sorted(kinds), f"{key}: parameters not grouped model / _in / _out: {params}"
+            assert [_kind(p) for p in params[: len(inputs)]] == [k for k in kinds if k < 2], key
+            assert len(inputs) + len(outputs) == len(params), key
+            for param, value in zip(params, inputs + outputs):
+                if _kind(param) == 0:
+                    continue
+                stem = param.rsplit("_", 1)[0]
+                held = names.get(id(value), set())
+                assert held & aliases.get(stem, {stem}), f"{key}.{param} gets {held or type(value).__name__}"

@@ -40,7 +40,7 @@ def stream(seed: int, counter: int, world: int) -> wp.uint32:
 
 @wp.kernel
 def sample_domain(
-    mask: wp.array(dtype=int),
+    # Model:
     seed: int,
     lo: wp.array(dtype=float),  # (8,) in SAMPLED order
     hi: wp.array(dtype=float),
@@ -57,76 +57,81 @@ def sample_domain(
     inertia0: wp.array2d(dtype=wp.vec3),
     ipos0: wp.array2d(dtype=wp.vec3),
     q0: wp.array(dtype=float),
-    # out
-    resets: wp.array(dtype=int),
-    sampled: wp.array2d(dtype=float),
-    latency: wp.array(dtype=int),
-    ring: wp.array3d(dtype=float),
-    ring_head: wp.array(dtype=int),
-    geom_friction: wp.array2d(dtype=wp.vec3),
-    body_mass: wp.array2d(dtype=float),
-    body_subtreemass: wp.array2d(dtype=float),
-    body_inertia: wp.array2d(dtype=wp.vec3),
-    body_ipos: wp.array2d(dtype=wp.vec3),
+    # Data in:
+    mask_in: wp.array(dtype=int),
+    # Data out:
+    resets_out: wp.array(dtype=int),
+    sampled_out: wp.array2d(dtype=float),
+    latency_out: wp.array(dtype=int),
+    ring_out: wp.array3d(dtype=float),
+    ring_head_out: wp.array(dtype=int),
+    geom_friction_out: wp.array2d(dtype=wp.vec3),
+    body_mass_out: wp.array2d(dtype=float),
+    body_subtreemass_out: wp.array2d(dtype=float),
+    body_inertia_out: wp.array2d(dtype=wp.vec3),
+    body_ipos_out: wp.array2d(dtype=wp.vec3),
 ):
     """A masked world's new robot and floor, drawn in a fixed order (a field's draw does not depend on
     which others are on); the latency ring restarts at the nominal targets."""
     w = wp.tid()
-    if mask[w] == 0:
+    if mask_in[w] == 0:
         return
-    state = stream(seed, resets[w], w)
-    resets[w] = resets[w] + 1
+    state = stream(seed, resets_out[w], w)
+    resets_out[w] = resets_out[w] + 1
     for c in range(lo.shape[0]):
-        sampled[w, c] = lo[c] + (hi[c] - lo[c]) * wp.randf(state)  # randf advances state in place
-    latency[w] = wp.randi(state, latency_lo, latency_hi + 1)
-    for s in range(ring.shape[1]):
-        for j in range(ring.shape[2]):
-            ring[w, s, j] = q0[j]
-    ring_head[w] = 0
+        sampled_out[w, c] = lo[c] + (hi[c] - lo[c]) * wp.randf(state)  # randf advances state in place
+    latency_out[w] = wp.randi(state, latency_lo, latency_hi + 1)
+    for s in range(ring_out.shape[1]):
+        for j in range(ring_out.shape[2]):
+            ring_out[w, s, j] = q0[j]
+    ring_head_out[w] = 0
     if write_friction != 0:
-        mu = sampled[w, 0]
-        for g in range(geom_friction.shape[1]):  # every geom: a contact takes the larger of its two
+        mu = sampled_out[w, 0]
+        for g in range(geom_friction_out.shape[1]):  # every geom: a contact takes the larger of its two
             f = friction0[0, g]
-            geom_friction[w, g] = wp.vec3(mu, f[1], f[2])
+            geom_friction_out[w, g] = wp.vec3(mu, f[1], f[2])
     if write_mass != 0:
-        scale = sampled[w, 1]
-        body_mass[w, trunk] = mass0[0, trunk] * scale
-        body_inertia[w, trunk] = inertia0[0, trunk] * scale
+        scale = sampled_out[w, 1]
+        body_mass_out[w, trunk] = mass0[0, trunk] * scale
+        body_inertia_out[w, trunk] = inertia0[0, trunk] * scale
         added = mass0[0, trunk] * (scale - 1.0)
         for a in range(trunk_ancestors.shape[0]):
             b = trunk_ancestors[a]
-            body_subtreemass[w, b] = subtreemass0[0, b] + added
+            body_subtreemass_out[w, b] = subtreemass0[0, b] + added
     if write_com != 0:
-        body_ipos[w, trunk] = ipos0[0, trunk] + wp.vec3(sampled[w, 2], sampled[w, 3], sampled[w, 4])
+        body_ipos_out[w, trunk] = ipos0[0, trunk] + wp.vec3(sampled_out[w, 2], sampled_out[w, 3], sampled_out[w, 4])
 
 
 @wp.kernel
 def push_trunk(
-    seed: int,
-    step: wp.array(dtype=int),
+    # Model:
+    push_seed: int,
     push_steps: int,
     speed_lo: float,
     speed_hi: float,
-    pushes: wp.array(dtype=int),
-    qvel: wp.array2d(dtype=float),
-    kick: wp.array2d(dtype=float),
+    # Data in:
+    step_in: wp.array(dtype=int),
+    # Data out:
+    pushes_out: wp.array(dtype=int),
+    qvel_out: wp.array2d(dtype=float),
+    kick_out: wp.array2d(dtype=float),
 ):
     """Every ``push_steps`` control steps of an episode (not at its start) add a horizontal velocity of
     speed ~ U(lo, hi) in a uniform direction to the trunk (the free joint's world-frame linear velocity)."""
     w = wp.tid()
-    n = step[w]
+    n = step_in[w]
     if n == 0 or n % push_steps != 0:
         return
-    state = stream(seed, pushes[w], w)
-    pushes[w] = pushes[w] + 1
+    state = stream(push_seed, pushes_out[w], w)
+    pushes_out[w] = pushes_out[w] + 1
     speed = speed_lo + (speed_hi - speed_lo) * wp.randf(state)
     angle = 2.0 * wp.pi * wp.randf(state)
     dx = speed * wp.cos(angle)
     dy = speed * wp.sin(angle)
-    qvel[w, 0] = qvel[w, 0] + dx
-    qvel[w, 1] = qvel[w, 1] + dy
-    kick[w, 0] = dx
-    kick[w, 1] = dy
+    qvel_out[w, 0] = qvel_out[w, 0] + dx
+    qvel_out[w, 1] = qvel_out[w, 1] + dy
+    kick_out[w, 0] = dx
+    kick_out[w, 1] = dy
 
 
 def _bounds(r: Randomization, nominal_friction: float) -> tuple[np.ndarray, np.ndarray]:
@@ -218,7 +223,6 @@ class DomainRandomization:
             sample_domain,
             dim=self.num_envs,
             inputs=[
-                mask,
                 self.seed,
                 self._lo,
                 self._hi,
@@ -229,6 +233,7 @@ class DomainRandomization:
                 self._ancestors,
                 *self._nominal,
                 self.q0,
+                mask,
             ],
             outputs=[
                 self.resets,
@@ -254,8 +259,8 @@ class DomainRandomization:
         wp.launch(
             push_trunk,
             dim=self.num_envs,
-            inputs=[self.push_seed, step, push_steps, float(p.velocity[0]), float(p.velocity[1]), self.pushes],
-            outputs=[qvel, self.kick],
+            inputs=[self.push_seed, push_steps, float(p.velocity[0]), float(p.velocity[1]), step],
+            outputs=[self.pushes, qvel, self.kick],
             device=self.device,
         )
 
