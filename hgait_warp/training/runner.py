@@ -1,6 +1,7 @@
 """Hierarchical on-policy runner (paper §III-B): two PPO learners at their own rates.
 
-Every iteration collects ``rollout_steps`` low-level steps from all envs. The CPG policy acts every
+Every iteration collects ``rollout_steps`` low-level steps from all envs, stepping the play loop that
+evaluation and rendering step too (``sim/play_loop.py``). The CPG policy acts every
 ``cpg_decimation`` low-level steps and is rewarded with the sum of the low-level rewards of its
 sub-steps; the local feedback policy acts every low-level step. Both update once per iteration, and
 the cost curriculum advances once: k_c ← k_c^rate (``Curriculum.advance``). The end-to-end controller (the paper's baseline)
