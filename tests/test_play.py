@@ -88,6 +88,26 @@ def test_pd_control_step_is_the_spec_pd_law():
     assert energy > 0  # the joints moved under torque
 
 
+def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
+    # per joint: sum over the physics steps of |tau_j qd_j| dt, recomputed here from the same PD law
+    spec = _spec()
+    a, b = MujocoLaikago(spec), MujocoLaikago(spec)
+    targets = R.nominal_joint_pos(spec.robot) + 0.3
+    dt = b.model.opt.timestep
+    ref = np.zeros(len(targets))
+    qa, da = R.joint_qpos_adr(b.model, spec.robot), R.joint_dof_adr(b.model, spec.robot)
+    act = R.actuator_ids(b.model, spec.robot)
+    for _ in range(spec.timing.decimation):
+        q, qd = b.data.qpos[qa], b.data.qvel[da]
+        tau = pd_torque(q, qd, targets, spec.robot.kp, spec.robot.kd, R.torque_limits(spec.robot))
+        ref += np.abs(tau * qd) * dt
+        b.data.ctrl[act] = tau
+        mujoco.mj_step(b.model, b.data)
+    step = a.step(targets)
+    np.testing.assert_allclose(step.joint_energy, ref, rtol=1e-12, atol=0)
+    assert step.joint_energy.sum() == pytest.approx(step.energy, rel=1e-12) and step.energy > 0
+
+
 def test_perturbations_change_the_model_and_pushes_the_velocity():
     spec = _spec()
     plain = MujocoLaikago(spec)

@@ -2,7 +2,7 @@
 
     python tools/pick_variant.py runs/sweep.json PAPER_CONTROLLER --seeds 2,3 [--with NAME SPEC] > next.txt
 
-The winner beats the paper (results/paper.json) at the most commands, then draws the least mean power
+The winner beats the paper (the package's paper.json, as ``hgait report``) at the most commands, then draws the least mean power
 at 0.6-1.5 m/s (issue 17's energy target), then tracks best. ``--with NAME "SPEC [OPTIONS]"`` adds a line
 for another spec with its own options and the winner's (e.g. the smooth transition), seed 1. The choice and its reasons go to stderr.
 """
@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-PAPER = Path(__file__).resolve().parents[1] / "results" / "paper.json"
+from hgait_warp.analysis.report import load_paper
 
 
 def variants(sweep: dict) -> dict[str, dict]:
@@ -40,7 +40,7 @@ def main() -> int:
     ap.add_argument("--seeds", default="2,3")
     ap.add_argument("--with", dest="extra", nargs=2, action="append", default=[], metavar=("NAME", "SPEC"))
     args = ap.parse_args()
-    table = json.loads(PAPER.read_text())
+    table = load_paper()
     paper = {f"{c:g}": e for c, e in zip(table["commands"], table["tracking_error"][args.controller], strict=True)}
     runs = {
         name: run

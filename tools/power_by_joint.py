@@ -10,46 +10,23 @@ power and each joint's share (W).
 from __future__ import annotations
 
 import argparse
-import math
 
-import mujoco
 import numpy as np
-import torch
 
 from hgait_warp.analysis import play
-from hgait_warp.sim.mujoco_loop import pd_torque
 from hgait_warp.sim.robot import joint_names
 
 
 def power_by_joint(player: play.Player, command: float, seconds: float, warmup: float) -> dict:
     """Mean power per joint (W), speed (m/s) and CPG period (s) over ``seconds`` after ``warmup``."""
     player.reset(command)
-    robot, ctrl = player.robot, player.controller
-    m, d = robot.model, robot.data
-    steps, skip = round((warmup + seconds) / robot.control_dt), round(warmup / robot.control_dt)
-    per_joint = np.zeros(len(robot.tau))
-    speed, n = [], 0
-    for k in range(steps):
-        obs = torch.from_numpy(robot.observe()).unsqueeze(0)
-        with torch.inference_mode():
-            targets, player.state = ctrl.step(obs, torch.tensor([command]), player.state)
-        target = targets[0].double().numpy()
-        for _ in range(robot.decimation):  # the PD of mujoco_loop, with the power kept per joint
-            q, qd = d.qpos[robot._qadr], d.qvel[robot._dadr]
-            tau = pd_torque(q, qd, target, robot.kp, robot.kd, robot.limit)
-            if k >= skip:
-                per_joint += np.abs(tau * qd)
-                n += 1
-            d.ctrl[robot._act] = tau
-            mujoco.mj_step(m, d)
-        if k >= skip:
-            speed.append(float(d.qvel[robot._free_dof]))
-    freq = player.state.get("freq") if isinstance(player.state, dict) else None
+    dt = player.robot.control_dt
+    records = [player.step(command) for _ in range(round((warmup + seconds) / dt))][round(warmup / dt) :]
     return {
         "command": command,
-        "speed": float(np.mean(speed)),
-        "power": per_joint / n,
-        "period": 2 * math.pi / float(freq[0]) if freq is not None else math.nan,
+        "speed": float(np.mean([r.velocity for r in records])),
+        "power": np.mean([r.joint_power for r in records], axis=0),
+        "period": float(np.mean([r.period for r in records])),
     }
 
 

@@ -104,6 +104,7 @@ class StepRecord:
     velocity: float  # forward (world x) trunk velocity, m/s
     velocity_yz: float
     power: float  # sum |tau . qd| averaged over the control step, W
+    joint_power: np.ndarray  # the same per joint, W
     period: float  # CPG period, s (NaN end-to-end)
     gait: int  # gait code (-1 end-to-end)
     contact: np.ndarray  # (4,) bool
@@ -157,6 +158,7 @@ class Player:
             velocity=float(qvel[0]),
             velocity_yz=float(abs(qvel[1]) + abs(qvel[2])),
             power=result.energy / dt,
+            joint_power=result.joint_energy / dt,
             period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
             contact=self.robot.foot_contact(self.spec.costs.contact_height),

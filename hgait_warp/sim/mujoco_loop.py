@@ -57,11 +57,13 @@ def pd_torque(
 
 @dataclass
 class ControlStep:
-    """What one control step did: mechanical energy sum |tau . qd| dt over its physics steps (J), and
-    whether a trunk, hip or thigh touched the floor at its last physics step (the eval's fall)."""
+    """What one control step did: mechanical energy sum |tau . qd| dt over its physics steps (J), in
+    total and per joint, and whether a trunk, hip or thigh touched the floor at its last physics step
+    (the eval's fall)."""
 
     energy: float
     fell: bool
+    joint_energy: np.ndarray
 
 
 class MujocoLaikago:
@@ -108,12 +110,12 @@ class MujocoLaikago:
     def step(self, targets: np.ndarray) -> ControlStep:
         """One control step: ``decimation`` x (PD torque into ctrl, ``mj_step``) holding ``targets``."""
         m, d = self.model, self.data
-        energy, self.tau[:] = _pd_steps(
+        energy, self.tau[:], joint_energy = _pd_steps(
             m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation
         )
         # mj_step leaves the poses of the pre-integration state; the feet's height is read after it
         mujoco.mj_kinematics(m, d)
-        return ControlStep(energy=energy, fell=self._touches(self._fall_geoms))
+        return ControlStep(energy=energy, fell=self._touches(self._fall_geoms), joint_energy=joint_energy)
 
     def _touches(self, geoms: set[int]) -> bool:
         c = self.data.contact
@@ -145,19 +147,22 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
     robot = spec.robot
     qa, da = laikago.joint_qpos_adr(model, robot), laikago.joint_dof_adr(model, robot)
     act = laikago.actuator_ids(model, robot)
-    energy, _ = _pd_steps(
+    energy, _, _ = _pd_steps(
         model, data, targets, robot.kp, robot.kd, laikago.torque_limits(robot), qa, da, act, spec.timing.decimation
     )
     return energy
 
 
-def _pd_steps(model, data, targets, kp, kd, limit, qa, da, act, decimation) -> tuple[float, np.ndarray]:
-    """``decimation`` x (PD torque into ctrl, ``mj_step``); the energy sum |tau . qd| dt and the last tau."""
-    energy, tau = 0.0, np.zeros(len(qa))
+def _pd_steps(model, data, targets, kp, kd, limit, qa, da, act, decimation) -> tuple[float, np.ndarray, np.ndarray]:
+    """``decimation`` x (PD torque into ctrl, ``mj_step``); the energy sum |tau . qd| dt, the last tau,
+    and the energy per joint."""
+    energy, tau, per_joint = 0.0, np.zeros(len(qa)), np.zeros(len(qa))
     for _ in range(decimation):
         q, qd = data.qpos[qa], data.qvel[da]
         tau = pd_torque(q, qd, targets, kp, kd, limit)
         data.ctrl[act] = tau
-        energy += float(np.abs(tau * qd).sum()) * model.opt.timestep
+        power = np.abs(tau * qd)
+        energy += float(power.sum()) * model.opt.timestep
+        per_joint += power * model.opt.timestep
         mujoco.mj_step(model, data)
-    return energy, tau
+    return energy, tau, per_joint
