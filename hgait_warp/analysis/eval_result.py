@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
 
@@ -89,13 +90,68 @@ class EvalResult(_Open):
     robustness: Optional[dict[str, Any]] = None
 
 
+def _field_error(loc: tuple, message: str, value: Any) -> ValidationError:
+    """A validation error at ``loc`` inside the model being checked (pydantic prefixes the outer fields), so
+    that a cross-field check names the exact entry, as pydantic's own errors do."""
+    error = PydanticCustomError("paper", message)
+    return ValidationError.from_exception_data("Paper", [{"type": error, "loc": loc, "input": value}])
+
+
+Watts = Optional[Annotated[float, Field(ge=0)]]  # null: no data in that bin
+
+
+class PaperEnergy(BaseModel):
+    """The paper's logged energy per bin of measured speed, bins [c − w/2, c + w/2) as in
+    ``metrics.energy_by_speed_bins``: mean mechanical power Σ|τ·q̇| (W) per controller and bin, the COT
+    where the paper's data gives it (P/(m·g·v) with its ``mass`` and the bin's mean speed) and the sample
+    count where it is given. Every row has one value per bin; null where there is none."""
+
+    model_config = ConfigDict(extra="allow")
+
+    bin_width: float = Field(gt=0, description="m/s")
+    bin_centers: list[float] = Field(min_length=1, description="m/s, increasing, bins not overlapping")
+    mass: Optional[float] = Field(None, gt=0, description="kg: the robot mass the paper's COT divides by")
+    power: dict[str, list[Watts]] = Field(min_length=1, description="{controller: W per bin}")
+    cot: dict[str, list[Watts]] = Field(default_factory=dict, description="{controller: COT per bin}")
+    samples: dict[str, list[Optional[Annotated[int, Field(ge=1)]]]] = Field(
+        default_factory=dict, description="{controller: logged samples per bin}"
+    )
+
+    @model_validator(mode="after")
+    def _one_value_per_bin(self) -> PaperEnergy:
+        centers = self.bin_centers
+        for i in range(1, len(centers)):
+            if centers[i] - centers[i - 1] < self.bin_width - 1e-9:
+                raise _field_error(
+                    ("bin_centers", i),
+                    f"bins of width {self.bin_width:g} must increase without overlapping",
+                    centers[i],
+                )
+        for table in ("power", "cot", "samples"):
+            for name, values in getattr(self, table).items():
+                if len(values) != len(centers):
+                    raise _field_error(
+                        (table, name), f"must have one value per bin ({len(centers)}), got {len(values)}", values
+                    )
+                if table == "power":
+                    continue
+                if name not in self.power:
+                    raise _field_error((table, name), "has no power row", values)
+                for i, (v, p) in enumerate(zip(values, self.power[name])):
+                    if v is not None and p is None:
+                        raise _field_error((table, name, i), "given for a bin without power", v)
+        return self
+
+
 class Paper(BaseModel):
-    """The paper's numbers (package data ``paper.json``): tracking error per controller and command."""
+    """The paper's numbers (package data ``paper.json``): tracking error per controller and command, and
+    optionally its logged energy per bin of measured speed (``PaperEnergy``)."""
 
     model_config = ConfigDict(extra="allow")
 
     commands: list[float]
     tracking_error: dict[str, list[Number]]
+    energy: Optional[PaperEnergy] = None
 
     @model_validator(mode="after")
     def _one_value_per_command(self) -> Paper:
@@ -188,11 +244,16 @@ def controller_labels(evals: Sequence[Mapping[str, Any]]) -> list[str]:
     return out
 
 
-def paper_key(ev: Mapping[str, Any], paper: Mapping[str, Any] | None) -> str | None:
-    """The paper's row for this eval: its controller name, else its spec name, else None."""
+def paper_key(
+    ev: Mapping[str, Any],
+    paper: Mapping[str, Any] | None,
+    measure: Literal["tracking_error", "energy"] = "tracking_error",
+) -> str | None:
+    """The paper's row for this eval in one of its tables (``tracking_error``, or ``energy``: the power
+    table): its controller name, else its spec name, else None."""
     if not paper:
         return None
-    table = paper.get("tracking_error", {})
+    table = (paper.get("energy") or {}).get("power", {}) if measure == "energy" else paper.get(measure, {})
     for key in (ev.get("controller"), ev.get("spec")):
         if isinstance(key, str) and key in table:
             return key
@@ -204,6 +265,21 @@ def paper_tracking(paper: Mapping[str, Any] | None, key: str | None) -> dict[flo
     if not paper or key is None:
         return {}
     return {round(float(c), 6): number(v) for c, v in zip(paper["commands"], paper["tracking_error"][key])}
+
+
+def paper_energy(paper: Mapping[str, Any] | None, key: str | None) -> dict[str, Any] | None:
+    """One paper row's energy by speed bin (``paper_key(ev, paper, "energy")``): arrays keyed ``center``
+    (m/s), ``power`` (W), ``cot`` and ``samples`` (NaN where not given), and the ``width`` of a bin; None
+    without one."""
+    energy = (paper or {}).get("energy")
+    if not energy or key is None or key not in energy["power"]:
+        return None
+    n = len(energy["bin_centers"])
+    return {
+        "center": numbers(energy["bin_centers"]),
+        "width": number(energy["bin_width"]),
+        **{table: numbers(energy.get(table, {}).get(key, [None] * n)) for table in ("power", "cot", "samples")},
+    }
 
 
 def fmt(x: Any, digits: int = 3) -> str:
