@@ -100,7 +100,7 @@ def make_report(evals: list[dict], out_dir: Path | str, paper: Mapping[str, Any]
 
     figures: list[Path] = [plot_tracking_error(evals, labels, colors, paper, out / "tracking_error.png")]
     for fig in (
-        plot_energy(evals, labels, colors, out / "energy.png"),
+        plot_energy(evals, labels, colors, paper, out / "energy.png"),
         plot_cpg_period(evals, labels, colors, out / "cpg_period.png"),
         plot_sweeps(evals, labels, colors, out / "sweep.png"),
     ):

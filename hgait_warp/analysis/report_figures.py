@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from hgait_warp.analysis.eval_result import column, fmt, number, numbers, paper_key, paper_tracking
+from hgait_warp.analysis.eval_result import column, fmt, number, numbers, paper_energy, paper_key, paper_tracking
 from hgait_warp.analysis.footfalls import footfall_phases
 from hgait_warp.analysis.metrics import (
     ENERGY_BIN_CENTERS,
@@ -76,25 +76,46 @@ def plot_tracking_error(evals, labels, colors, paper, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_energy(evals, labels, colors, path: Path) -> Path | None:
-    """Mean power and COT vs measured speed, in the paper's 0.2 m/s bins (0.1 … 1.5 m/s)."""
-    series = []
-    for ev, label, color in zip(evals, labels, colors):
-        pts = [p for p in (ev.get("speed_power") or []) if isinstance(p, Mapping)]
-        if not pts:
-            continue
-        speeds = [number(p.get("speed")) for p in pts]
-        powers = [number(p.get("power")) for p in pts]
-        cots = [number(p.get("cot")) for p in pts]
-        bins = energy_by_speed_bins(speeds, powers, ENERGY_BIN_CENTERS, ENERGY_BIN_WIDTH, cots=cots)
-        series.append((label, color, bins))
+def energy_bins(ev: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    """An eval's per-env speed/power points in the paper's 0.2 m/s bins (``energy_by_speed_bins``); None
+    without points. The figure and the summary's energy tables both read it."""
+    pts = [p for p in (ev.get("speed_power") or []) if isinstance(p, Mapping)]
+    if not pts:
+        return None
+    speeds = [number(p.get("speed")) for p in pts]
+    powers = [number(p.get("power")) for p in pts]
+    cots = [number(p.get("cot")) for p in pts]
+    return energy_by_speed_bins(speeds, powers, ENERGY_BIN_CENTERS, ENERGY_BIN_WIDTH, cots=cots)
+
+
+def plot_energy(evals, labels, colors, paper, path: Path) -> Path | None:
+    """Mean power and COT vs measured speed, in the paper's 0.2 m/s bins (0.1 … 1.5 m/s): ours solid,
+    the paper's logged energy for each controller's paper row dashed with hollow markers in its colour
+    (its COT only where the paper's data gives one)."""
+    series = [
+        (label, color, ev, b) for ev, label, color in zip(evals, labels, colors) if (b := energy_bins(ev)) is not None
+    ]
     if not series:
         return None
     fig = Figure(figsize=(11, 4.4))
     ax_p, ax_c = fig.subplots(1, 2)
-    for label, color, b in series:
+    for label, color, _, b in series:
         ax_p.plot(b["center"], b["power"], color=color, marker="o", lw=1.8, label=label)
         ax_c.plot(b["center"], b["cot"], color=color, marker="o", lw=1.8, label=label)
+    drawn_paper: set[str] = set()
+    for _, color, ev, _ in series:
+        key = paper_key(ev, paper, "energy")
+        pe = paper_energy(paper, key)
+        if pe is None or key in drawn_paper:
+            continue
+        drawn_paper.add(key)
+        style = dict(color=color, ls="--", marker="o", mfc="none", lw=1.2, alpha=0.8, label=f"paper {key}")
+        ax_p.plot(pe["center"], pe["power"], **style)
+        if np.isfinite(pe["cot"]).any():
+            ax_c.plot(pe["center"], pe["cot"], **style)
+        for c, w, n in zip(pe["center"], pe["power"], pe["samples"]):
+            if np.isfinite(n) and np.isfinite(w):
+                ax_p.annotate(f"n={n:.0f}", (c, w), xytext=(4, 4), textcoords="offset points", fontsize=7, color=color)
     for ax, ylabel, title in (
         (ax_p, "mean mechanical power Σ|τ·q̇| (W)", "Mechanical power"),
         (ax_c, "cost of transport P/(m·g·v) (–)", "Cost of transport"),
@@ -107,16 +128,14 @@ def plot_energy(evals, labels, colors, path: Path) -> Path | None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(f"Energy by measured speed ({ENERGY_BIN_WIDTH:g} m/s bins)")
-    fig.text(
-        0.5,
-        -0.02,
-        "Empty bins are left out (no env ran at that speed); the paper gives these only as a figure.",
-        ha="center",
-        va="top",
-        fontsize=8,
-        style="italic",
-        color="0.35",
-    )
+    note = "Empty bins are left out (no env ran at that speed)."
+    if drawn_paper:
+        mass = number(paper["energy"].get("mass"))
+        note += (
+            "\nPaper (dashed, hollow): its logged energy, one env and few samples per bin (n: samples where given);"
+            f" its COT only where its data gives one{f' (m = {mass:g} kg)' if math.isfinite(mass) else ''}."
+        )
+    fig.text(0.5, -0.02, note, ha="center", va="top", fontsize=8, style="italic", color="0.35")
     return _save(fig, path)
 
 

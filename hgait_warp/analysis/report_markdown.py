@@ -10,9 +10,18 @@ from typing import Any
 
 import numpy as np
 
-from hgait_warp.analysis.eval_result import column, fmt, number, numbers, paper_key, paper_tracking, rows_by_command
-from hgait_warp.analysis.metrics import FIDELITY_TARGET
-from hgait_warp.analysis.report_figures import gait_names, sweep_error
+from hgait_warp.analysis.eval_result import (
+    column,
+    fmt,
+    number,
+    numbers,
+    paper_energy,
+    paper_key,
+    paper_tracking,
+    rows_by_command,
+)
+from hgait_warp.analysis.metrics import ENERGY_BIN_WIDTH, FIDELITY_TARGET
+from hgait_warp.analysis.report_figures import energy_bins, gait_names, sweep_error
 from hgait_warp.analysis.seeds import seeds_markdown
 
 
@@ -25,6 +34,54 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return lines
+
+
+def energy_markdown(evals, labels, paper) -> list[str]:
+    """Per controller with speed/power points: our mean power per 0.2 m/s bin of measured speed (the energy
+    figure's bins) beside the paper's logged power for its row, their ratio, and both COTs."""
+    items = [(ev, label, b) for ev, label in zip(evals, labels) if (b := energy_bins(ev)) is not None]
+    if not items:
+        return []
+    lines = [
+        "## Energy by measured speed: ours vs the paper",
+        "",
+        f"Mean power Σ|τ·q̇| (W) per {ENERGY_BIN_WIDTH:g} m/s bin of measured speed, as in energy.png: ours over "
+        "the envs whose mean speed falls in the bin; the paper's from its logged energy (one env, few samples per "
+        "bin; n where its data gives the count), its COT only where given. Ratio: ours / paper.",
+        "",
+    ]
+    for ev, label, b in items:
+        key = paper_key(ev, paper, "energy")
+        theirs = _paper_on_bins(paper_energy(paper, key), b["center"])
+        header = ["speed bin (m/s)", "envs", "ours (W)"]
+        header += [f"paper {key} (W)", "ours / paper", "COT ours", "COT paper"] if theirs else ["COT ours"]
+        rows = []
+        for i, c in enumerate(b["center"]):
+            if not b["count"][i] and not (theirs and math.isfinite(theirs["power"][i])):
+                continue
+            row = [f"{c - ENERGY_BIN_WIDTH / 2:.1f}–{c + ENERGY_BIN_WIDTH / 2:.1f}", str(b["count"][i])]
+            row.append(fmt(b["power"][i], 0))
+            if theirs:
+                power, n = theirs["power"][i], theirs["samples"][i]
+                row.append(fmt(power, 0) + (f" (n={n:.0f})" if math.isfinite(n) else ""))
+                row.append(fmt(b["power"][i] / power if power > 0 else math.nan, 2))
+            row.append(fmt(b["cot"][i], 2))
+            if theirs:
+                row.append(fmt(theirs["cot"][i], 2))
+            rows.append(row)
+        lines += [f"### {label}", ""] + _md_table(header, rows) + [""]
+    return lines
+
+
+def _paper_on_bins(pe: Mapping[str, Any] | None, centers: np.ndarray) -> dict[str, np.ndarray]:
+    """The paper's energy row (``paper_energy``) on our bins: NaN in a bin it has no data for or does not
+    share with ours (same centre and width); empty without a row."""
+    if pe is None:
+        return {}
+    same_width = math.isclose(pe["width"], ENERGY_BIN_WIDTH)
+    index = {round(float(c), 6): j for j, c in enumerate(pe["center"])} if same_width else {}
+    at = [index.get(round(float(c), 6)) for c in centers]
+    return {k: np.array([pe[k][j] if j is not None else math.nan for j in at]) for k in ("power", "cot", "samples")}
 
 
 def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
@@ -134,6 +191,8 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
             rows,
         )
         lines.append("")
+
+    lines += energy_markdown(evals, labels, paper)
 
     swept = [(ev, label) for ev, label in zip(evals, labels) if ev.get("sweep")]
     if swept:
