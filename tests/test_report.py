@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ from typer.testing import CliRunner
 
 from cli.report import report
 from hgait_warp.analysis import metrics as m
+from hgait_warp.analysis.eval_result import Paper, check_paper
 from hgait_warp.analysis.report import ReportError, controller_labels, load_paper, make_report, validate_eval
 
 PI = math.pi
@@ -100,6 +103,81 @@ def test_paper_json_holds_the_reference_numbers(paper):
     assert paper["tracking_error"]["trot"] == [0.061, 0.051, 0.131, 0.069, 0.445]
     assert paper["tracking_error"]["baseline"][-1] == 0.022
     assert set(paper["tracking_error"]) == {"trot", "pace", "bound", "multigait", "baseline"}
+
+
+def test_paper_json_holds_the_reference_energy(paper):
+    # hand-copied from the reference's table "Their logged energy, as mean mechanical power ..."
+    energy = Paper.model_validate(paper).energy
+    assert energy is not None and energy.bin_width == 0.2 and energy.mass == 25.4
+    assert energy.bin_centers == [0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5]  # the bins 0.2-0.4 ... 1.4-1.6
+    assert set(energy.power) == set(paper["tracking_error"]) and set(energy.cot) == {"multigait", "baseline"}
+    assert (energy.power["multigait"][3], energy.cot["multigait"][3]) == (126, 0.60)  # 0.8-1.0 m/s
+    assert (energy.power["baseline"][5], energy.cot["baseline"][5]) == (363, 1.19)  # 1.2-1.4 m/s
+    assert energy.power["bound"][1] == 112 and energy.power["trot"][6] is None  # "–": no trot at 1.4-1.6
+    assert (energy.power["multigait"][6], energy.samples["multigait"]) == (601, [None] * 6 + [26])
+
+
+def test_paper_cot_implies_a_mean_speed_inside_its_bin(paper):
+    # COT = P/(m·g·v̄) with the bin's mean speed v̄: each given COT (rounded to 0.01) puts v̄ in its bin
+    energy = paper["energy"]
+    mg, half = energy["mass"] * m.GRAVITY, energy["bin_width"] / 2
+    for name, cots in energy["cot"].items():
+        for c, power, cot in zip(energy["bin_centers"], energy["power"][name], cots):
+            fastest, slowest = power / (mg * (cot - 0.005)), power / (mg * (cot + 0.005))
+            assert fastest >= c - half and slowest <= c + half, (name, c)
+
+
+@pytest.mark.parametrize(
+    "edit, where",
+    [
+        (lambda e: e["power"]["trot"].pop(), "energy.power.trot: must have one value per bin (7), got 6"),
+        (lambda e: e["power"]["pace"].__setitem__(1, "63 W"), "energy.power.pace[1]: Input should be a valid number"),
+        (lambda e: e["power"]["bound"].__setitem__(0, -82), "energy.power.bound[0]: Input should be greater than"),
+        (lambda e: e["cot"].__setitem__("walk", [1.0] * 7), "energy.cot.walk: has no power row"),
+        (lambda e: e["cot"].__setitem__("trot", [1.0] * 7), "energy.cot.trot[6]: given for a bin without power"),
+        (lambda e: e["bin_centers"].__setitem__(2, 0.6), "energy.bin_centers[2]: bins of width 0.2 must increase"),
+        (lambda e: e.pop("power"), "energy.power: Field required"),
+    ],
+)
+def test_malformed_paper_energy_names_the_field(paper, edit, where):
+    bad = copy.deepcopy(paper)
+    edit(bad["energy"])
+    with pytest.raises(ReportError) as info:
+        check_paper(bad, "paper.json")
+    assert str(info.value).startswith(f"paper.json: {where}")
+
+
+def test_energy_summary_sets_our_bins_beside_the_papers(evals, paper, tmp_path):
+    picked = [evals[0], evals[3], evals[5]]  # trot, multigait (jump), baseline
+    written = make_report(picked, tmp_path, paper)
+    assert tmp_path / "energy.png" in written
+    md = (tmp_path / "summary.md").read_text()
+    section = md[md.index("## Energy by measured speed") :]
+
+    def row(label, bin_):
+        table = section[section.index(f"### {label}\n") :]
+        return next(line for line in table.splitlines() if line.startswith(f"| {bin_} |"))
+
+    def ours(ev, lo):  # the envs whose mean speed lies in [lo, lo + 0.2), by hand
+        pts = [p for p in ev["speed_power"] if lo - 1e-9 <= p["speed"] < lo + 0.2 - 1e-9]
+        return len(pts), np.mean([p["power"] for p in pts]), np.mean([p["cot"] for p in pts])
+
+    n, w, cot = ours(evals[3], 0.2)
+    assert (
+        n == 3 and row("multigait", "0.2–0.4") == f"| 0.2–0.4 | 3 | {w:.0f} | 111 | {w / 111:.2f} | {cot:.2f} | 1.49 |"
+    )
+    n, w, cot = ours(evals[3], 1.4)
+    assert row("multigait", "1.4–1.6") == f"| 1.4–1.6 | {n} | {w:.0f} | 601 (n=26) | {w / 601:.2f} | {cot:.2f} | 1.68 |"
+    n, w, cot = ours(evals[5], 1.2)
+    assert row("baseline", "1.2–1.4") == f"| 1.2–1.4 | {n} | {w:.0f} | 363 | {w / 363:.2f} | {cot:.2f} | 1.19 |"
+    n, w, cot = ours(evals[0], 1.4)  # the paper has no trot there, nor any trot COT
+    assert row("trot", "1.4–1.6") == f"| 1.4–1.6 | {n} | {w:.0f} | — | — | {cot:.2f} | — |"
+    assert "| speed bin (m/s) | envs | ours (W) | paper trot (W) | ours / paper | COT ours | COT paper |" in section
+    assert "0.0–0.2" not in section  # a bin empty on both sides is left out
+
+    make_report(picked[:1], tmp_path / "bare", None)  # without the paper: our columns only
+    bare = (tmp_path / "bare" / "summary.md").read_text()
+    assert "| speed bin (m/s) | envs | ours (W) | COT ours |" in bare and "paper trot" not in bare
 
 
 def test_report_writes_every_figure_and_the_summary(evals, paper, tmp_path):
@@ -204,6 +282,18 @@ def test_cli_invalid_inputs_exit_2(tmp_path):
     assert runner.invoke(app, [str(good), "--paper", str(tmp_path / "missing.json")]).exit_code == 2
 
 
+def test_cli_names_the_bad_field_of_a_paper_file(paper, tmp_path):
+    bad = copy.deepcopy(paper)
+    bad["energy"]["power"]["trot"].pop()
+    (tmp_path / "paper.json").write_text(json.dumps(bad))
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"controller": "trot", "per_command": [{"command": 0.3, "tracking_error": 0.1}]}))
+    result = runner.invoke(app, [str(good), "--paper", str(tmp_path / "paper.json"), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "paper.json: energy.power.trot: must have one value per bin (7), got 6" in result.output
+    assert len(result.output.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
 def test_cli_writes_the_report_from_folders(evals, tmp_path):
     for ev in evals[:3]:
         run = tmp_path / "runs" / ev["controller"]
@@ -289,6 +379,24 @@ def test_energy_title_is_a_title_and_the_note_a_footnote(figures):
     assert len(notes) == 1 and "Empty bins" in notes[0].get_text() and notes[0].get_position()[1] < 0.1
 
 
+def test_energy_figure_draws_the_papers_bins_beside_ours(figures, evals, paper):
+    ax_p, ax_c = figures["energy.png"].axes[:2]
+    colors = dict(zip(controller_labels(evals), ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]))
+    energy = paper["energy"]
+    for ax, table in ((ax_p, "power"), (ax_c, "cot")):
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        drawn = sorted(label.removeprefix("paper ") for label in lines if label.startswith("paper "))
+        assert drawn == sorted(energy[table])  # power for all five; COT only where the paper gives it
+        for name in drawn:
+            line, mine = lines[f"paper {name}"], lines[name if name != "multigait" else "multigait (jump)"]
+            assert line.get_linestyle() == "--" and line.get_markerfacecolor() == "none"
+            assert line.get_color() == mine.get_color() == colors[mine.get_label()]  # the controller's colour
+            assert list(line.get_xdata()) == energy["bin_centers"]
+            np.testing.assert_array_equal(line.get_ydata(), [np.nan if v is None else v for v in energy[table][name]])
+    assert any(t.get_text() == "n=26" for t in ax_p.texts)  # the paper's thin 1.4-1.6 m/s multigait bin
+
+
 def test_the_packaged_paper_numbers_are_results_paper_json():
     # the package ships its own copy (a non-editable install has no results/); the two must not drift
     assert load_paper() == load_paper(PAPER_JSON)
+    assert resources.files("hgait_warp.analysis").joinpath("paper.json").read_bytes() == PAPER_JSON.read_bytes()
