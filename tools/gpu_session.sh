@@ -8,6 +8,8 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
+#   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
+#                                              # kernel cache), then budget CAP FILE, op by op if the test failed
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
@@ -78,6 +80,13 @@ case "$phase" in
   sweep)
     sweep_runs "${1:-420}" "${2:-8192}" "${3:?sweep FILE}"
     ;;
+  checked)
+    timeout "${TEST_LIMIT:-200}" python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py -k rollout_graph_equals 2>&1 |
+      tail -n 5 | tee "$OUT/test_gpu.txt"
+    grep -q "1 passed" "$OUT/test_gpu.txt" || export TRAIN_FLAGS="${TRAIN_FLAGS:-} --no-cuda-graph"
+    echo "TRAIN_FLAGS=${TRAIN_FLAGS:-}"
+    budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
+    ;;
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
@@ -88,5 +97,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
