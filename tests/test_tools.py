@@ -130,6 +130,7 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
         ("scalar", 1, 4, 4),
     ]
     assert runs[1]["overrides"] == ["train.rollout_steps=10", "policy.low.std_type=scalar"]
+    assert all(r["device"] and r["commit"] for r in runs)  # each run says where and from which code
     assert "| rsl_rl | 1 |" in proc.stdout and "| scalar | 1 |" in proc.stdout
     again = run_tool(*args)  # both runs are in the file: nothing trains again
     assert again.returncode == 0 and len(out.read_text().splitlines()) == 2

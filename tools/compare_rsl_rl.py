@@ -29,6 +29,7 @@ from cli.side_by_side import SweepFileError, parse_seeds
 from gaitspec.io import load_spec
 from gaitspec.overrides import OverrideError, apply_overrides
 from hgait_warp.analysis.seeds import Spread
+from hgait_warp.provenance import device_name, git_commit
 
 QUARTERS = (0.25, 0.5, 0.75, 1.0)
 WINDOW = 5  # iterations averaged at each quarter
@@ -45,12 +46,12 @@ def parse_learner(text: str) -> tuple[str, str, list[str]]:
     return name.strip(), kind, overrides
 
 
-def train_hgait(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
+def train_hgait(spec, num_envs: int, iterations: int, device: str = "cpu") -> tuple[list[float], list[float]]:
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
     torch.manual_seed(spec.seed)  # as hgait train does
-    runner = Runner(spec, GaitEnv(spec, num_envs, "cpu"), cuda_graph=False)
+    runner = Runner(spec, GaitEnv(spec, num_envs, device), cuda_graph=True)  # graphs on a GPU, as hgait train
     reward, tracking = [], []
     for _ in range(iterations):
         stats = runner.step()
@@ -59,7 +60,7 @@ def train_hgait(spec, num_envs: int, iterations: int) -> tuple[list[float], list
     return reward, tracking
 
 
-def train_rsl_rl(spec, num_envs: int, iterations: int) -> tuple[list[float], list[float]]:
+def train_rsl_rl(spec, num_envs: int, iterations: int, device: str = "cpu") -> tuple[list[float], list[float]]:
     from rsl_rl.runners import OnPolicyRunner
 
     from hgait_warp.training.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
@@ -69,7 +70,7 @@ def train_rsl_rl(spec, num_envs: int, iterations: int) -> tuple[list[float], lis
 
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            self.sums = torch.zeros(2)
+            self.sums = torch.zeros(2, device=device)
 
         def step(self, actions):
             out = super().step(actions)
@@ -77,8 +78,8 @@ def train_rsl_rl(spec, num_envs: int, iterations: int) -> tuple[list[float], lis
             return out
 
     torch.manual_seed(spec.seed)
-    env = Logged(spec, num_envs, "cpu")
-    runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device="cpu")
+    env = Logged(spec, num_envs, device)
+    runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device=device)
     attach_curriculum(runner, env)
     reward, tracking = [], []
 
@@ -144,6 +145,7 @@ def main() -> int:
         help="a spec override for every learner (as hgait train --set)",
     )
     parser.add_argument("--out", type=Path, default=Path("compare_rsl_rl.jsonl"))
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (hgait with its CUDA graphs there)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--report", action="store_true", help="print the table of --out; train nothing")
     args = parser.parse_args()
@@ -167,7 +169,7 @@ def main() -> int:
             spec = specs[name].model_copy(update={"seed": seed})
             start = time.perf_counter()
             train = train_rsl_rl if kind == "rsl_rl" else train_hgait
-            reward, tracking = train(spec, args.num_envs, args.iterations)
+            reward, tracking = train(spec, args.num_envs, args.iterations, args.device)
             run = {
                 "learner": name,
                 "kind": kind,
@@ -177,6 +179,8 @@ def main() -> int:
                 "spec_hash": spec.hash(),
                 "num_envs": args.num_envs,
                 "iterations": args.iterations,
+                "device": device_name(args.device),
+                "commit": git_commit(),
                 "seconds": round(time.perf_counter() - start, 1),
                 "reward": reward,
                 "tracking": tracking,
