@@ -10,6 +10,8 @@
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
+#   bash tools/gpu_session.sh learning [SEEDS] # issue 23 on the GPU: the baseline trained by rsl_rl, hgait and
+#                                              # hgait's rsl_rl-matching combination, 8 192 envs x 150 iterations
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
@@ -87,6 +89,12 @@ case "$phase" in
     echo "TRAIN_FLAGS=${TRAIN_FLAGS:-}"
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
+  learning)
+    python3 tools/compare_rsl_rl.py specs/baseline.yaml --device "$DEVICE" --num-envs 8192 --iterations 150 \
+      --seeds "${1:-1,2,3}" --learner rsl_rl --learner hgait \
+      --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
+      --out "$OUT/compare-gpu.jsonl" 2>&1 | grep -v "^Module "
+    ;;
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
@@ -97,5 +105,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
