@@ -201,6 +201,10 @@ def test_a_folder_without_a_checkpoint_is_not_offered_for_resume(cli, tmp_path):
     assert result.exit_code == 2 and "holds no checkpoint" in out and "--force" in out, out
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
     # Protection: cli/main.py's guard around the command imports and train's KeyboardInterrupt handler
     # around its start-up. Before: a KeyboardInterrupt traceback from the middle of an import.
@@ -223,6 +227,9 @@ def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            # as from a terminal: a shell's background job (`cmd &`, how CI may be launched) inherits SIGINT
+            # ignored, and Python then keeps ignoring it until train installs its own handler
+            preexec_fn=_default_sigint,
         )
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
