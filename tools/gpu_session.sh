@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # What we ran on the GPU machine to produce BENCHMARKS.md and results/.
-# On the device, after the wheels are installed into /tmp/site (see shared/device/README.md):
+# On the device, after the wheels are installed into /tmp/site (tools/stage_gpu_wheels.sh, then the runs it prints):
 #   bash tools/gpu_session.sh bench            # GPU tests + hgait bench at 4096/16384/65536 envs + the updates + a profile
 #   bash tools/gpu_session.sh train SECS ENVS  # the shipped controllers ($CONTROLLERS) side by side, then eval
 #   bash tools/gpu_session.sh sweep SECS ENVS FILE  # the variants of FILE (name spec [--set ...] per line)
@@ -83,9 +83,12 @@ case "$phase" in
     sweep_runs "${1:-420}" "${2:-8192}" "${3:?sweep FILE}"
     ;;
   checked)
-    timeout "${TEST_LIMIT:-200}" python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py -k rollout_graph_equals 2>&1 |
-      tail -n 5 | tee "$OUT/test_gpu.txt"
-    grep -q "1 passed" "$OUT/test_gpu.txt" || export TRAIN_FLAGS="${TRAIN_FLAGS:-} --no-cuda-graph"
+    # pytest's exit status decides (the project's -q prints no "1 passed" line to grep for)
+    timeout "${TEST_LIMIT:-200}" python3 -m pytest -q -p no:cacheprovider -rA tests/test_gpu.py -k rollout_graph_equals \
+      > "$OUT/test_gpu.txt" 2>&1
+    status=$?
+    tail -n 5 "$OUT/test_gpu.txt"
+    [ "$status" = 0 ] || export TRAIN_FLAGS="${TRAIN_FLAGS:-} --no-cuda-graph"
     echo "TRAIN_FLAGS=${TRAIN_FLAGS:-}"
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
