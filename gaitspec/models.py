@@ -370,6 +370,25 @@ class Ppo(Strict):
     )
 
 
+class RandomPeriod(Strict):
+    """Worlds whose CPG period is drawn at random instead of chosen by the CPG policy: the low level
+    learns to walk at every period, not only at the one the CPG policy settles on early. Their CPG-policy
+    samples are left out of its update (the period it chose had no effect there)."""
+
+    fraction: Annotated[float, Field(ge=0.0, le=1.0)] = Field(0.0, description="share of the worlds (0: off)")
+    until: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        1.0, description="share of the training budget's iterations during which they draw"
+    )
+    hold: Positive = Field(1.0, description="seconds between draws (whole CPG windows)")
+    period: Interval | None = Field(None, description="range the periods are drawn from, s (default: cpg.period)")
+
+    @model_validator(mode="after")
+    def _learns_at_all(self) -> RandomPeriod:
+        if self.fraction == 1.0 and self.until == 1.0:
+            raise ValueError("fraction 1 until the end leaves the CPG policy no sample to learn from")
+        return self
+
+
 class Train(Strict):
     num_envs: Annotated[int, Field(ge=1, le=MAX_ENVS)] = 4096
     iterations: Annotated[int, Field(ge=1)] = 1500
@@ -377,6 +396,7 @@ class Train(Strict):
         50, description="low-level steps per env per iteration (a multiple of the CPG decimation)"
     )
     checkpoint_every: Annotated[int, Field(ge=1)] = 100
+    random_period: RandomPeriod = RandomPeriod()
 
 
 # --------------------------------------------------------------------------- the spec
@@ -462,6 +482,18 @@ class GaitSpec(Strict):
             )
         return self
 
+    @model_validator(mode="after")
+    def _random_period_fits(self) -> GaitSpec:
+        draw = self.train.random_period
+        if draw.fraction == 0.0:
+            return self
+        if self.controller != "hierarchical":
+            raise ValueError("train.random_period: an end_to_end controller has no CPG period to draw")
+        lo, hi = self.cpg.period
+        if draw.period is not None and not lo <= draw.period[0] <= draw.period[1] <= hi:
+            raise ValueError(f"train.random_period.period {list(draw.period)} must lie within cpg.period [{lo}, {hi}]")
+        return self
+
     def high_ppo(self) -> Ppo:
         """The high level's PPO settings: ``ppo`` with ``ppo_high`` laid over it."""
         try:
@@ -520,6 +552,8 @@ class GaitSpec(Strict):
             exclude["randomization"] = True
         if self.sim == Sim():
             exclude["sim"] = True
+        if self.train.random_period == RandomPeriod():
+            exclude["train"] = {"random_period"}
         return exclude
 
 

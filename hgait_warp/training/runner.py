@@ -37,6 +37,7 @@ from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from hgait_warp.training.iteration_stats import IterationStats
 from hgait_warp.training.learners import learner_seed, make_learners
+from hgait_warp.training.random_period import RandomPeriod
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
 
@@ -87,6 +88,9 @@ class Runner:
         self._ep_return = torch.zeros(n, device=env.device)
         self._ep_length = torch.zeros(n, device=env.device)
         self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
+        self.random_period = None  # worlds whose period is drawn, not the CPG policy's (train.random_period)
+        if self.high is not None and spec.train.random_period.fraction > 0:
+            self.random_period = RandomPeriod(spec, n, self.high.generator, env.device)
         env.set_cost_scale(self.cost_scale)
 
     def learners(self) -> list[PPO]:
@@ -120,11 +124,16 @@ class Runner:
         cpg = env.cpg_decimation
         steps = self.spec.train.rollout_steps // cpg * cpg
         # the learners as the play loop's controller: each act samples and holds the transition
-        learners = SimpleNamespace(act_low=low.act, act_high=high.act if high is not None else None)
+        act_high = high.act if high is not None else None
+        if self.random_period is not None:
+            act_high = lambda obs: self.random_period.apply(high.act(obs))  # noqa: E731
+        learners = SimpleNamespace(act_low=low.act, act_high=act_high)
         with torch.inference_mode():
             for step in play(env, learners, steps):
                 if step % cpg == 0:
                     self._high_valid.fill_(True)
+                    if self.random_period is not None:  # the drawn period, not the policy's, ran there
+                        self._high_valid &= ~self.random_period.mask
                 done = t.done.bool()
                 valid = t.valid.bool()
                 low.process_env_step(t.reward, done, t.timeout.bool(), valid)
@@ -152,6 +161,8 @@ class Runner:
 
     def step(self) -> IterationStats:
         start = time.perf_counter()
+        if self.random_period is not None:
+            self.random_period.start_iteration(self.iteration)
         try:
             acc = self.rollout()
             for learner in self.learners():  # multi-GPU: merge every rank's new samples (collective)
@@ -208,6 +219,7 @@ class Runner:
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
             "noise_states": [ppo.noise_state() for ppo in self.learners()],
+            "random_period": self.random_period.state_dict() if self.random_period is not None else None,
         }
 
     def state_dict(self) -> dict:
@@ -230,6 +242,7 @@ class Runner:
             "high": self.high.state_dict() if self.high is not None else None,
             "env": self.env.state_dict(),
             "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+            "random_period": self.random_period.state_dict() if self.random_period is not None else None,
             "world_size": self.world_size,
             "rank_states": others,
         }
@@ -272,6 +285,8 @@ class Runner:
             for ppo, state in zip(self.learners(), own["noise_states"], strict=True):
                 ppo.load_noise_state(state)
         same_envs = payload["num_envs"] == self.env.num_envs
+        if self.random_period is not None and own.get("random_period") is not None:
+            self.random_period.load_state_dict(own["random_period"])
         if same_envs:
             self.env.load_state_dict(own["env"])
             self._ep_return.copy_(own["episode"]["return"])

@@ -1,0 +1,55 @@
+"""Random CPG periods for a share of the worlds while training (``train.random_period``).
+
+Where the CPG policy settles on one period early, the low level learns to walk at that period only (a
+period held at any other leaves it far slower: results/README.md). In the first ``round(fraction · N)``
+worlds the period the env gets is drawn uniformly from ``period`` and held for ``hold`` seconds, so the
+low level meets every period; the CPG policy's samples from those worlds are masked out of its update.
+After ``until`` of the budget every world takes the CPG policy's period again. On the device, without
+host syncs (the rollout graph replays it); the draws come from the CPG learner's generator.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from gaitspec import GaitSpec
+
+
+class RandomPeriod:
+    def __init__(self, spec: GaitSpec, num_envs: int, generator: torch.Generator, device: torch.device | str):
+        cfg = spec.train.random_period
+        self.lo, self.hi = cfg.period or spec.cpg.period
+        window = spec.timing.cpg_decimation * spec.timing.control_dt
+        self.hold = max(1, round(cfg.hold / window))  # CPG windows between draws
+        self.until = cfg.until * spec.train.iterations  # iterations during which the worlds draw
+        self.generator = generator
+        self.worlds = torch.arange(num_envs, device=device) < round(cfg.fraction * num_envs)
+        self.on = torch.ones((), dtype=torch.bool, device=device)
+        self.mask = self.worlds.clone()  # worlds & on, for the rollout (in place: a graph reads it)
+        self.held = torch.zeros(num_envs, 1, device=device)
+        self.windows = torch.zeros((), dtype=torch.long, device=device)  # CPG windows so far
+
+    def start_iteration(self, iteration: int) -> None:
+        """Before a rollout: draw in this iteration or not (a host decision, written in place)."""
+        self.on.fill_(iteration < self.until)
+        torch.logical_and(self.worlds, self.on, out=self.mask)
+
+    def apply(self, period: Tensor) -> Tensor:
+        """The CPG policy's periods [N, 1] with the drawing worlds' replaced by their held draw."""
+        fresh = self.lo + (self.hi - self.lo) * torch.rand(
+            self.held.shape, generator=self.generator, device=period.device
+        )
+        self.held.copy_(torch.where(self.windows % self.hold == 0, fresh, self.held))
+        self.windows += 1
+        return torch.where(self.mask[:, None], self.held, period)
+
+    def state_dict(self) -> dict:
+        return {"held": self.held.cpu(), "windows": int(self.windows)}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["held"].shape == self.held.shape:
+            self.held.copy_(state["held"])
+            self.windows.fill_(state["windows"])
+        else:  # another env count: draw afresh at the next window
+            self.windows.zero_()
