@@ -10,6 +10,8 @@
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
+#   bash tools/gpu_session.sh robust [CAP]     # issue 19: multigait-robust and baseline-robust side by side, then
+#                                              # hgait eval --robustness of each into $OUT
 #   bash tools/gpu_session.sh learning [SEEDS] # issue 23 on the GPU: the baseline trained by rsl_rl, hgait and
 #                                              # hgait's rsl_rl-matching combination, 8 192 envs x 150 iterations
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
@@ -101,6 +103,13 @@ case "$phase" in
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
+  robust)
+    # issue 19: the robust specs side by side (tools/sweeps/robust-a.txt), then their robustness curves
+    budget_runs "${1:-300}" tools/sweeps/robust-a.txt
+    for r in multigait-robust baseline-robust; do
+      hg eval "runs/$r" --device "$DEVICE" --robustness --out "$OUT/$r-robustness.json" < /dev/null | tail -n 3
+    done
+    ;;
   next)
     cap=${1:?CAP seconds} controller=${2:?CONTROLLER} seeds=${3:?SEEDS e.g. 2,3}
     cp runs/sweep.json "$OUT/previous-sweep.json"
@@ -108,5 +117,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
