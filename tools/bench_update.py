@@ -5,6 +5,8 @@
 
 Prints one JSON line per learner: milliseconds per update op by op and graphed (the mean of ``repeats``
 updates after two warm-up ones, the second of which captures the graph), and the graph's speedup.
+``--minibatches`` and ``--matmul-precision high`` (TF32 matmuls on a GPU: other numbers than float32's)
+time what the issue-21 levers would give, without changing the spec.
 """
 
 from __future__ import annotations
@@ -61,8 +63,13 @@ def main() -> None:
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--num-envs", type=int, default=None, help="default: the spec's")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--minibatches", type=int, default=None, help="default: the spec's ppo.minibatches")
+    parser.add_argument("--matmul-precision", choices=("highest", "high", "medium"), default="highest")
     args = parser.parse_args()
     spec = load_spec(args.spec)
+    if args.minibatches:
+        spec = spec.model_copy(update={"ppo": spec.ppo.model_copy(update={"minibatches": args.minibatches})})
+    torch.set_float32_matmul_precision(args.matmul_precision)
     n = args.num_envs or spec.train.num_envs
     eager = learners(spec, n, args.device, cuda_graph=False)
     graphed = learners(spec, n, args.device, cuda_graph=True)
@@ -77,6 +84,8 @@ def main() -> None:
                     "update_ms": round(t_eager * 1e3, 2),
                     "update_graph_ms": round(t_graph * 1e3, 2),
                     "speedup": round(t_eager / t_graph, 2),
+                    "minibatches": spec.ppo.minibatches,
+                    "matmul_precision": args.matmul_precision,
                     "device": str(torch.cuda.get_device_name()) if args.device.startswith("cuda") else "cpu",
                 }
             ),

@@ -71,6 +71,11 @@ case "$phase" in
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
+    # issue 21's update levers: TF32 matmuls, fewer and larger minibatches
+    python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --matmul-precision high |
+      tee -a "$OUT/bench-update.jsonl"
+    python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
+      tee -a "$OUT/bench-update.jsonl"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --no-cuda-graph \
       > "$OUT/profile.txt" 2>&1
