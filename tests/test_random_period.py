@@ -71,6 +71,21 @@ def test_drawn_worlds_get_held_draws_in_range_and_the_policy_learns_from_the_oth
             assert (entry["valid"] == 1).all()
 
 
+def test_a_fixed_period_runs_every_world_on_it_and_the_cpg_policy_learns_nothing():
+    # Runner(fixed_period=T): the low level alone under T (tools/compare_rsl_rl.py --period)
+    spec = make_spec("multigait", train={"num_envs": N, "rollout_steps": 20, "iterations": 2})
+    runner = Runner(spec, GaitEnv(spec, N, "cpu"), cuda_graph=False, fixed_period=0.4)
+    before = [p.detach().clone() for p in runner.high.actor_critic.parameters()]
+    for entry in record(runner):
+        assert torch.equal(torch.stack(entry["env"]), torch.full((CPG_STEPS, N, 1), 0.4))
+        assert (entry["valid"] == 0).all()
+    assert all(torch.equal(a, b) for a, b in zip(before, runner.high.actor_critic.parameters()))
+    torch.testing.assert_close(runner.env.torch.obs[:, 26], torch.full((N,), 0.4))  # the low level sees T
+    with pytest.raises(ValueError, match="end_to_end"):
+        base = make_spec("baseline", train={"num_envs": 2})
+        Runner(base, GaitEnv(base, 2, "cpu"), cuda_graph=False, fixed_period=0.4)
+
+
 def test_the_draws_follow_the_seed():
     def draws(seed):
         spec = drawing_spec().model_copy(update={"seed": seed})

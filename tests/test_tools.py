@@ -138,6 +138,21 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
     assert bad.returncode == 2 and "--learner" in bad.stderr and "Traceback" not in bad.stderr
 
 
+def test_compare_rsl_rl_trains_a_hierarchical_low_level_under_a_fixed_period(tmp_path):
+    pytest.importorskip("rsl_rl")
+    out = tmp_path / "compare.jsonl"
+    common = (str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "trot.yaml"))
+    args = (*common, "--num-envs", "2", "--iterations", "2", "--seeds", "1", "--set", "train.rollout_steps=10")
+    proc = run_tool(*args, "--period", "0.4", "--out", str(out), "--learner", "rsl_rl", "--learner", "hgait")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["learner"], r["period"], len(r["reward"])) for r in runs] == [("rsl_rl", 0.4, 2), ("hgait", 0.4, 2)]
+    missing = run_tool(*args, "--out", str(out))
+    assert missing.returncode == 2 and "--period: a hierarchical spec needs one" in missing.stderr
+    flat = run_tool(str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "baseline.yaml"), "--period", "0.4")
+    assert flat.returncode == 2 and "end_to_end spec has no CPG period" in flat.stderr
+
+
 def test_compare_rsl_rl_quarter_means_by_hand():
     sys.path.insert(0, str(ROOT / "tools"))
     try:

@@ -7,6 +7,9 @@ and tracking error (5-iteration means at 25 / 50 / 75 / 100 % of the budget), me
         --learner rsl_rl --learner hgait --learner 'scalar-std=hgait policy.low.std_type=scalar' \\
         --out compare.jsonl
 
+A hierarchical spec needs ``--period T``: both learners then train its low level alone with every world's CPG
+period held at T s (rsl_rl through the adapter's fixed period, hgait's Runner with ``fixed_period``).
+
 ``--learner``: ``rsl_rl``, ``hgait``, or ``NAME=hgait FIELD=VALUE ...`` (hgait with ``--set``-style spec
 overrides, to try one learner change at a time). Runs go one after another (seed-major, so an early
 stop leaves every learner with the same seeds); each appends one JSON line to ``--out`` as it ends, and
@@ -46,12 +49,15 @@ def parse_learner(text: str) -> tuple[str, str, list[str]]:
     return name.strip(), kind, overrides
 
 
-def train_hgait(spec, num_envs: int, iterations: int, device: str = "cpu") -> tuple[list[float], list[float]]:
+def train_hgait(
+    spec, num_envs: int, iterations: int, device: str = "cpu", period: float | None = None
+) -> tuple[list[float], list[float]]:
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
     torch.manual_seed(spec.seed)  # as hgait train does
-    runner = Runner(spec, GaitEnv(spec, num_envs, device), cuda_graph=True)  # graphs on a GPU, as hgait train
+    # graphs on a GPU, as hgait train
+    runner = Runner(spec, GaitEnv(spec, num_envs, device), cuda_graph=True, fixed_period=period)
     reward, tracking = [], []
     for _ in range(iterations):
         stats = runner.step()
@@ -60,7 +66,9 @@ def train_hgait(spec, num_envs: int, iterations: int, device: str = "cpu") -> tu
     return reward, tracking
 
 
-def train_rsl_rl(spec, num_envs: int, iterations: int, device: str = "cpu") -> tuple[list[float], list[float]]:
+def train_rsl_rl(
+    spec, num_envs: int, iterations: int, device: str = "cpu", period: float | None = None
+) -> tuple[list[float], list[float]]:
     from rsl_rl.runners import OnPolicyRunner
 
     from hgait_warp.training.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
@@ -78,7 +86,7 @@ def train_rsl_rl(spec, num_envs: int, iterations: int, device: str = "cpu") -> t
             return out
 
     torch.manual_seed(spec.seed)
-    env = Logged(spec, num_envs, device)
+    env = Logged(spec, num_envs, device, period=period)
     runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device=device)
     attach_curriculum(runner, env)
     reward, tracking = [], []
@@ -144,6 +152,7 @@ def main() -> int:
         metavar="FIELD=VALUE",
         help="a spec override for every learner (as hgait train --set)",
     )
+    parser.add_argument("--period", type=float, default=None, help="a hierarchical spec's fixed CPG period, s")
     parser.add_argument("--out", type=Path, default=Path("compare_rsl_rl.jsonl"))
     parser.add_argument("--device", default="cpu", help="cpu or cuda (hgait with its CUDA graphs there)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -157,19 +166,26 @@ def main() -> int:
         seeds = parse_seeds(args.seeds)
         base = apply_overrides(load_spec(args.spec), args.set)
         specs = {name: apply_overrides(base, overrides) for name, _, overrides in learners}
+        hierarchical = base.controller == "hierarchical"
+        if hierarchical != (args.period is not None):
+            raise ValueError(
+                "--period: a hierarchical spec needs one (both learners train its low level under it)"
+                if hierarchical
+                else "--period: an end_to_end spec has no CPG period"
+            )
     except (ValueError, OSError, OverrideError, SweepFileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
-    done = {(r["learner"], r["seed"]) for r in read_runs(args.out)}
+    done = {(r["learner"], r["seed"], r.get("period")) for r in read_runs(args.out)}
     for seed in seeds:
         for name, kind, overrides in learners:
-            if (name, seed) in done:
+            if (name, seed, args.period) in done:
                 continue
             spec = specs[name].model_copy(update={"seed": seed})
             start = time.perf_counter()
             train = train_rsl_rl if kind == "rsl_rl" else train_hgait
-            reward, tracking = train(spec, args.num_envs, args.iterations, args.device)
+            reward, tracking = train(spec, args.num_envs, args.iterations, args.device, args.period)
             run = {
                 "learner": name,
                 "kind": kind,
@@ -177,6 +193,7 @@ def main() -> int:
                 "seed": seed,
                 "spec": args.spec,
                 "spec_hash": spec.hash(),
+                "period": args.period,
                 "num_envs": args.num_envs,
                 "iterations": args.iterations,
                 "device": device_name(args.device),

@@ -14,6 +14,7 @@
 #                                              # hgait eval --robustness of each into $OUT
 #   bash tools/gpu_session.sh learning [SEEDS] # issue 23 on the GPU: the baseline trained by rsl_rl, hgait and
 #                                              # hgait's rsl_rl-matching combination, 8 192 envs x 150 iterations
+#   bash tools/gpu_session.sh learning-low [SEEDS] [PERIOD]  # the same on multigait's low level, period held
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
@@ -105,6 +106,13 @@ case "$phase" in
       --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
       --out "$OUT/compare-gpu.jsonl" 2>&1 | grep -v "^Module "
     ;;
+  learning-low)
+    # the same for multigait's low level alone, every world's CPG period held at PERIOD s
+    python3 tools/compare_rsl_rl.py specs/multigait.yaml --period "${2:-0.4}" --device "$DEVICE" --num-envs 8192 \
+      --iterations 150 --seeds "${1:-1,2,3}" --learner rsl_rl --learner hgait \
+      --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
+      --out "$OUT/compare-gpu-low.jsonl" 2>&1 | grep -v "^Module "
+    ;;
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
@@ -122,5 +130,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac

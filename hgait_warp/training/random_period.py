@@ -17,14 +17,26 @@ from gaitspec import GaitSpec
 
 
 class RandomPeriod:
-    def __init__(self, spec: GaitSpec, num_envs: int, generator: torch.Generator, device: torch.device | str):
+    """``fixed``: every world on that period for the whole run (the CPG policy learns nothing): the low
+    level alone under a fixed period, as rsl_rl's VecEnv adapter trains it (tools/compare_rsl_rl.py)."""
+
+    def __init__(
+        self,
+        spec: GaitSpec,
+        num_envs: int,
+        generator: torch.Generator,
+        device: torch.device | str,
+        fixed: float | None = None,
+    ):
         cfg = spec.train.random_period
-        self.lo, self.hi = cfg.period or spec.cpg.period
+        self.lo, self.hi = (fixed, fixed) if fixed is not None else (cfg.period or spec.cpg.period)
         window = spec.timing.cpg_decimation * spec.timing.control_dt
         self.hold = max(1, round(cfg.hold / window))  # CPG windows between draws
-        self.until = cfg.until * spec.train.iterations  # iterations during which the worlds draw
+        # iterations during which the worlds draw
+        self.until = float("inf") if fixed is not None else cfg.until * spec.train.iterations
         self.generator = generator
-        self.worlds = torch.arange(num_envs, device=device) < round(cfg.fraction * num_envs)
+        fraction = 1.0 if fixed is not None else cfg.fraction
+        self.worlds = torch.arange(num_envs, device=device) < round(fraction * num_envs)
         self.on = torch.ones((), dtype=torch.bool, device=device)
         self.mask = self.worlds.clone()  # worlds & on, for the rollout (in place: a graph reads it)
         self.held = torch.zeros(num_envs, 1, device=device)

@@ -47,7 +47,8 @@ class Runner:
     the module docstring); False runs them op by op (what the CPU always does).
 
     ``low`` takes the low-level learner's place (anything with PPO's act / process_env_step /
-    compute_returns / update, e.g. a trained controller's frozen low level; op by op only), and
+    compute_returns / update, e.g. a trained controller's frozen low level; op by op only),
+    ``fixed_period`` (s) the CPG policy's (every world walks on it and the CPG policy learns nothing), and
     ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum)."""
 
     def __init__(
@@ -57,6 +58,7 @@ class Runner:
         cuda_graph: bool = True,
         *,
         low=None,
+        fixed_period: float | None = None,
         curriculum: Callable[[float], float] | None = None,
     ):
         self.spec = spec
@@ -89,8 +91,10 @@ class Runner:
         self._ep_length = torch.zeros(n, device=env.device)
         self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
         self.random_period = None  # worlds whose period is drawn, not the CPG policy's (train.random_period)
-        if self.high is not None and spec.train.random_period.fraction > 0:
-            self.random_period = RandomPeriod(spec, n, self.high.generator, env.device)
+        if fixed_period is not None and self.high is None:
+            raise ValueError("fixed_period: an end_to_end spec has no CPG period")
+        if self.high is not None and (spec.train.random_period.fraction > 0 or fixed_period is not None):
+            self.random_period = RandomPeriod(spec, n, self.high.generator, env.device, fixed=fixed_period)
         env.set_cost_scale(self.cost_scale)
 
     def learners(self) -> list[PPO]:
