@@ -163,6 +163,11 @@ class Cpg(Strict):
     amplitude: Literal["relu", "abs", "softplus"] = Field(
         "relu", description="how the low level's raw amplitude output becomes A >= 0 (the paper's code: relu)"
     )
+    initial_amplitude: NonNegative = Field(
+        0.0,
+        description="the low level's initial raw amplitude (its output bias), so that the thighs swing from the "
+        "start (0: the paper's; its policies learn to hold A below 0, where relu hides the thigh from the noise)",
+    )
 
     @model_validator(mode="after")
     def _positive_bounds(self) -> Cpg:
@@ -483,6 +488,12 @@ class GaitSpec(Strict):
         return self
 
     @model_validator(mode="after")
+    def _amplitude_needs_a_cpg(self) -> GaitSpec:
+        if self.controller != "hierarchical" and self.cpg.initial_amplitude != 0.0:
+            raise ValueError("cpg.initial_amplitude: an end_to_end controller has no CPG amplitude")
+        return self
+
+    @model_validator(mode="after")
     def _random_period_fits(self) -> GaitSpec:
         draw = self.train.random_period
         if draw.fraction == 0.0:
@@ -554,6 +565,8 @@ class GaitSpec(Strict):
             exclude["sim"] = True
         if self.train.random_period == RandomPeriod():
             exclude["train"] = {"random_period"}
+        if self.cpg.initial_amplitude == 0.0:
+            exclude["cpg"] = {"initial_amplitude"}
         return exclude
 
 

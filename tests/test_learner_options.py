@@ -5,6 +5,7 @@ the reference; none of them adds a host sync to the update; and none changes a s
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -297,3 +298,24 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
         low = base.policy.low.model_copy(update={field: value})
         changed = base.model_copy(update={"policy": base.policy.model_copy(update={"low": low})})
         assert changed.hash() != base.hash(), field
+
+
+# --------------------------------------------------------------------------- cpg.initial_amplitude
+def test_initial_amplitude_is_the_amplitude_outputs_bias_and_out_of_the_hash_at_zero():
+    from gaitspec import load_spec
+    from hgait_warp.training.learners import make_learners
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml")
+    torch.manual_seed(0)
+    low_default, _ = make_learners(spec, 4, "cpu")
+    swinging = spec.model_copy(update={"cpg": spec.cpg.model_copy(update={"initial_amplitude": 0.5})})
+    torch.manual_seed(0)
+    low, _ = make_learners(swinging, 4, "cpu")
+    out = low.actor_critic.actor[-1]
+    torch.testing.assert_close(out.bias, torch.tensor([0.5, 0.0, 0.0, 0.0, 0.0]))
+    torch.testing.assert_close(out.weight, low_default.actor_critic.actor[-1].weight)  # only the bias differs
+    torch.testing.assert_close(low_default.actor_critic.actor[-1].bias, torch.zeros(5))  # orthogonal init: zero
+    assert "initial_amplitude" not in spec.model_dump_json(exclude=spec._unset_since_v1())
+    assert swinging.hash() != spec.hash()
+    with pytest.raises(ValueError, match="cpg.initial_amplitude: an end_to_end controller"):
+        GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "cpg": {"initial_amplitude": 0.5}})

@@ -33,6 +33,9 @@ def make_learners(
 ) -> tuple[PPO, PPO | None]:
     """(low, high) for ``num_envs`` envs and a rollout of ``spec.train.rollout_steps`` low-level steps."""
     k, steps, critic = gait_constants(spec), spec.train.rollout_steps, spec.policy.critic_hidden
+    # cpg.initial_amplitude: the amplitude output's bias (the rest zero); none at 0, as before it existed
+    amplitude = spec.cpg.initial_amplitude
+    low_bias = [amplitude] + [0.0] * (k.num_actions - 1) if k.hierarchical and amplitude else None
     low = PPO.from_spec(
         spec.policy.low,
         critic,
@@ -42,6 +45,7 @@ def make_learners(
         k.num_obs_low,
         k.num_actions,
         device,
+        output_bias=low_bias,
         grad_reducer=grad_reducer,
         seed=learner_seed(spec, rank, 0),
         cuda_graph=cuda_graph,
