@@ -177,6 +177,7 @@ def main() -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
+    commit = git_commit()  # the code this process runs, read once: a commit made meanwhile is not it
     done = {(r["learner"], r["seed"], r.get("period")) for r in read_runs(args.out)}
     for seed in seeds:
         for name, kind, overrides in learners:
@@ -197,7 +198,7 @@ def main() -> int:
                 "num_envs": args.num_envs,
                 "iterations": args.iterations,
                 "device": device_name(args.device),
-                "commit": git_commit(),
+                "commit": commit,
                 "seconds": round(time.perf_counter() - start, 1),
                 "reward": reward,
                 "tracking": tracking,
