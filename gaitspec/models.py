@@ -386,6 +386,15 @@ class RandomPeriod(Strict):
     )
     hold: Positive = Field(1.0, description="seconds between draws (whole CPG windows)")
     period: Interval | None = Field(None, description="range the periods are drawn from, s (default: cpg.period)")
+    draw: Literal["uniform", "command"] = Field(
+        "uniform",
+        description="uniform: T ~ U(period); command: T falls linearly from the range's top at the slowest command "
+        "to its bottom at the fastest, ± jitter (the low level does not see the command: only a period that "
+        "follows it tells the low level how fast to go)",
+    )
+    jitter: Annotated[float, Field(ge=0.0, le=1.0)] = Field(
+        0.1, description="draw 'command': a uniform offset of ± jitter / 2 of the period range, redrawn every hold"
+    )
 
     @model_validator(mode="after")
     def _learns_at_all(self) -> RandomPeriod:

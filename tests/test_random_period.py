@@ -36,6 +36,7 @@ def record(runner: Runner) -> list[dict]:
 
     def env_step_high(action=None):
         log[-1]["env"].append(action.clone())
+        log[-1]["command"].append(runner.env.torch.command.clone())
         log[-1]["policy"].append(runner.high._pending[1].clone())  # the policy's sampled action, held for storage
         step_high(action)
 
@@ -45,7 +46,7 @@ def record(runner: Runner) -> list[dict]:
 
     runner.env.step_high, runner.high.update = env_step_high, high_update
     for _ in range(runner.spec.train.iterations):
-        log.append({"env": [], "policy": []})
+        log.append({"env": [], "policy": [], "command": []})
         runner.step()
     return log
 
@@ -84,6 +85,22 @@ def test_a_fixed_period_runs_every_world_on_it_and_the_cpg_policy_learns_nothing
     with pytest.raises(ValueError, match="end_to_end"):
         base = make_spec("baseline", train={"num_envs": 2})
         Runner(base, GaitEnv(base, 2, "cpu"), cuda_graph=False, fixed_period=0.4)
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.2])
+def test_drawn_by_command_the_period_falls_linearly_with_the_command(jitter):
+    # draw: command, by hand: T = hi - (hi - lo) (v - v_lo) / (v_hi - v_lo), within +- jitter / 2 of the range
+    spec = drawing_spec(draw="command", jitter=jitter, period=(0.2, 0.8))
+    for entry in record(Runner(spec, GaitEnv(spec, N, "cpu"), cuda_graph=False)):
+        periods = torch.stack(entry["env"])[:, : N // 2, 0].double()
+        v = torch.stack(entry["command"])[:, : N // 2].double()
+        by_hand = 0.8 - 0.6 * (v - 0.1) / 1.4
+        assert (periods - by_hand).abs().max() <= 0.3 * jitter + 1e-6
+        assert ((periods >= 0.2 - 1e-6) & (periods <= 0.8 + 1e-6)).all()
+        if jitter == 0:
+            torch.testing.assert_close(periods, by_hand, atol=1e-6, rtol=0)
+        else:
+            assert (periods - by_hand).abs().max() > 0.01  # the jitter moves it
 
 
 def test_the_draws_follow_the_seed():

@@ -2,7 +2,8 @@
 
 Where the CPG policy settles on one period early, the low level learns to walk at that period only (a
 period held at any other leaves it far slower: results/README.md). In the first ``round(fraction · N)``
-worlds the period the env gets is drawn uniformly from ``period`` and held for ``hold`` seconds, so the
+worlds the period the env gets is drawn uniformly from ``period`` (``draw: command``: it follows the
+command linearly, with a jitter, since the low level sees no command) and held for ``hold`` seconds, so the
 low level meets every period; the CPG policy's samples from those worlds are masked out of its update.
 After ``until`` of the budget every world takes the CPG policy's period again. On the device, without
 host syncs (the rollout graph replays it); the draws come from the CPG learner's generator.
@@ -35,6 +36,9 @@ class RandomPeriod:
         # iterations during which the worlds draw
         self.until = float("inf") if fixed is not None else cfg.until * spec.train.iterations
         self.generator = generator
+        self.follow = fixed is None and cfg.draw == "command"  # the period follows the command
+        self.jitter = cfg.jitter
+        self.v_lo, self.v_hi = spec.command.velocity
         fraction = 1.0 if fixed is not None else cfg.fraction
         self.worlds = torch.arange(num_envs, device=device) < round(fraction * num_envs)
         self.on = torch.ones((), dtype=torch.bool, device=device)
@@ -47,14 +51,18 @@ class RandomPeriod:
         self.on.fill_(iteration < self.until)
         torch.logical_and(self.worlds, self.on, out=self.mask)
 
-    def apply(self, period: Tensor) -> Tensor:
-        """The CPG policy's periods [N, 1] with the drawing worlds' replaced by their held draw."""
-        fresh = self.lo + (self.hi - self.lo) * torch.rand(
-            self.held.shape, generator=self.generator, device=period.device
-        )
-        self.held.copy_(torch.where(self.windows % self.hold == 0, fresh, self.held))
+    def apply(self, period: Tensor, command: Tensor) -> Tensor:
+        """The CPG policy's periods [N, 1] with the drawing worlds' replaced by their draw (commands [N])."""
+        u = torch.rand(self.held.shape, generator=self.generator, device=period.device)
+        self.held.copy_(torch.where(self.windows % self.hold == 0, u, self.held))  # held uniform draws in [0, 1)
         self.windows += 1
-        return torch.where(self.mask[:, None], self.held, period)
+        span = self.hi - self.lo
+        if self.follow:  # the slowest command at the range's top, the fastest at its bottom, +- jitter / 2
+            x = ((command[:, None] - self.v_lo) / (self.v_hi - self.v_lo)).clamp(0.0, 1.0)
+            drawn = (self.hi - span * x + span * self.jitter * (self.held - 0.5)).clamp(self.lo, self.hi)
+        else:
+            drawn = self.lo + span * self.held
+        return torch.where(self.mask[:, None], drawn, period)
 
     def state_dict(self) -> dict:
         return {"held": self.held.cpu(), "windows": int(self.windows)}

@@ -130,7 +130,7 @@ class Runner:
         # the learners as the play loop's controller: each act samples and holds the transition
         act_high = high.act if high is not None else None
         if self.random_period is not None:
-            act_high = lambda obs: self.random_period.apply(high.act(obs))  # noqa: E731
+            act_high = lambda obs: self.random_period.apply(high.act(obs), t.command)  # noqa: E731
         learners = SimpleNamespace(act_low=low.act, act_high=act_high)
         with torch.inference_mode():
             for step in play(env, learners, steps):
