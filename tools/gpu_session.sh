@@ -19,6 +19,7 @@
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+export GIT_PYTHON_REFRESH=quiet  # rsl_rl imports GitPython, which would fail where no git binary is found
 # the device gets a copy of the tree without .git: name the commit for the provenance files
 export HGAIT_COMMIT=${HGAIT_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null || echo unknown)}
 OUT=${OUT:-/tmp/out}
