@@ -95,19 +95,24 @@ def deterministic_physics(monkeypatch):
 
 
 @cuda
-@pytest.mark.parametrize("random_period", [0.0, 0.5], ids=["policy-periods", "random-periods"])
-def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, random_period):
+@pytest.mark.parametrize(
+    "random_period, draw",
+    [(0.0, "uniform"), (0.5, "uniform"), (0.5, "command")],
+    ids=["policy-periods", "random-periods", "command-periods"],
+)
+def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, random_period, draw):
     """Two runners of one seed, one replaying the rollout graph: the same storages, logged sums and
     generator states (the graph draws the noise the eager ops draw), and each replay draws anew; also
-    with half the worlds on drawn CPG periods (train.random_period, a new draw every CPG window)."""
+    with half the worlds on drawn CPG periods (train.random_period, a new draw every CPG window; uniform or
+    following the command)."""
     from gaitspec.io import load_spec
     from gaitspec.models import RandomPeriod
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
-    draw = RandomPeriod(fraction=random_period, hold=spec.timing.cpg_dt)
-    train = spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10, "random_period": draw})
+    drawing = RandomPeriod(fraction=random_period, hold=spec.timing.cpg_dt, draw=draw)
+    train = spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10, "random_period": drawing})
     spec = spec.model_copy(update={"train": train})
     torch.manual_seed(spec.seed)  # the initial policies, as hgait train seeds them
     graphed = Runner(spec, GaitEnv(spec, 256, device="cuda:0"), cuda_graph=True)
