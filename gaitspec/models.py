@@ -497,18 +497,15 @@ class GaitSpec(Strict):
         return self
 
     @model_validator(mode="after")
-    def _amplitude_needs_a_cpg(self) -> GaitSpec:
-        if self.controller != "hierarchical" and self.cpg.initial_amplitude != 0.0:
-            raise ValueError("cpg.initial_amplitude: an end_to_end controller has no CPG amplitude")
-        return self
-
-    @model_validator(mode="after")
-    def _random_period_fits(self) -> GaitSpec:
+    def _cpg_options_fit(self) -> GaitSpec:
         draw = self.train.random_period
+        if self.controller != "hierarchical":
+            if self.cpg.initial_amplitude != 0.0:
+                raise ValueError("cpg.initial_amplitude: an end_to_end controller has no CPG amplitude")
+            if draw.fraction != 0.0:
+                raise ValueError("train.random_period: an end_to_end controller has no CPG period to draw")
         if draw.fraction == 0.0:
             return self
-        if self.controller != "hierarchical":
-            raise ValueError("train.random_period: an end_to_end controller has no CPG period to draw")
         lo, hi = self.cpg.period
         if draw.period is not None and not lo <= draw.period[0] <= draw.period[1] <= hi:
             raise ValueError(f"train.random_period.period {list(draw.period)} must lie within cpg.period [{lo}, {hi}]")
@@ -572,10 +569,10 @@ class GaitSpec(Strict):
             exclude["randomization"] = True
         if self.sim == Sim():
             exclude["sim"] = True
-        if self.train.random_period == RandomPeriod():
-            exclude["train"] = {"random_period"}
-        if self.cpg.initial_amplitude == 0.0:
-            exclude["cpg"] = {"initial_amplitude"}
+        for section in ("train", "cpg"):
+            held = _at_v1(getattr(self, section))
+            if held:
+                exclude[section] = held
         return exclude
 
 
@@ -584,6 +581,8 @@ class GaitSpec(Strict):
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal"},
+    "Cpg": {"initial_amplitude": 0.0},
+    "Train": {"random_period": RandomPeriod()},
     "Ppo": {
         "bounds_loss_coef": 0.0,
         "normalizer_update": "act",

@@ -41,15 +41,13 @@ class RandomPeriod:
         self.v_lo, self.v_hi = spec.command.velocity
         fraction = 1.0 if fixed is not None else cfg.fraction
         self.worlds = torch.arange(num_envs, device=device) < round(fraction * num_envs)
-        self.on = torch.ones((), dtype=torch.bool, device=device)
-        self.mask = self.worlds.clone()  # worlds & on, for the rollout (in place: a graph reads it)
+        self.mask = self.worlds.clone()  # the worlds drawing in this iteration (in place: a graph reads it)
         self.held = torch.zeros(num_envs, 1, device=device)
         self.windows = torch.zeros((), dtype=torch.long, device=device)  # CPG windows so far
 
     def start_iteration(self, iteration: int) -> None:
         """Before a rollout: draw in this iteration or not (a host decision, written in place)."""
-        self.on.fill_(iteration < self.until)
-        torch.logical_and(self.worlds, self.on, out=self.mask)
+        self.mask.copy_(self.worlds & (iteration < self.until))
 
     def apply(self, period: Tensor, command: Tensor) -> Tensor:
         """The CPG policy's periods [N, 1] with the drawing worlds' replaced by their draw (commands [N])."""
