@@ -55,6 +55,17 @@ budget_runs() {
   ls -la "$OUT"
 }
 
+# Issue 23: SPEC trained by rsl_rl, hgait and hgait's rsl_rl-matching combination, 8 192 envs x 150
+# iterations, over SEEDS, into OUT (more compare_rsl_rl.py options after those three).
+compare_learners() {
+  local spec=$1 out=$2 seeds=$3
+  shift 3
+  python3 tools/compare_rsl_rl.py "$spec" "$@" --device "$DEVICE" --num-envs 8192 --iterations 150 \
+    --seeds "$seeds" --learner rsl_rl --learner hgait \
+    --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
+    --out "$out" 2>&1 | grep -v "^Module "
+}
+
 phase=${1:-}
 shift || true
 if [ "$phase" = all ]; then
@@ -102,17 +113,11 @@ case "$phase" in
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
     ;;
   learning)
-    python3 tools/compare_rsl_rl.py specs/baseline.yaml --device "$DEVICE" --num-envs 8192 --iterations 150 \
-      --seeds "${1:-1,2,3}" --learner rsl_rl --learner hgait \
-      --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
-      --out "$OUT/compare-gpu.jsonl" 2>&1 | grep -v "^Module "
+    compare_learners specs/baseline.yaml "$OUT/compare-gpu.jsonl" "${1:-1,2,3}"
     ;;
   learning-low)
     # the same for multigait's low level alone, every world's CPG period held at PERIOD s
-    python3 tools/compare_rsl_rl.py specs/multigait.yaml --period "${2:-0.4}" --device "$DEVICE" --num-envs 8192 \
-      --iterations 150 --seeds "${1:-1,2,3}" --learner rsl_rl --learner hgait \
-      --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
-      --out "$OUT/compare-gpu-low.jsonl" 2>&1 | grep -v "^Module "
+    compare_learners specs/multigait.yaml "$OUT/compare-gpu-low.jsonl" "${1:-1,2,3}" --period "${2:-0.4}"
     ;;
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
