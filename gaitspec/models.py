@@ -168,6 +168,11 @@ class Cpg(Strict):
         description="the low level's initial raw amplitude (its output bias), so that the thighs swing from the "
         "start (0: the paper's; its policies learn to hold A below 0, where relu hides the thigh from the noise)",
     )
+    amplitude_std: Positive | None = Field(
+        None,
+        description="the initial exploration std of the low level's amplitude output (default: policy.low.init_std, "
+        "as every other output); a small one leaves the policy no noise to escape by holding A below 0",
+    )
 
     @model_validator(mode="after")
     def _positive_bounds(self) -> Cpg:
@@ -502,8 +507,13 @@ class GaitSpec(Strict):
         if self.controller != "hierarchical":
             if self.cpg.initial_amplitude != 0.0:
                 raise ValueError("cpg.initial_amplitude: an end_to_end controller has no CPG amplitude")
+            if self.cpg.amplitude_std is not None:
+                raise ValueError("cpg.amplitude_std: an end_to_end controller has no CPG amplitude")
             if draw.fraction != 0.0:
                 raise ValueError("train.random_period: an end_to_end controller has no CPG period to draw")
+        amplitude_std, floor = self.cpg.amplitude_std, self.policy.low.min_std
+        if amplitude_std is not None and amplitude_std < floor:
+            raise ValueError(f"cpg.amplitude_std ({amplitude_std}) lies below policy.low.min_std ({floor})")
         if draw.fraction == 0.0:
             return self
         lo, hi = self.cpg.period
@@ -581,7 +591,7 @@ class GaitSpec(Strict):
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal"},
-    "Cpg": {"initial_amplitude": 0.0},
+    "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None},
     "Train": {"random_period": RandomPeriod()},
     "Ppo": {
         "bounds_loss_coef": 0.0,

@@ -319,3 +319,47 @@ def test_initial_amplitude_is_the_amplitude_outputs_bias_and_out_of_the_hash_at_
     assert swinging.hash() != spec.hash()
     with pytest.raises(ValueError, match="cpg.initial_amplitude: an end_to_end controller"):
         GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "cpg": {"initial_amplitude": 0.5}})
+
+
+# --------------------------------------------------------------------------- cpg.amplitude_std
+@pytest.mark.parametrize("std_type", ["softplus", "scalar"])
+def test_amplitude_std_is_the_amplitude_outputs_own_initial_std_and_out_of_the_hash_unset(std_type):
+    from gaitspec import load_spec
+    from hgait_warp.training.learners import make_learners
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml")
+    low_net = spec.policy.low.model_copy(update={"std_type": std_type})
+    spec = spec.model_copy(update={"policy": spec.policy.model_copy(update={"low": low_net})})
+    quiet = spec.model_copy(update={"cpg": spec.cpg.model_copy(update={"amplitude_std": 0.25})})
+    low, _ = make_learners(quiet, 4, "cpu")
+    torch.testing.assert_close(low.actor_critic.std, torch.tensor([0.25, 1.0, 1.0, 1.0, 1.0]))
+    low_default, _ = make_learners(spec, 4, "cpu")
+    torch.testing.assert_close(low_default.actor_critic.std, torch.ones(5))
+    assert "amplitude_std" not in spec.model_dump_json(exclude=spec._unset_since_v1())
+    assert quiet.hash() != spec.hash()
+
+
+def test_amplitude_std_spec_errors_name_the_field():
+    from gaitspec import load_spec
+
+    raw = load_spec(Path(__file__).resolve().parents[1] / "specs" / "trot.yaml").model_dump()
+    raw["cpg"]["amplitude_std"] = 0.1
+    with pytest.raises(ValueError, match=r"cpg.amplitude_std \(0.1\) lies below policy.low.min_std \(0.2\)"):
+        GaitSpec.model_validate(raw)
+    with pytest.raises(ValueError, match="cpg.amplitude_std: an end_to_end controller"):
+        GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "cpg": {"amplitude_std": 0.3}})
+
+
+def test_per_action_init_std_fixes_each_outputs_std_and_its_log_prob():
+    # a fixed per-action std: log N(a; mu, diag(s^2)) by hand in float64
+    ac = ActorCritic(OBS, ACT, [8], [8], init_std=[0.3, 2.0], learn_std=False)
+    obs, actions = torch.randn(5, OBS), torch.randn(5, ACT)
+    mean = ac.actor(obs).double()
+    s = torch.tensor([0.3, 2.0], dtype=torch.float64)
+    expected = (-0.5 * ((actions.double() - mean) / s) ** 2 - s.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+    log_prob = ac.evaluate(obs, actions)[0]
+    torch.testing.assert_close(log_prob.double(), expected, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="init_std has 3 values, the actor has 2 actions"):
+        ActorCritic(OBS, ACT, [8], [8], init_std=[0.3, 2.0, 1.0])
+    with pytest.raises(ValueError, match=r"min_std must lie in \[0, init_std=0.3\]"):
+        ActorCritic(OBS, ACT, [8], [8], init_std=[0.3, 2.0], min_std=0.5)

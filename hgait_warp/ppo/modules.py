@@ -83,8 +83,8 @@ class ActorCritic(nn.Module):
 
     ``std_type`` 'softplus': std = max(min_std + softplus(raw), STD_FLOOR); 'scalar' (rsl_rl's): std =
     max(raw, min_std, STD_FLOOR), whose gradient is the same as the std's above the floor and zero below it.
-    raw is initialised so that std starts at ``init_std``; with ``learn_std=False`` std is a fixed buffer
-    equal to ``init_std``. ``init``: see ``mlp``.
+    raw is initialised so that std starts at ``init_std`` (one value, or one per action); with
+    ``learn_std=False`` std is a fixed buffer equal to ``init_std``. ``init``: see ``mlp``.
     ``output_bias``: initial bias of the actor's output layer, one value per action (e.g. to start the
     CPG period at its initial value); with the 0.01 output gain the initial mean is ~ this bias.
     """
@@ -96,7 +96,7 @@ class ActorCritic(nn.Module):
         actor_hidden: Sequence[int],
         critic_hidden: Sequence[int],
         activation: str = "elu",
-        init_std: float = 1.0,
+        init_std: float | Sequence[float] = 1.0,
         min_std: float = 0.0,
         learn_std: bool = True,
         output_bias: Sequence[float] | Tensor | None = None,
@@ -106,10 +106,13 @@ class ActorCritic(nn.Module):
         super().__init__()
         if std_type not in STD_TYPES:
             raise ValueError(f"unknown std_type {std_type!r}; choose one of {list(STD_TYPES)}")
-        if not (init_std > 0 and math.isfinite(init_std)):
-            raise ValueError(f"init_std must be a positive finite number, got {init_std}")
-        if not (0 <= min_std <= init_std):
-            raise ValueError(f"min_std must lie in [0, init_std={init_std}], got {min_std}")
+        stds = [float(init_std)] * num_actions if isinstance(init_std, (int, float)) else [float(x) for x in init_std]
+        if len(stds) != num_actions:
+            raise ValueError(f"init_std has {len(stds)} values, the actor has {num_actions} actions")
+        if not all(x > 0 and math.isfinite(x) for x in stds):
+            raise ValueError(f"init_std must be positive finite numbers, got {init_std}")
+        if not (0 <= min_std <= min(stds)):
+            raise ValueError(f"min_std must lie in [0, init_std={min(stds)}], got {min_std}")
         self.num_obs, self.num_actions = num_obs, num_actions
         self.min_std, self.learn_std, self.std_type = float(min_std), bool(learn_std), std_type
         self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN, init)
@@ -121,13 +124,12 @@ class ActorCritic(nn.Module):
             with torch.no_grad():
                 self.actor[-1].bias.copy_(bias)
         if learn_std and std_type == "scalar":
-            self.std_param = nn.Parameter(torch.full((num_actions,), float(init_std)))
+            self.std_param = nn.Parameter(torch.tensor(stds))
         elif learn_std:
             # init_std == min_std would need raw = -inf; start a hair above min_std instead.
-            raw = inverse_softplus(max(init_std - min_std, 1e-6))
-            self.std_param = nn.Parameter(torch.full((num_actions,), raw))
+            self.std_param = nn.Parameter(torch.tensor([inverse_softplus(max(x - min_std, 1e-6)) for x in stds]))
         else:
-            self.register_buffer("std_fixed", torch.full((num_actions,), float(init_std)))
+            self.register_buffer("std_fixed", torch.tensor(stds))
 
     @classmethod
     def from_spec(
@@ -137,15 +139,17 @@ class ActorCritic(nn.Module):
         num_obs: int,
         num_actions: int,
         output_bias: Sequence[float] | Tensor | None = None,
+        init_std: Sequence[float] | None = None,
     ) -> ActorCritic:
-        """Build from a spec's PolicyNet; ``critic_hidden=None`` means the actor's hidden sizes."""
+        """Build from a spec's PolicyNet; ``critic_hidden=None`` means the actor's hidden sizes, ``init_std``
+        (one per action) the PolicyNet's own."""
         return cls(
             num_obs,
             num_actions,
             actor_hidden=list(net.hidden),
             critic_hidden=list(critic_hidden) if critic_hidden is not None else list(net.hidden),
             activation=net.activation,
-            init_std=net.init_std,
+            init_std=net.init_std if init_std is None else init_std,
             min_std=net.min_std,
             learn_std=net.learn_std,
             output_bias=output_bias,

@@ -242,13 +242,14 @@ class PPO:
         action_dim: int,
         device: torch.device | str,
         output_bias: Sequence[float] | Tensor | None = None,
+        init_std: Sequence[float] | None = None,
         normalize_obs: bool = True,
         grad_reducer: GradReducer | None = None,
         seed: int = 0,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
         cuda_graph: bool = False,
     ) -> PPO:
-        ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias)
+        ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias, init_std=init_std)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
         return cls(
             ac,

@@ -36,6 +36,9 @@ def make_learners(
     # cpg.initial_amplitude: the amplitude output's bias (the rest zero); none at 0, as before it existed
     amplitude = spec.cpg.initial_amplitude
     low_bias = [amplitude] + [0.0] * (k.num_actions - 1) if k.hierarchical and amplitude else None
+    # cpg.amplitude_std: the amplitude output's own initial std (the calves keep policy.low.init_std)
+    amplitude_std, rest = spec.cpg.amplitude_std, spec.policy.low.init_std
+    low_std = [amplitude_std] + [rest] * (k.num_actions - 1) if k.hierarchical and amplitude_std else None
     low = PPO.from_spec(
         spec.policy.low,
         critic,
@@ -46,6 +49,7 @@ def make_learners(
         k.num_actions,
         device,
         output_bias=low_bias,
+        init_std=low_std,
         grad_reducer=grad_reducer,
         seed=learner_seed(spec, rank, 0),
         cuda_graph=cuda_graph,

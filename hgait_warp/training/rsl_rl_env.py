@@ -145,6 +145,8 @@ def rsl_rl_train_cfg(spec: GaitSpec, logger: str = "tensorboard") -> dict:
     (a direct std clamped at the floor, PyTorch's initialisation, the normaliser updated after each
     update and unclipped, advantages normalised over the rollout)."""
     p, net = spec.ppo, spec.policy.low
+    if spec.cpg.amplitude_std is not None:
+        raise ValueError("cpg.amplitude_std: rsl_rl's GaussianDistribution takes one init_std for every action")
     critic_hidden = spec.policy.critic_hidden or net.hidden
     distribution = {
         "class_name": "GaussianDistribution",
