@@ -1,0 +1,69 @@
+"""Walk the Laikago open loop in plain MuJoCo: thighs on the CPG (nominal + action_scale A sin(theta_i)), calves
+bent by action_scale LIFT while the schedule says swing (cos theta_i < 0), no policy. Prints the mean forward
+speed, power and how often the feet touch down in the scheduled stance and swing (results/README.md: why a
+positive amplitude first costs tracking).
+
+    python tools/openloop_cpg.py specs/trot.yaml --amplitude 0.3 0.6 -0.6 --period 0.5 --lift 0 0.1
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import numpy as np
+
+from gaitspec.io import load_spec
+from hgait_warp.sim.mujoco_loop import MujocoLaikago
+
+
+def walk(spec, phase: np.ndarray, amplitude: float, period: float, lift: float, seconds: float) -> dict:
+    robot, scale = MujocoLaikago(spec), spec.robot.action_scale
+    dt, x0 = robot.control_dt, float(robot.data.qpos[0])
+    thigh0, calf0 = spec.robot.nominal.thigh, spec.robot.nominal.calf
+    energy, stance_contact, swing_contact, steps, fell = 0.0, 0.0, 0.0, 0, None
+    for k in range(int(seconds / dt)):
+        theta = 2 * np.pi / period * k * dt + phase
+        swing = np.cos(theta) < 0
+        targets = np.stack([thigh0 + scale * amplitude * np.sin(theta), calf0 - scale * lift * swing], 1)
+        step = robot.step(targets.reshape(-1))
+        contact = robot.foot_contact(spec.costs.contact_height)
+        energy, steps = energy + step.energy, steps + 1
+        stance_contact += (contact & ~swing).sum() / max((~swing).sum(), 1)
+        swing_contact += (contact & swing).sum() / max(swing.sum(), 1)
+        if step.fell:
+            fell = round(k * dt, 2)
+            break
+    t = steps * dt
+    return {
+        "speed": (float(robot.data.qpos[0]) - x0) / t,
+        "power": energy / t,
+        "stance_contact": stance_contact / steps,
+        "swing_contact": swing_contact / steps,
+        "fell_at": fell,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("spec")
+    ap.add_argument("--gait", help="the spec's gait whose phases the legs keep (default: its first)")
+    ap.add_argument("--amplitude", type=float, nargs="+", default=[0.0, 0.3, 0.6, -0.6])
+    ap.add_argument("--period", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--lift", type=float, nargs="+", default=[0.0, 0.1])
+    ap.add_argument("--seconds", type=float, default=3.0)
+    args = ap.parse_args()
+    spec = load_spec(args.spec)
+    gait = spec.gaits[args.gait or next(iter(spec.gaits))]
+    phase = np.asarray(gait.phase, dtype=float)
+    for amplitude, period, lift in itertools.product(args.amplitude, args.period, args.lift):
+        r = walk(spec, phase, amplitude, period, lift, args.seconds)
+        print(
+            f"A {amplitude:+.2f}  T {period:.2f} s  lift {lift:.2f}: {r['speed']:+.2f} m/s, {r['power']:4.0f} W, "
+            f"feet down {r['stance_contact']:.2f} of the scheduled stance, {r['swing_contact']:.2f} of the swing"
+            + (f", fell at {r['fell_at']} s" if r["fell_at"] is not None else "")
+        )
+
+
+if __name__ == "__main__":
+    main()
