@@ -172,3 +172,23 @@ def test_every_tool_starts(tool):
     proc = run_tool(str(ROOT / "tools" / tool), "--help")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "usage:" in proc.stdout
+
+
+def test_openloop_cpg_stands_at_zero_amplitude_and_walks_backward_on_thighs_alone():
+    # results/README.md: a thigh swing without lifted calves walks the robot backward, whichever A's sign
+    import importlib.util
+
+    import numpy as np
+
+    spec_path = ROOT / "tools" / "openloop_cpg.py"
+    module_spec = importlib.util.spec_from_file_location("openloop_cpg", spec_path)
+    tool = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(tool)
+    spec = load_spec(ROOT / "specs" / "trot.yaml")
+    phase = np.asarray(spec.gaits["trot"].phase, dtype=float)
+    still = tool.walk(spec, phase, amplitude=0.0, period=0.5, lift=0.0, seconds=1.0)
+    assert abs(still["speed"]) < 0.05 and still["fell_at"] is None
+    assert still["stance_contact"] == still["swing_contact"] == 1.0  # the nominal pose: four feet down
+    for amplitude in (0.6, -0.6):
+        swing = tool.walk(spec, phase, amplitude=amplitude, period=0.5, lift=0.0, seconds=2.0)
+        assert swing["speed"] < -0.3, amplitude
