@@ -14,18 +14,23 @@ import itertools
 import numpy as np
 
 from gaitspec.io import load_spec
+from hgait_warp.sim import robot as laikago
 from hgait_warp.sim.mujoco_loop import MujocoLaikago
 
 
 def walk(spec, phase: np.ndarray, amplitude: float, period: float, lift: float, seconds: float) -> dict:
     robot, scale = MujocoLaikago(spec), spec.robot.action_scale
     dt, x0 = robot.control_dt, float(robot.data.qpos[0])
-    thigh0, calf0 = spec.robot.nominal.thigh, spec.robot.nominal.calf
+    kinds = laikago.joint_kinds(spec.robot)
+    thigh, calf = kinds.index("thigh"), kinds.index("calf")
+    nominal = laikago.nominal_joint_pos(spec.robot).reshape(4, len(kinds))  # legs [FR, FL, RR, RL]
     energy, stance_contact, swing_contact, steps, fell = 0.0, 0.0, 0.0, 0, None
     for k in range(int(seconds / dt)):
         theta = 2 * np.pi / period * k * dt + phase
         swing = np.cos(theta) < 0
-        targets = np.stack([thigh0 + scale * amplitude * np.sin(theta), calf0 - scale * lift * swing], 1)
+        targets = nominal.copy()
+        targets[:, thigh] += scale * amplitude * np.sin(theta)
+        targets[:, calf] -= scale * lift * swing
         step = robot.step(targets.reshape(-1))
         contact = robot.foot_contact(spec.costs.contact_height)
         energy, steps = energy + step.energy, steps + 1
