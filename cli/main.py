@@ -4,14 +4,31 @@ Warp, MuJoCo and torch only when it runs, so ``hgait validate`` stays fast and G
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from typing import Annotated
 
+
+def _exit_as_ctrl_c(signum, frame) -> None:
+    os._exit(130)  # nothing is written before the commands are loaded: nothing to clean up
+
+
+# Ctrl-C while Python loads the commands: exit as Ctrl-C does, without a traceback. A handler, not only an
+# except: an extension (pydantic-core, building a model's validator) may turn the KeyboardInterrupt into an
+# error of its own. Python's own handler comes back once the commands are loaded (train has its own).
+_sigint = signal.getsignal(signal.SIGINT)
+_guarded = threading.current_thread() is threading.main_thread() and _sigint is signal.default_int_handler
+if _guarded:
+    signal.signal(signal.SIGINT, _exit_as_ctrl_c)
 try:
     import typer
 
     from cli import bench, eval, experiment, export, play, render, report, sweep, train, validate
-except KeyboardInterrupt:  # Ctrl-C while Python loads the commands: exit as Ctrl-C does, without a traceback
+except KeyboardInterrupt:  # where the handler could not be installed
     raise SystemExit(130) from None
+finally:
+    if _guarded:
+        signal.signal(signal.SIGINT, _sigint)
 
 app = typer.Typer(
     name="hgait",
