@@ -30,7 +30,7 @@ from rich.console import Console
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, error_messages, load_spec, save_spec
 from gaitspec.models import Train
-from hgait_warp.provenance import device_name, git_commit
+from hgait_warp.provenance import device_name, git_commit, process_age
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import (
     CheckpointError,
@@ -273,6 +273,8 @@ def _train(
     progress: _Progress,
     wandb: dict | None = None,
 ) -> TrainResult:
+    entered = time.perf_counter()
+    imports_s = process_age()  # launch -> here: the interpreter and the imports (torch, Warp, the CLI)
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.export import export_controller, export_onnx_beside
@@ -312,6 +314,8 @@ def _train(
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     logger = None
+    setup_s = time.perf_counter() - entered  # the env and learners built (MuJoCo model, Warp modules loaded)
+    first_iteration_s: float | None = None  # from here to the first iteration done (kernel compiles, capture)
     start = time.perf_counter()
     interrupted: Interrupted | None = None
     try:
@@ -323,6 +327,8 @@ def _train(
         while runner.iteration < spec.train.iterations:
             stats = runner.step()
             progress.trained = True
+            if first_iteration_s is None:
+                first_iteration_s = time.perf_counter() - start
             if logger is not None:
                 logger(stats)
             for level, values in (("low", stats.low), ("high", stats.high)):
@@ -367,6 +373,12 @@ def _train(
             "iterations": runner.iteration,
             "env_steps": runner.env_steps,
             "wall_time_s": round(wall, 1),
+            # the wait before training runs (issue 21's cold start): imports, building, the first iteration
+            "startup_s": {
+                "imports": round(imports_s, 1),
+                "setup": round(setup_s, 1),
+                "first_iteration": None if first_iteration_s is None else round(first_iteration_s, 1),
+            },
             "torch": torch.__version__,
             "interrupted": interrupted is not None,
         }
