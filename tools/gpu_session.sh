@@ -8,6 +8,7 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
+#   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
 #   bash tools/gpu_session.sh robust [CAP]     # issue 19: multigait-robust and baseline-robust side by side, then
@@ -101,6 +102,19 @@ case "$phase" in
     ;;
   sweep)
     sweep_runs "${1:-420}" "${2:-8192}" "${3:?sweep FILE}"
+    ;;
+  startup)
+    # issue 21: launch -> first iteration of the shipped multigait, on a cold Warp kernel cache (run this
+    # first on a fresh machine) and then warm; provenance.json's startup_s splits the wait
+    for cache in cold warm; do
+      rm -rf "/tmp/startup-$cache"
+      t0=$(date +%s.%N)
+      python3 -m cli train specs/multigait.yaml --device "$DEVICE" \
+        --iterations 1 --out "/tmp/startup-$cache" --no-tensorboard < /dev/null > "$OUT/startup-$cache.log" 2>&1
+      echo "$cache: $(echo "$(date +%s.%N) - $t0" | bc) s launch to exit" | tee -a "$OUT/startup.txt"
+      python3 -c "import json,sys; p=json.load(open(sys.argv[1])); print(sys.argv[2], p['device'], p['startup_s'])" \
+        "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
+    done
     ;;
   checked)
     # pytest's exit status decides (the project's -q prints no "1 passed" line to grep for)
