@@ -111,7 +111,7 @@ case "$phase" in
       t0=$(date +%s.%N)
       python3 -m cli train specs/multigait.yaml --device "$DEVICE" \
         --iterations 1 --out "/tmp/startup-$cache" --no-tensorboard < /dev/null > "$OUT/startup-$cache.log" 2>&1
-      echo "$cache: $(echo "$(date +%s.%N) - $t0" | bc) s launch to exit" | tee -a "$OUT/startup.txt"
+      echo "$cache: $(python3 -c "print(round($(date +%s.%N) - $t0, 1))") s launch to exit" | tee -a "$OUT/startup.txt"
       python3 -c "import json,sys; p=json.load(open(sys.argv[1])); print(sys.argv[2], p['device'], p['startup_s'])" \
         "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
     done
