@@ -504,3 +504,37 @@ def test_env_launches_pass_each_buffer_under_its_own_name(monkeypatch):
                 stem = param.rsplit("_", 1)[0]
                 held = names.get(id(value), set())
                 assert held & aliases.get(stem, {stem}), f"{key}.{param} gets {held or type(value).__name__}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("randomized", [False, True])
+@pytest.mark.parametrize("name", ["multigait", "baseline"])
+def test_the_preloaded_modules_are_those_an_env_step_launches(monkeypatch, name, randomized):
+    """The modules that ``GaitEnv`` compiles in parallel before the first step are exactly the module-level
+    ones whose kernels a reset, a high- and a low-level step launch (none missed, none compiled for
+    nothing), and the spec's own kernels' modules are among them."""
+    import sys
+
+    from hgait_warp.sim.env import GaitEnv, step_modules
+
+    launched = set()
+    real_launch = wp.launch
+
+    def recording_launch(kernel, *args, **kwargs):
+        dim = kwargs.get("dim", args[0] if args else 0)
+        if math.prod(dim if isinstance(dim, (tuple, list)) else (dim,)) > 0:  # Warp loads nothing for an
+            launched.add(kernel.module.name)  # empty launch (MuJoCo Warp's sensors, of which we have none)
+        return real_launch(kernel, *args, **kwargs)
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / f"{name}.yaml")
+    if randomized:
+        spec = spec.model_copy(update={"randomization": spec.randomization.model_validate({"friction": [0.6, 1.0]})})
+    env = GaitEnv(spec, 2)
+    monkeypatch.setattr(wp, "launch", recording_launch)
+    env.reset()
+    if env.hierarchical:
+        env.step_high()
+    env.step()
+    module_level = {m for m in launched if m in sys.modules}
+    assert module_level == set(step_modules(spec))
+    assert {m.name for m in env.kernels.modules()} <= launched

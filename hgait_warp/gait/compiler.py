@@ -14,7 +14,7 @@ A parameter's stem is the name of the env buffer passed to it (``GaitEnv.buf``, 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 from gaitspec import GaitSpec
@@ -35,6 +35,13 @@ class GaitKernels:
     advance_episode: Any
     observe_low: Any
     observation_noise: Any = None  # None: the spec adds no observation noise
+
+    def modules(self) -> list:
+        """The Warp modules of the kernels an env launches (one per factory-made kernel; the synchronizer
+        only in a hierarchical controller), for ``wp.force_load``."""
+        skip = {"constants"} | (set() if self.constants.hierarchical else {"synchronize"})
+        kernels = (getattr(self, f.name) for f in fields(self) if f.name not in skip)
+        return [k.module for k in kernels if k is not None]
 
 
 _CACHE: dict[str, GaitKernels] = {}

@@ -3,6 +3,7 @@ CUDA graph can hold both."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
@@ -25,6 +26,16 @@ def use_shared_stream(device: str) -> None:
     torch.cuda.set_stream(stream)
     wp.set_stream(wp.stream_from_torch(stream), device=device)
     _configured[device] = stream
+
+
+def preload_modules(device: str, modules: Sequence[object]) -> None:
+    """Load Warp ``modules`` (``wp.Module`` objects or module names) on ``device``, compiling on a cold
+    kernel cache in parallel (one thread per module up to the core count) rather than one by one at each
+    module's first launch; from a warm cache this only loads what the first launch would have loaded."""
+    wp.init()
+    resolved = [wp.get_module(m) if isinstance(m, str) else m for m in modules]
+    workers = min(len(resolved), os.cpu_count() or 1)
+    wp.force_load(device=device, modules=resolved, max_workers=workers if workers > 1 else 0)
 
 
 def resolve_device(name: str) -> str:

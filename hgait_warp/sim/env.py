@@ -19,9 +19,28 @@ from gaitspec import GaitSpec
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
-from hgait_warp.sim.device import capture_launches, use_shared_stream
+from hgait_warp.sim.device import capture_launches, preload_modules, use_shared_stream
 from hgait_warp.sim.randomization import NOISE_SALT, salted_seed
 from hgait_warp.sim.world import LaikagoWorld
+
+# The modules of the kernels that every env step launches and that are defined at module level (MuJoCo Warp
+# builds its other kernels in factories during the first step, so those still compile one by one).
+STEP_MODULES = (
+    "mujoco_warp._src.forward",
+    "mujoco_warp._src.smooth",
+    "mujoco_warp._src.passive",
+    "mujoco_warp._src.solver",
+    "mujoco_warp._src.support",
+    "mujoco_warp._src.constraint",
+    "hgait_warp.sim.state_kernels",
+    "hgait_warp.gait.episode",
+)
+
+
+def step_modules(spec: GaitSpec) -> tuple[str, ...]:
+    """``STEP_MODULES`` and, where the spec draws dynamics or pushes the trunk, the randomisation's."""
+    r = spec.randomization
+    return STEP_MODULES + (("hgait_warp.sim.randomization",) if r.samples_world or r.pushes is not None else ())
 
 
 class GaitEnv:
@@ -31,8 +50,9 @@ class GaitEnv:
         self.num_envs = num_envs
         self.seed = spec.seed if seed is None else seed
         use_shared_stream(device)
-        self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed)
         self.kernels = compile_gait(spec)
+        preload_modules(device, [*step_modules(spec), *self.kernels.modules()])  # cold cache: compiled in parallel
+        self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed)
         k = self.kernels.constants
         self.constants = k
         self.hierarchical = k.hierarchical
