@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -46,6 +47,12 @@ def sweep(
         Optional[str], typer.Option(help="train each line once per seed, e.g. 1,2,3 or 1-5 (runs NAME-sN)")
     ] = None,
     force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
+    resume: Annotated[
+        bool, typer.Option(help="continue the runs already in --out (a finished one is only evaluated), train the rest")
+    ] = False,
+    evaluate: Annotated[
+        bool, typer.Option("--eval/--no-eval", help="evaluate the runs (--no-eval: train only, e.g. one time slice)")
+    ] = True,
 ) -> None:
     """Train a sweep file's runs side by side, evaluate each, and print their tracking errors (over seeds:
     the median and range of each line's runs)."""
@@ -60,37 +67,59 @@ def sweep(
         fail(str(exc))
     dev = resolve_device_or_exit(device)
     out = Path("sweeps") / file.stem if out is None else out
+    if force and resume:
+        fail("--force and --resume: give one (--force overwrites the runs, --resume continues them)")
     existing = [str(out / run.name) for run in runs if (out / run.name).exists()]
-    if existing and not force:
-        fail(f"{', '.join(existing)} already exist; pass --force to overwrite")
-    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--no-cuda-graph"] * (not cuda_graph)
-    flags += [
-        f"--{k}={v}"
-        for k, v in (("num-envs", num_envs), ("iterations", iterations), ("max-time", max_time))
-        if v is not None
-    ]
-    err.print(f"[bold]training {len(runs)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
-    logs = {run.name: out / f"{run.name}.train.log" for run in runs}
-    # a line's own options come last, and so win over the common ones
-    commands = {
-        run.name: hgait_command("train", str(run.spec), f"--out={out / run.name}", *flags, *run.options) for run in runs
-    }
+    if existing and not (force or resume):
+        fail(f"{', '.join(existing)} already exist; pass --resume to continue them or --force to overwrite")
+    common = [f"--device={dev}", "--no-tensorboard"] + ["--no-cuda-graph"] * (not cuda_graph)
+    budget = [f"--{k}={v}" for k, v in (("iterations", iterations), ("max-time", max_time)) if v is not None]
+    fresh = common + budget + ["--force"] * force + [f"--num-envs={num_envs}"] * (num_envs is not None)
+    commands = {}
+    for run in runs:
+        run_dir = out / run.name
+        if resume and (run_dir / "checkpoints" / "latest.pt").is_file():
+            if _finished(run_dir, iterations):
+                err.print(f"{run_dir}: finished, not trained again")
+                continue
+            # a resumed run keeps its own spec.yaml (the line's options) and env count
+            commands[run.name] = hgait_command(
+                "train", str(run_dir / "spec.yaml"), f"--resume={run_dir}", *common, *budget
+            )
+        else:  # a line's own options come last, and so win over the common ones
+            again = ["--force"] if resume and run_dir.exists() else []  # a folder without a checkpoint holds nothing
+            commands[run.name] = hgait_command("train", str(run.spec), f"--out={run_dir}", *fresh, *again, *run.options)
+    err.print(f"[bold]training {len(commands)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
+    logs = {name: out / f"{name}.train.log" for name in commands}
     failed = run_side_by_side(commands, logs)
-    for run in runs:  # the log beside the run it belongs to, once hgait train has made the folder
-        if (out / run.name).is_dir():
-            shutil.move(logs[run.name], out / run.name / "train.log")
+    for name in commands:  # the log beside the run it belongs to (after an earlier segment's), once it exists
+        if (out / name).is_dir():
+            _append_log(logs[name], out / name / "train.log")
     trained = [run.name for run in runs if (out / run.name / "controller.pt").exists()]
+    if not evaluate:
+        if failed:
+            fail(f"{', '.join(sorted(set(failed)))} failed; see their train.log in {out}", FAILURE)
+        return
 
-    err.print(f"[bold]evaluating {len(trained)} runs side by side[/] (each: {out}/NAME/eval.txt)")
+    # what trained now (its earlier eval, if any, is stale) and what has none; a finished run keeps its own
+    stale = {name for name in trained if name in commands}
+    to_eval = [name for name in trained if name in stale or not (out / name / "eval.json").exists()]
+    err.print(f"[bold]evaluating {len(to_eval)} runs side by side[/] (each: {out}/NAME/eval.txt)")
     envs = [f"--envs={eval_envs}"] if eval_envs is not None else []
     timing = [f"--seconds={eval_seconds}", f"--warmup={min(2.0, eval_seconds / 2)}", f"--sweep={sweep_seconds}"]
     commands = {
         name: hgait_command(
-            "eval", str(out / name), f"--device={dev}", *envs, *timing, f"--out={out / name / 'eval.json'}"
+            "eval",
+            str(out / name),
+            f"--device={dev}",
+            *envs,
+            *timing,
+            f"--out={out / name / 'eval.json'}",
+            *["--force"] * (name in stale),
         )
-        for name in trained
+        for name in to_eval
     }
-    failed += run_side_by_side(commands, {name: out / name / "eval.txt" for name in trained})
+    failed += run_side_by_side(commands, {name: out / name / "eval.txt" for name in to_eval})
     summary = _summary(out, [run for run in runs if (out / run.name / "eval.json").exists()])
     variants = _variants(summary)
     (out / "sweep.json").write_text(
@@ -103,6 +132,25 @@ def sweep(
             console.print(_variant_table(variants))
     if failed:
         fail(f"{', '.join(sorted(set(failed)))} failed; see their train.log / eval.txt in {out}", FAILURE)
+
+
+def _finished(run_dir: Path, iterations: int | None) -> bool:
+    """Whether a run has trained its budget (``iterations``, else its spec.yaml's) and was not interrupted."""
+    try:
+        provenance = json.loads((run_dir / "provenance.json").read_text())
+        target = iterations or yaml.safe_load((run_dir / "spec.yaml").read_text())["train"]["iterations"]
+        return not provenance.get("interrupted") and int(provenance["iterations"]) >= int(target)
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
+        return False  # no (readable) provenance: hgait train --resume decides from the checkpoint
+
+
+def _append_log(log: Path, into: Path) -> None:
+    if into.exists():
+        with into.open("a") as f:
+            f.write("\n--- resumed ---\n" + log.read_text(errors="replace"))
+        log.unlink()
+    else:
+        shutil.move(log, into)
 
 
 def _summary(out: Path, runs) -> dict[str, dict]:

@@ -162,3 +162,37 @@ def test_a_variant_over_seeds_is_its_median_and_range():
     assert variants["a"]["runs"] == 3
     assert variants["a"]["tracking_error"]["0.3"] == {"n": 3, "median": 0.03, "min": 0.01, "max": 0.04}
     assert variants["a"]["sweep_tracking_error"] == {"n": 2, "median": pytest.approx(0.2), "min": 0.1, "max": 0.3}
+
+
+def test_a_sweep_resumes_its_runs_in_slices_and_evaluates_at_the_end(tmp_path):
+    """A sweep trained in slices (the GPU machine may be taken back mid-call): --no-eval trains only,
+    --resume continues each run from its checkpoint with its own spec.yaml, a finished run is not trained
+    again, and the provenance counts every segment's wall time."""
+    sweep_file = tmp_path / "s.txt"
+    sweep_file.write_text(f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3\n")
+    out, run = tmp_path / "out", tmp_path / "out" / "one-epoch"
+    first = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out), "--no-eval"])
+    assert first.exit_code == 0, first.output
+    assert not (run / "eval.json").exists() and not (out / "sweep.json").exists()
+    before = json.loads((run / "provenance.json").read_text())
+    assert (before["iterations"], before["segments"]) == (1, 1)
+
+    more = [*TINY[: TINY.index("--iterations")], "--iterations", "2", *TINY[TINY.index("--iterations") + 2 :]]
+    again = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume"])
+    assert again.exit_code == 0, again.output
+    after = json.loads((run / "provenance.json").read_text())
+    assert (after["iterations"], after["segments"]) == (2, 2)
+    assert after["wall_time_s"] >= before["wall_time_s"]
+    spec = yaml.safe_load((run / "spec.yaml").read_text())
+    assert (spec["ppo"]["epochs"], spec["seed"]) == (1, 3)  # the line's options kept through the resume
+    assert "--- resumed ---" in (run / "train.log").read_text()
+    assert json.loads((run / "eval.json").read_text())["evaluation"]["envs_per_command"] == 1
+
+    checkpoint = (run / "checkpoints" / "latest.pt").stat().st_mtime_ns
+    done = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume"])
+    assert done.exit_code == 0, done.output
+    assert "finished, not trained again" in done.output
+    assert (run / "checkpoints" / "latest.pt").stat().st_mtime_ns == checkpoint
+
+    both = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume", "--force"])
+    assert both.exit_code == 2 and "--force and --resume" in both.output

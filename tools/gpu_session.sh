@@ -9,6 +9,8 @@
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache
+#   RESUME=1 SLICE=1 bash tools/gpu_session.sh budget CAP FILE  # one slice of CAP s of each run (resumable);
+#                                              # the last slice without SLICE evaluates
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
 #   bash tools/gpu_session.sh robust [CAP]     # issue 19: multigait-robust and baseline-robust side by side, then
@@ -44,15 +46,24 @@ sweep_runs() {
 }
 
 # The runs of a sweep file at their specs' own iterations and env counts, capped at CAP s each, over
-# SEEDS (hgait sweep --seeds) if given; packed into $OUT/runs.tar.gz like sweep_runs.
+# SEEDS (hgait sweep --seeds) if given; packed into $OUT/runs.tar.gz like sweep_runs. In slices (a machine
+# may be taken back mid-call, and then nothing of the call comes back): RESUME=1 continues the runs in
+# runs/ (on a fresh machine, those of a carried .gpu/runs.tar.gz) and SLICE=1 trains only, packing the
+# checkpoints too, so that the next call, or a later session, goes on from there.
 budget_runs() {
-  local cap=$1 file=$2 seeds=${3:-}
-  rm -rf runs
+  local cap=$1 file=$2 seeds=${3:-} mode=
+  if [ -n "${RESUME:-}" ]; then
+    [ -d runs ] || [ ! -f .gpu/runs.tar.gz ] || tar xzf .gpu/runs.tar.gz
+    mode=--resume
+  else
+    rm -rf runs
+  fi
   # shellcheck disable=SC2086
   hg sweep "$file" --device "$DEVICE" --max-time "$cap" --out runs --eval-envs 128 --eval-seconds 6 --sweep 10 \
-    ${seeds:+--seeds "$seeds"} ${TRAIN_FLAGS:-} < /dev/null
+    ${seeds:+--seeds "$seeds"} $mode ${SLICE:+--no-eval} ${TRAIN_FLAGS:-} < /dev/null
   tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
-    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
+    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log \
+    ${SLICE:+runs/*/checkpoints/latest.pt} 2>/dev/null
   ls -la "$OUT"
 }
 

@@ -260,6 +260,15 @@ def train(
             lock.release()
 
 
+def _earlier_provenance(run_dir: Path) -> dict:
+    """The provenance a resumed run's earlier segment left (empty if none or unreadable)."""
+    try:
+        earlier = json.loads((run_dir / "provenance.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return earlier if isinstance(earlier, dict) else {}
+
+
 def _train(
     spec: GaitSpec,
     run_dir: Path,
@@ -363,6 +372,8 @@ def _train(
         if export:
             controller = export_controller(runner, run_dir / "controller.pt")
             export_onnx_beside(controller)
+        # A resumed run's wall time is the whole run's: its earlier segments count too (env steps are in its state).
+        earlier = _earlier_provenance(run_dir) if resume else {}
         provenance = {
             "spec": spec.name,
             "spec_hash": spec.hash(),
@@ -372,7 +383,8 @@ def _train(
             "world_size": hd.world_size(),
             "iterations": runner.iteration,
             "env_steps": runner.env_steps,
-            "wall_time_s": round(wall, 1),
+            "wall_time_s": round(earlier.get("wall_time_s", 0.0) + wall, 1),
+            "segments": earlier.get("segments", 1) + 1 if resume else 1,  # processes that trained it
             # the wait before training runs (issue 21's cold start): imports, building, the first iteration
             "startup_s": {
                 "imports": round(imports_s, 1),
