@@ -192,3 +192,22 @@ def test_openloop_cpg_stands_at_zero_amplitude_and_walks_backward_on_thighs_alon
     for amplitude in (0.6, -0.6):
         swing = tool.walk(spec, phase, amplitude=amplitude, period=0.5, lift=0.0, seconds=2.0)
         assert swing["speed"] < -0.3, amplitude
+
+
+def test_openloop_cpg_measures_the_thighs_amplitude_and_lag_of_a_known_swing():
+    # targets a sin(w t + phi_i); joints 0.4 a sin(w t + phi_i - 30 deg) + an offset: amplitude 0.4 a, 30 deg late
+    import importlib.util
+
+    import numpy as np
+
+    module_spec = importlib.util.spec_from_file_location("openloop_cpg", ROOT / "tools" / "openloop_cpg.py")
+    tool = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(tool)
+    period, a, phase = 0.4, 0.3, np.array([0.0, np.pi, np.pi, 0.0])
+    w = 2 * np.pi / period
+    swings = [
+        (t, a * np.sin(w * t + phase), 0.4 * a * np.sin(w * t + phase - np.radians(30)) + 0.02)
+        for t in np.arange(1, 201) * 0.01
+    ]
+    amplitude, lag = tool._thigh_following(swings, period, phase)
+    assert amplitude == pytest.approx(0.4 * a, rel=1e-9) and lag == pytest.approx(30.0, abs=1e-7)
