@@ -8,7 +8,9 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
-#   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache
+#   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache;
+#                                              # packs the cache as $OUT/warp-cache.tar.gz (carry it back as
+#                                              # .gpu/warp-cache.tar.gz and later machines skip the compiles)
 #   RESUME=1 SLICE=1 bash tools/gpu_session.sh budget CAP FILE  # one slice of CAP s of each run (resumable);
 #                                              # the last slice without SLICE evaluates
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
@@ -29,6 +31,11 @@ OUT=${OUT:-/tmp/out}
 DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
+# A Warp kernel cache an earlier machine built (the startup phase packs it; sm_90 serves H100 and H200), carried
+# as .gpu/warp-cache.tar.gz: a fresh machine then loads the kernels instead of compiling them for 1-2 minutes.
+if [ -f .gpu/warp-cache.tar.gz ] && [ ! -e /tmp/warp-cache-unpacked ]; then
+  mkdir -p ~/.cache/warp && tar xzf .gpu/warp-cache.tar.gz -C ~/.cache/warp && touch /tmp/warp-cache-unpacked
+fi
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
 # Train the runs of a sweep file side by side (hgait sweep: one process each, sharing the GPU) for SECS
@@ -117,6 +124,10 @@ case "$phase" in
   startup)
     # issue 21: launch -> first iteration of the shipped multigait, on a cold Warp kernel cache (run this
     # first on a fresh machine) and then warm; provenance.json's startup_s splits the wait
+    # the cold run compiles into an empty cache of its own (whatever ~/.cache/warp holds), which is then
+    # packed for later machines, and the warm run loads from it
+    export WARP_CACHE_PATH=/tmp/startup-warp-cache
+    rm -rf "$WARP_CACHE_PATH"
     for cache in cold warm; do
       rm -rf "/tmp/startup-$cache"
       t0=$(date +%s.%N)
@@ -126,6 +137,8 @@ case "$phase" in
       python3 -c "import json,sys; p=json.load(open(sys.argv[1])); print(sys.argv[2], p['device'], p['startup_s'])" \
         "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
     done
+    tar czf "$OUT/warp-cache.tar.gz" -C "$WARP_CACHE_PATH" . && du -h "$OUT/warp-cache.tar.gz"
+    unset WARP_CACHE_PATH
     ;;
   checked)
     # pytest's exit status decides (the project's -q prints no "1 passed" line to grep for)
