@@ -9,8 +9,8 @@
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache;
-#                                              # packs the cache as $OUT/warp-cache.tar.gz (carry it back as
-#                                              # .gpu/warp-cache.tar.gz and later machines skip the compiles)
+#                                              # packs the cache as $OUT/warp-cache.tar.gz.NN (carry them back
+#                                              # in .gpu/ and later machines skip the compiles)
 #   RESUME=1 SLICE=1 bash tools/gpu_session.sh budget CAP FILE  # one slice of CAP s of each run (resumable);
 #                                              # the last slice without SLICE evaluates
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
@@ -32,9 +32,10 @@ DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
 # A Warp kernel cache an earlier machine built (the startup phase packs it; sm_90 serves H100 and H200), carried
-# as .gpu/warp-cache.tar.gz: a fresh machine then loads the kernels instead of compiling them for 1-2 minutes.
-if [ -f .gpu/warp-cache.tar.gz ] && [ ! -e /tmp/warp-cache-unpacked ]; then
-  mkdir -p ~/.cache/warp && tar xzf .gpu/warp-cache.tar.gz -C ~/.cache/warp && touch /tmp/warp-cache-unpacked
+# as .gpu/warp-cache.tar.gz.NN (parts of at most 15 MiB: what comes back from $OUT is cut at 16 MiB a file): a
+# fresh machine then loads the kernels instead of compiling them for 1-2 minutes.
+if ls .gpu/warp-cache.tar.gz.* > /dev/null 2>&1 && [ ! -e /tmp/warp-cache-unpacked ]; then
+  mkdir -p ~/.cache/warp && cat .gpu/warp-cache.tar.gz.* | tar xz -C ~/.cache/warp && touch /tmp/warp-cache-unpacked
 fi
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
@@ -137,7 +138,7 @@ case "$phase" in
       python3 -c "import json,sys; p=json.load(open(sys.argv[1])); print(sys.argv[2], p['device'], p['startup_s'])" \
         "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
     done
-    tar czf "$OUT/warp-cache.tar.gz" -C "$WARP_CACHE_PATH" . && du -h "$OUT/warp-cache.tar.gz"
+    tar cz -C "$WARP_CACHE_PATH" . | split -b 15M -d - "$OUT/warp-cache.tar.gz." && du -h "$OUT"/warp-cache.tar.gz.*
     unset WARP_CACHE_PATH
     ;;
   checked)
