@@ -4,6 +4,7 @@ CUDA graph can hold both."""
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
@@ -33,7 +34,10 @@ def preload_modules(device: str, modules: Sequence[object]) -> None:
     kernel cache in parallel (one thread per module up to the core count) rather than one by one at each
     module's first launch; from a warm cache this only loads what the first launch would have loaded."""
     wp.init()
-    resolved = [wp.get_module(m) if isinstance(m, str) else m for m in modules]
+    # a name not imported (another MuJoCo Warp's layout) is left to load, or not, at its first launch
+    resolved = [
+        wp.get_module(m) if isinstance(m, str) else m for m in modules if not isinstance(m, str) or m in sys.modules
+    ]
     workers = min(len(resolved), os.cpu_count() or 1)
     wp.force_load(device=device, modules=resolved, max_workers=workers if workers > 1 else 0)
 
