@@ -103,6 +103,8 @@ def test_profile_iteration_prints_the_split_and_the_tables():
 
 def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
     pytest.importorskip("rsl_rl")
+    from hgait_warp.gait.costs import TERM_NAMES
+
     out = tmp_path / "compare.jsonl"
     args = (
         str(ROOT / "tools" / "compare_rsl_rl.py"),
@@ -121,6 +123,7 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
         "rsl_rl",
         "--learner",
         "scalar=hgait policy.low.std_type=scalar",
+        "--details",
     )
     proc = run_tool(*args)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -131,6 +134,13 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
     ]
     assert runs[1]["overrides"] == ["train.rollout_steps=10", "policy.low.std_type=scalar"]
     assert all(r["device"] and r["commit"] for r in runs)  # each run says where and from which code
+    for r in runs:  # --details: the same per-iteration series from both learners
+        details = r["details"]
+        assert sorted(details) == ["kl", "lr", "std", "surrogate", "terms", "value"]
+        assert all(len(series) == 4 for series in details.values())
+        assert all(1e-5 <= lr <= 1e-2 for lr in details["lr"])  # the adaptive schedule's bounds
+        assert all(kl >= 0 for kl in details["kl"]) and all(std > 0 for std in details["std"])
+        assert all(list(terms) == list(TERM_NAMES) for terms in details["terms"])
     assert "| rsl_rl | 1 |" in proc.stdout and "| scalar | 1 |" in proc.stdout
     again = run_tool(*args)  # both runs are in the file: nothing trains again
     assert again.returncode == 0 and len(out.read_text().splitlines()) == 2

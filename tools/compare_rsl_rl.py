@@ -14,7 +14,10 @@ period held at T s (rsl_rl through the adapter's fixed period, hgait's Runner wi
 overrides, to try one learner change at a time). Runs go one after another (seed-major, so an early
 stop leaves every learner with the same seeds); each appends one JSON line to ``--out`` as it ends, and
 runs already there are skipped, so an interrupted comparison resumes. ``--report`` prints the table of
-an existing file without training.
+an existing file without training. ``--details`` also records, per iteration, what tells the two learners
+apart beyond the reward (the row's ``details``): the learning rate after the update, the mean action std,
+the mean KL over the update's minibatches (the adaptive schedule's input), the value and surrogate losses,
+and the mean of each cost term.
 """
 
 from __future__ import annotations
@@ -49,57 +52,85 @@ def parse_learner(text: str) -> tuple[str, str, list[str]]:
     return name.strip(), kind, overrides
 
 
+DETAILS = ("lr", "std", "kl", "value", "surrogate", "terms")  # what --details records per iteration
+
+
 def train_hgait(
     spec, num_envs: int, iterations: int, device: str = "cpu", period: float | None = None
-) -> tuple[list[float], list[float]]:
+) -> dict[str, list]:
+    """Per-iteration series: reward, tracking and the DETAILS."""
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
     torch.manual_seed(spec.seed)  # as hgait train does
     # graphs on a GPU, as hgait train
     runner = Runner(spec, GaitEnv(spec, num_envs, device), cuda_graph=True, fixed_period=period)
-    reward, tracking = [], []
+    out: dict[str, list] = {key: [] for key in ("reward", "tracking", *DETAILS)}
     for _ in range(iterations):
         stats = runner.step()
-        reward.append(stats.reward)
-        tracking.append(stats.tracking_error)
-    return reward, tracking
+        out["reward"].append(stats.reward)
+        out["tracking"].append(stats.tracking_error)
+        for key in DETAILS[:-1]:
+            out[key].append(stats.low[key])
+        out["terms"].append(stats.terms)
+    return out
 
 
 def train_rsl_rl(
     spec, num_envs: int, iterations: int, device: str = "cpu", period: float | None = None
-) -> tuple[list[float], list[float]]:
+) -> dict[str, list]:
+    """Per-iteration series: reward, tracking and the DETAILS."""
     from rsl_rl.runners import OnPolicyRunner
 
+    from hgait_warp.gait.costs import TERM_NAMES
     from hgait_warp.training.rsl_rl_env import GaitVecEnv, attach_curriculum, rsl_rl_train_cfg
 
     class Logged(GaitVecEnv):
-        """Sums the per-step mean reward and tracking error on the device, as hgait's runner logs them."""
+        """Sums the per-step mean reward, tracking error and cost terms on the device, as hgait's runner
+        logs them."""
 
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            self.sums = torch.zeros(2, device=device)
+            self.sums = torch.zeros(2 + len(TERM_NAMES), device=device)
 
         def step(self, actions):
             out = super().step(actions)
-            self.sums += torch.stack([out[1].mean(), out[3]["log"]["/hgait/tracking_error"]])
+            track = out[3]["log"]["/hgait/tracking_error"]
+            self.sums += torch.cat([torch.stack([out[1].mean(), track]), self.env.torch.terms.mean(0)])
             return out
 
     torch.manual_seed(spec.seed)
     env = Logged(spec, num_envs, device, period=period)
     runner = OnPolicyRunner(env, rsl_rl_train_cfg(spec), log_dir=None, device=device)
     attach_curriculum(runner, env)
-    reward, tracking = [], []
+    out: dict[str, list] = {key: [] for key in ("reward", "tracking", *DETAILS)}
+    # rsl_rl returns no KL: read the mean of each minibatch's, as its adaptive schedule takes it
+    actor, kls = runner.alg.actor, []
+    kl_divergence = actor.get_kl_divergence
 
-    def record(*_):
-        r, t = (env.sums / spec.train.rollout_steps).tolist()
-        reward.append(r)
-        tracking.append(t)
+    def logged_kl(*args, **kwargs):
+        kl = kl_divergence(*args, **kwargs)
+        kls.append(kl.mean())
+        return kl
+
+    actor.get_kl_divergence = logged_kl
+
+    def record(_runner, _it, losses, stats):
+        reward, tracking, *terms = (env.sums / spec.train.rollout_steps).tolist()
+        out["reward"].append(reward)
+        out["tracking"].append(tracking)
+        out["lr"].append(stats["Optimizer/learning_rate"])
+        out["std"].append(stats["Model/mean_policy_std"])
+        out["kl"].append(float(torch.stack(kls).mean()) if kls else float("nan"))
+        out["value"].append(losses["value"])
+        out["surrogate"].append(losses["surrogate"])
+        out["terms"].append(dict(zip(TERM_NAMES, terms)))
         env.sums.zero_()
+        kls.clear()
 
     runner.iteration_callbacks.append(record)
     runner.learn(iterations)
-    return reward, tracking
+    return out
 
 
 def quarter_means(values: list[float]) -> list[float]:
@@ -157,6 +188,9 @@ def main() -> int:
     parser.add_argument("--device", default="cpu", help="cpu or cuda (hgait with its CUDA graphs there)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--report", action="store_true", help="print the table of --out; train nothing")
+    parser.add_argument(
+        "--details", action="store_true", help="also record lr, std, KL, losses and cost terms per iteration"
+    )
     args = parser.parse_args()
     if args.report:
         print(table(read_runs(args.out)))
@@ -186,7 +220,7 @@ def main() -> int:
             spec = specs[name].model_copy(update={"seed": seed})
             start = time.perf_counter()
             train = train_rsl_rl if kind == "rsl_rl" else train_hgait
-            reward, tracking = train(spec, args.num_envs, args.iterations, args.device, args.period)
+            series = train(spec, args.num_envs, args.iterations, args.device, args.period)
             run = {
                 "learner": name,
                 "kind": kind,
@@ -200,12 +234,14 @@ def main() -> int:
                 "device": device_name(args.device),
                 "commit": commit,
                 "seconds": round(time.perf_counter() - start, 1),
-                "reward": reward,
-                "tracking": tracking,
+                "reward": series["reward"],
+                "tracking": series["tracking"],
             }
+            if args.details:
+                run["details"] = {key: series[key] for key in DETAILS}
             with args.out.open("a") as f:
                 f.write(json.dumps(run) + "\n")
-            q = quarter_means(reward)
+            q = quarter_means(run["reward"])
             print(
                 f"{name} seed {seed}: reward per quarter {' / '.join(f'{v:.3f}' for v in q)} ({run['seconds']:.0f} s)",
                 file=sys.stderr,
