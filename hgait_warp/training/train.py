@@ -283,6 +283,7 @@ def _train(
     wandb: dict | None = None,
 ) -> TrainResult:
     entered = time.perf_counter()
+    commit = git_commit()  # the code the run starts with, whatever is committed while it trains
     imports_s = process_age()  # launch -> here: the interpreter and the imports (torch, Warp, the CLI)
     # Heavy imports here: Warp compiles kernels on first use.
     from hgait_warp.sim.env import GaitEnv
@@ -377,7 +378,7 @@ def _train(
         provenance = {
             "spec": spec.name,
             "spec_hash": spec.hash(),
-            "commit": git_commit(),
+            "commit": commit,
             "device": device_name(device),
             "num_envs": spec.train.num_envs,  # per process (GPU)
             "world_size": hd.world_size(),
