@@ -139,6 +139,7 @@ case "$phase" in
         "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
     done
     tar cz -C "$WARP_CACHE_PATH" . | split -b 15M -d - "$OUT/warp-cache.tar.gz." && du -h "$OUT"/warp-cache.tar.gz.*
+    mkdir -p ~/.cache/warp && cp -r "$WARP_CACHE_PATH"/. ~/.cache/warp/  # the phases after this one load from it
     unset WARP_CACHE_PATH
     ;;
   checked)
