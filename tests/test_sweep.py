@@ -177,7 +177,7 @@ def test_a_sweep_resumes_its_runs_in_slices_and_evaluates_at_the_end(tmp_path):
     before = json.loads((run / "provenance.json").read_text())
     assert (before["iterations"], before["segments"]) == (1, 1)
 
-    more = [*TINY[: TINY.index("--iterations")], "--iterations", "2", *TINY[TINY.index("--iterations") + 2 :]]
+    more = [*TINY, "--iterations", "2"]  # the last --iterations wins
     again = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume"])
     assert again.exit_code == 0, again.output
     after = json.loads((run / "provenance.json").read_text())

@@ -190,13 +190,10 @@ def test_resume_through_the_cli_is_bit_identical(tmp_path):
     assert "resumed" in resumed.stdout + resumed.stderr
     # the wait before training (issue 21): the imports of a launched CLI take time, and the first
     # iteration lies within the run's wall time
-    startup = json.loads((tmp_path / "full" / "provenance.json").read_text())["startup_s"]
+    provenance = json.loads((tmp_path / "full" / "provenance.json").read_text())
+    startup = provenance["startup_s"]
     assert startup["imports"] > 0.0 and startup["setup"] > 0.0
-    assert (
-        0.0
-        < startup["first_iteration"]
-        <= json.loads((tmp_path / "full" / "provenance.json").read_text())["wall_time_s"] + 0.1
-    )
+    assert 0.0 < startup["first_iteration"] <= provenance["wall_time_s"] + 0.1
     for out in (full, split, resumed):
         assert "Traceback" not in out.stdout + out.stderr
     a = load_checkpoint(tmp_path / "full" / "checkpoints" / "latest.pt")
