@@ -38,6 +38,7 @@ from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint, sav
 from hgait_warp.training.iteration_stats import IterationStats
 from hgait_warp.training.learners import learner_seed, make_learners
 from hgait_warp.training.random_period import RandomPeriod
+from hgait_warp.training.rollout_stats import RolloutStats
 
 CHECKPOINT_FORMAT = "hgait-checkpoint-1"
 
@@ -87,8 +88,7 @@ class Runner:
         self.env_steps = 0
         self.cost_scale = spec.curriculum.k_c0
         self.gait_names = spec.gait_names or ["end_to_end"]
-        self._ep_return = torch.zeros(n, device=env.device)
-        self._ep_length = torch.zeros(n, device=env.device)
+        self.stats = RolloutStats(n, len(self.gait_names), env.device)  # the logged sums and running episodes
         self._high_valid = torch.ones(n, dtype=torch.bool, device=env.device)
         self.random_period = None  # worlds whose period is drawn, not the CPG policy's (train.random_period)
         if fixed_period is not None and self.high is None:
@@ -112,19 +112,8 @@ class Runner:
 
     def _collect(self) -> dict[str, torch.Tensor]:
         env, t, low, high = self.env, self.env.torch, self.low, self.high
-        dev = self.device
-        acc = {
-            "reward": torch.zeros((), device=dev),
-            "terms": torch.zeros(len(TERM_NAMES), device=dev),
-            "track": torch.zeros((), device=dev),
-            "gait": torch.zeros(len(self.gait_names), device=dev),
-            "ended": torch.zeros((), device=dev),
-            "ended_return": torch.zeros((), device=dev),
-            "ended_length": torch.zeros((), device=dev),
-            "falls": torch.zeros((), device=dev),
-        }
-        lin_vel = self.env.world.torch.lin_vel_w
-        ones = torch.ones(env.num_envs, device=dev)
+        stats = self.stats
+        stats.start()
         cpg = env.cpg_decimation
         steps = self.spec.train.rollout_steps // cpg * cpg
         # the learners as the play loop's controller: each act samples and holds the transition
@@ -143,25 +132,13 @@ class Runner:
                 low.process_env_step(t.reward, done, t.timeout.bool(), valid)
                 # a high-level sample is invalid if any of its sub-steps was (a diverged world)
                 self._high_valid &= valid
-                # logging, on device
-                acc["reward"] += t.reward.mean()
-                acc["terms"] += t.terms.mean(0)
-                acc["track"] += (lin_vel[:, 0] - t.command).abs().mean()
-                acc["gait"].scatter_add_(0, t.gait.long(), ones)  # bincount would sync
-                self._ep_return += t.reward
-                self._ep_length += 1
-                acc["ended"] += done.sum()
-                acc["ended_return"] += (self._ep_return * done).sum()
-                acc["ended_length"] += (self._ep_length * done).sum()
-                acc["falls"] += (done & ~t.timeout.bool()).float().mean()
-                self._ep_return.masked_fill_(done, 0.0)
-                self._ep_length.masked_fill_(done, 0.0)
+                stats.add_step(env.buf, env.world.lin_vel_w)  # the logged sums, one kernel
                 if high is not None and (step + 1) % cpg == 0:  # the high-level step's last sub-step
                     high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), self._high_valid)
             low.compute_returns(t.obs)
             if high is not None:
                 high.compute_returns(t.obs_high)
-        return acc
+        return stats.totals()
 
     def step(self) -> IterationStats:
         start = time.perf_counter()
@@ -221,7 +198,7 @@ class Runner:
         """What differs between ranks: the worlds, the episode counters, the learners' randomness."""
         return {
             "env": self.env.state_dict(),
-            "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+            "episode": {"return": self.stats.ep_return.cpu(), "length": self.stats.ep_length.cpu()},
             "noise_states": [ppo.noise_state() for ppo in self.learners()],
             "random_period": self.random_period.state_dict() if self.random_period is not None else None,
         }
@@ -245,7 +222,7 @@ class Runner:
             "low": self.low.state_dict(),
             "high": self.high.state_dict() if self.high is not None else None,
             "env": self.env.state_dict(),
-            "episode": {"return": self._ep_return.cpu(), "length": self._ep_length.cpu()},
+            "episode": {"return": self.stats.ep_return.cpu(), "length": self.stats.ep_length.cpu()},
             "random_period": self.random_period.state_dict() if self.random_period is not None else None,
             "world_size": self.world_size,
             "rank_states": others,
@@ -293,5 +270,5 @@ class Runner:
             self.random_period.load_state_dict(own["random_period"])
         if same_envs:
             self.env.load_state_dict(own["env"])
-            self._ep_return.copy_(own["episode"]["return"])
-            self._ep_length.copy_(own["episode"]["length"])
+            self.stats.ep_return.copy_(own["episode"]["return"])
+            self.stats.ep_length.copy_(own["episode"]["length"])
