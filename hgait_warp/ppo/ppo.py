@@ -382,7 +382,8 @@ class PPO:
         loss_keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds")
         bounded = self.action_bounds is not None and cfg.bounds_loss_coef > 0
         zero = torch.zeros((), device=self.device)
-        sums = {k: torch.zeros((), device=self.device) for k in (*loss_keys, "kl", "grad_norm")}
+        sum_keys = (*loss_keys, "kl", "grad_norm")
+        totals = torch.zeros(len(sum_keys), device=self.device)  # one vector: three ops a step, not sixteen
         steps = torch.zeros((), device=self.device)
         rollout_stats = self._rollout_advantage_stats() if cfg.advantage_norm == "rollout" else None
         groups = [params] if cfg.grad_clip == "global" else self._network_params()
@@ -437,12 +438,10 @@ class PPO:
                 self.optimizer.found_inf.copy_(~finite)  # fused Adam skips the step where it is set
                 self.optimizer.step()
                 steps += finite
-                for k in loss_keys:
-                    sums[k] += torch.where(finite, losses[k].detach(), 0.0)
-                sums["kl"] += torch.where(finite, kl, 0.0)
-                sums["grad_norm"] += torch.where(finite, grad_norm, 0.0)
+                logged = torch.stack([*(losses[k].detach() for k in loss_keys), kl, grad_norm])
+                totals += torch.where(finite, logged, 0.0)
         self.optimizer.zero_grad(set_to_none=False)  # the gradients keep their memory (a graph holds it)
-        return sums, steps
+        return dict(zip(sum_keys, totals.unbind())), steps
 
     def _network_params(self) -> list[list[Tensor]]:
         """The actor's parameters (with a learned std) and the critic's: ``grad_clip`` 'per_network'."""
