@@ -127,14 +127,13 @@ class Runner:
                     self._high_valid.fill_(True)
                     if self.random_period is not None:  # the drawn period, not the policy's, ran there
                         self._high_valid &= ~self.random_period.mask
-                done = t.done.bool()
-                valid = t.valid.bool()
-                low.process_env_step(t.reward, done, t.timeout.bool(), valid)
+                # the env's int32 flags as they are: the storage's copy_ turns them into 0/1 floats
+                low.process_env_step(t.reward, t.done, t.timeout, t.valid)
                 # a high-level sample is invalid if any of its sub-steps was (a diverged world)
-                self._high_valid &= valid
+                self._high_valid &= t.valid.bool()
                 stats.add_step(env.buf, env.world.lin_vel_w)  # the logged sums, one kernel
                 if high is not None and (step + 1) % cpg == 0:  # the high-level step's last sub-step
-                    high.process_env_step(t.high_reward, t.high_done.bool(), t.high_timeout.bool(), self._high_valid)
+                    high.process_env_step(t.high_reward, t.high_done, t.high_timeout, self._high_valid)
             low.compute_returns(t.obs)
             if high is not None:
                 high.compute_returns(t.obs_high)
