@@ -221,3 +221,22 @@ def test_openloop_cpg_measures_the_thighs_amplitude_and_lag_of_a_known_swing():
     ]
     amplitude, lag = tool._thigh_following(swings, period, phase)
     assert amplitude == pytest.approx(0.4 * a, rel=1e-9) and lag == pytest.approx(30.0, abs=1e-7)
+
+
+def test_power_by_joint_spectrum_splits_the_stride_from_the_jitter():
+    # one joint: 0.3 sin at the gait frequency plus 0.1 sin at 4x it; the other still. Whole cycles, so no
+    # leakage: the share above 2.5x the gait frequency is 0.1^2 / (0.3^2 + 0.1^2) = 0.1, std sqrt(0.05)
+    import importlib.util
+
+    import numpy as np
+
+    module_spec = importlib.util.spec_from_file_location("power_by_joint", ROOT / "tools" / "power_by_joint.py")
+    tool = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(tool)
+    period, dt = 0.2, 0.01
+    t = np.arange(300) * dt  # 15 cycles
+    w = 2 * np.pi / period
+    targets = np.stack([0.3 * np.sin(w * t) + 0.1 * np.sin(4 * w * t) - 1.0, np.full_like(t, 0.5)], axis=1)
+    std, high = tool.target_spectrum(targets, period, dt)
+    assert std[0] == pytest.approx(np.sqrt(0.05), rel=1e-9) and std[1] == pytest.approx(0.0, abs=1e-12)
+    assert high[0] == pytest.approx(0.1, rel=1e-9) and high[1] == 0.0

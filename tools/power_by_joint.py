@@ -5,6 +5,9 @@
 One Laikago on MuJoCo's C engine (``hgait_warp.analysis.play.Player``, the loop of ``hgait play``), the joint PD
 at the physics rate as in training; prints per command the measured speed, the CPG period, the total
 power and each joint's share (W).
+
+``--spectrum`` prints instead, per joint, how far its target moves (std, rad) and which share of that
+motion's variance lies above 2.5 times the gait frequency (jitter, rather than the stride itself).
 """
 
 from __future__ import annotations
@@ -27,7 +30,18 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
         "speed": float(np.mean([r.velocity for r in records])),
         "power": np.mean([r.joint_power for r in records], axis=0),
         "period": float(np.mean([r.period for r in records])),
+        "targets": np.array([r.targets for r in records]),
     }
+
+
+def target_spectrum(targets: np.ndarray, period: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint: the std of its target over time and the share of its variance above 2.5 / period Hz."""
+    x = targets - targets.mean(0)
+    power = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    freq = np.fft.rfftfreq(len(x), d=dt)
+    total = power[1:].sum(0)
+    high = power[freq > 2.5 / period].sum(0)
+    return x.std(0), np.divide(high, total, out=np.zeros_like(total), where=total > 0)
 
 
 def main() -> int:
@@ -36,6 +50,9 @@ def main() -> int:
     ap.add_argument("--commands", default="0.3,0.6,0.9,1.2,1.5")
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--warmup", type=float, default=2.0)
+    ap.add_argument(
+        "--spectrum", action="store_true", help="each joint target's std and its share above 2.5x the gait frequency"
+    )
     args = ap.parse_args()
     controller, spec, _ = play.load(args.controller)
     player = play.Player(controller, spec)
@@ -44,7 +61,11 @@ def main() -> int:
     print("|" + "---|" * (4 + len(names)))
     for command in (float(c) for c in args.commands.split(",")):
         r = power_by_joint(player, command, args.seconds, args.warmup)
-        cells = " | ".join(f"{p:.0f}" for p in r["power"])
+        if args.spectrum:
+            std, high = target_spectrum(r["targets"], r["period"], player.robot.control_dt)
+            cells = " | ".join(f"{s:.3f} ({h:.0%})" for s, h in zip(std, high))
+        else:
+            cells = " | ".join(f"{p:.0f}" for p in r["power"])
         print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {cells} |")
     return 0
 

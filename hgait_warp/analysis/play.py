@@ -109,6 +109,7 @@ class StepRecord:
     gait: int  # gait code (-1 end-to-end)
     contact: np.ndarray  # (4,) bool
     fell: bool
+    targets: np.ndarray  # (nj,) the joint targets the controller gave for this step, rad
 
 
 @dataclass
@@ -163,6 +164,7 @@ class Player:
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
             contact=self.robot.foot_contact(self.spec.costs.contact_height),
             fell=result.fell,
+            targets=targets[0].double().numpy(),
         )
 
     def gait_name(self, code: int) -> str:
