@@ -234,7 +234,9 @@ class Recorder:
         learner.update = self.update
 
     def process_env_step(self, rewards, dones, timeouts=None, valid=None):
-        self.steps.append(tuple(None if x is None else x.clone() for x in (rewards, dones, timeouts, valid)))
+        # the flags as bool masks, whatever dtype the runner passes (the storage takes bool, int or float)
+        flags = tuple(None if x is None else x.clone().bool() for x in (dones, timeouts, valid))
+        self.steps.append((rewards.clone(), *flags))
         self._process(rewards, dones, timeouts, valid)
 
     def update(self):
