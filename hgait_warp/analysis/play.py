@@ -150,7 +150,8 @@ class Player:
         cmd = torch.tensor([command], dtype=torch.float32)
         with torch.inference_mode():
             targets, self.state = self.controller.step(obs, cmd, self.state)
-        result = self.robot.step(targets[0].double().numpy())
+        joint_targets = targets[0].double().numpy()
+        result = self.robot.step(joint_targets)
         self.n += 1
         qvel = self.robot.data.qvel
         return StepRecord(
@@ -164,7 +165,7 @@ class Player:
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
             contact=self.robot.foot_contact(self.spec.costs.contact_height),
             fell=result.fell,
-            targets=targets[0].double().numpy(),
+            targets=joint_targets,
         )
 
     def gait_name(self, code: int) -> str:

@@ -57,7 +57,7 @@ class RolloutStats:
 
     def __init__(self, num_envs: int, num_gaits: int, device: str):
         wp.init()
-        self.num_envs, self.num_gaits, self.device = num_envs, num_gaits, device
+        self.num_envs, self.device = num_envs, device
         self.ep_return = torch.zeros(num_envs, device=device)
         self.ep_length = torch.zeros(num_envs, device=device)
         self.sums = torch.zeros(num_envs, TERMS + NUM_TERMS + num_gaits, device=device)
