@@ -26,6 +26,16 @@ def untrained_pace_controller(path: Path) -> Path:
     return export_controller(Runner(spec, GaitEnv(spec, 2, "cpu")), path / "controller.pt")
 
 
+def load_tool(name: str):
+    """A tools/ script as a module (its functions, without running main)."""
+    import importlib.util
+
+    module_spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
+    tool = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(tool)
+    return tool
+
+
 def run_tool(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
 
@@ -164,11 +174,8 @@ def test_compare_rsl_rl_trains_a_hierarchical_low_level_under_a_fixed_period(tmp
 
 
 def test_compare_rsl_rl_quarter_means_by_hand():
-    sys.path.insert(0, str(ROOT / "tools"))
-    try:
-        from compare_rsl_rl import quarter_means, summarise
-    finally:
-        sys.path.pop(0)
+    tool = load_tool("compare_rsl_rl")
+    quarter_means, summarise = tool.quarter_means, tool.summarise
     values = [float(i) for i in range(1, 21)]  # 20 iterations: quarters end at 5, 10, 15, 20
     assert quarter_means(values) == [3.0, 8.0, 13.0, 18.0]  # means of 1-5, 6-10, 11-15, 16-20
     runs = [{"learner": "a", "seed": s, "reward": [v * s for v in values], "tracking": values} for s in (1, 2, 3)]
@@ -186,14 +193,9 @@ def test_every_tool_starts(tool):
 
 def test_openloop_cpg_stands_at_zero_amplitude_and_walks_backward_on_thighs_alone():
     # results/README.md: a thigh swing without lifted calves walks the robot backward, whichever A's sign
-    import importlib.util
-
     import numpy as np
 
-    spec_path = ROOT / "tools" / "openloop_cpg.py"
-    module_spec = importlib.util.spec_from_file_location("openloop_cpg", spec_path)
-    tool = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(tool)
+    tool = load_tool("openloop_cpg")
     spec = load_spec(ROOT / "specs" / "trot.yaml")
     phase = np.asarray(spec.gaits["trot"].phase, dtype=float)
     still = tool.walk(spec, phase, amplitude=0.0, period=0.5, lift=0.0, seconds=1.0)
@@ -206,13 +208,9 @@ def test_openloop_cpg_stands_at_zero_amplitude_and_walks_backward_on_thighs_alon
 
 def test_openloop_cpg_measures_the_thighs_amplitude_and_lag_of_a_known_swing():
     # targets a sin(w t + phi_i); joints 0.4 a sin(w t + phi_i - 30 deg) + an offset: amplitude 0.4 a, 30 deg late
-    import importlib.util
-
     import numpy as np
 
-    module_spec = importlib.util.spec_from_file_location("openloop_cpg", ROOT / "tools" / "openloop_cpg.py")
-    tool = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(tool)
+    tool = load_tool("openloop_cpg")
     period, a, phase = 0.4, 0.3, np.array([0.0, np.pi, np.pi, 0.0])
     w = 2 * np.pi / period
     swings = [
@@ -226,13 +224,9 @@ def test_openloop_cpg_measures_the_thighs_amplitude_and_lag_of_a_known_swing():
 def test_power_by_joint_spectrum_splits_the_stride_from_the_jitter():
     # one joint: 0.3 sin at the gait frequency plus 0.1 sin at 4x it; the other still. Whole cycles, so no
     # leakage: the share above 2.5x the gait frequency is 0.1^2 / (0.3^2 + 0.1^2) = 0.1, std sqrt(0.05)
-    import importlib.util
-
     import numpy as np
 
-    module_spec = importlib.util.spec_from_file_location("power_by_joint", ROOT / "tools" / "power_by_joint.py")
-    tool = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(tool)
+    tool = load_tool("power_by_joint")
     period, dt = 0.2, 0.01
     t = np.arange(300) * dt  # 15 cycles
     w = 2 * np.pi / period
@@ -240,3 +234,16 @@ def test_power_by_joint_spectrum_splits_the_stride_from_the_jitter():
     std, high = tool.target_spectrum(targets, period, dt)
     assert std[0] == pytest.approx(np.sqrt(0.05), rel=1e-9) and std[1] == pytest.approx(0.0, abs=1e-12)
     assert high[0] == pytest.approx(0.1, rel=1e-9) and high[1] == 0.0
+
+
+def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.export import export_controller
+    from hgait_warp.training.runner import Runner
+
+    spec = load_spec(ROOT / "specs" / "baseline.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 2, "rollout_steps": 10})})
+    path = export_controller(Runner(spec, GaitEnv(spec, 2, "cpu")), tmp_path / "controller.pt")
+    proc = run_tool(str(ROOT / "tools" / "power_by_joint.py"), str(path), "--spectrum", "--commands", "0.3")
+    assert proc.returncode == 2 and "end-to-end; it has no gait period" in proc.stderr
+    assert "Traceback" not in proc.stderr

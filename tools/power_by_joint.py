@@ -55,6 +55,8 @@ def main() -> int:
     )
     args = ap.parse_args()
     controller, spec, _ = play.load(args.controller)
+    if args.spectrum and spec.controller != "hierarchical":
+        ap.error(f"--spectrum: {args.controller} is end-to-end; it has no gait period to split the motion at")
     player = play.Player(controller, spec)
     names = [n.removesuffix("_joint") for n in joint_names(spec.robot)]
     print(f"| v* | v | period | power | {' | '.join(names)} |")
