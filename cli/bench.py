@@ -20,7 +20,7 @@ from cli.common import (
     resolve_device_or_exit,
 )
 from gaitspec.catalogue import paper_spec
-from gaitspec.models import MAX_ENVS
+from gaitspec.fields import MAX_ENVS
 
 DEFAULT_SPEC = paper_spec("multigait")
 

@@ -20,7 +20,7 @@ from cli.common import (
     parse_commands,
     resolve_device_or_exit,
 )
-from gaitspec.models import MAX_ENVS
+from gaitspec.fields import MAX_ENVS
 from hgait_warp.analysis.robustness import PUSH_INTERVAL
 
 MAX_SECONDS = 600.0  # per rollout: its records are (steps, envs) arrays on the device

@@ -48,6 +48,7 @@ def render(
 
     from hgait_warp.analysis import render as rd
     from hgait_warp.analysis.evaluate import ControllerNotFound, load, resolve_controller
+    from hgait_warp.analysis.gl_backend import select_gl_backend
 
     try:
         path = resolve_controller(controller)
@@ -65,7 +66,7 @@ def render(
     try:
         if video:
             rd.video_writer(target.suffix)  # before any work: say what to install
-        backend = rd.select_gl_backend()
+        backend = select_gl_backend()
     except rd.RenderError as exc:
         fail(str(exc), FAILURE)
     if not lo <= command <= hi:

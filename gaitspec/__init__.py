@@ -1,24 +1,10 @@
 """gaitspec: declarative gait experiments for hgait (pydantic; no Warp, MuJoCo or torch)."""
 
 from gaitspec.catalogue import CATALOGUE, gait
+from gaitspec.costs import Costs, Curriculum
 from gaitspec.io import Problem, SpecError, dump_spec, load_spec, save_spec, spec_from_yaml
-from gaitspec.models import (
-    LEGS,
-    Band,
-    Command,
-    Costs,
-    Cpg,
-    Curriculum,
-    Gait,
-    GaitSpec,
-    Policy,
-    PolicyNet,
-    Ppo,
-    Robot,
-    Timing,
-    Train,
-    Transition,
-)
+from gaitspec.learning import Policy, PolicyNet, Ppo, RandomPeriod, Train
+from gaitspec.models import LEGS, Band, Command, Cpg, Gait, GaitSpec, Robot, Timing, Transition
 from gaitspec.overrides import OverrideError, apply_overrides
 from gaitspec.phase import PhaseSyntaxError, format_phase, parse_phase
 from gaitspec.randomization import ObservationNoise, Pushes, Randomization
@@ -42,6 +28,7 @@ __all__ = [
     "Ppo",
     "ObservationNoise",
     "Pushes",
+    "RandomPeriod",
     "Randomization",
     "Robot",
     "Timing",

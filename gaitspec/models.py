@@ -10,10 +10,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
-    AfterValidator,
     BaseModel,
     Field,
     ValidationError,
@@ -21,10 +20,10 @@ from pydantic import (
     model_validator,
 )
 
+from gaitspec.costs import Costs, Curriculum
 from gaitspec.fields import (
     INT32_MAX,
     LEGS,
-    MAX_ENVS,
     MIN_SIM_DT,
     RATIO_TOL,
     Finite,
@@ -32,9 +31,8 @@ from gaitspec.fields import (
     NonNegative,
     Phase,
     Positive,
-    UnitOpen,
-    finite,
 )
+from gaitspec.learning import Policy, Ppo, RandomPeriod, Train
 from gaitspec.randomization import Randomization
 from gaitspec.strict import Strict
 
@@ -201,221 +199,6 @@ class Transition(Strict):
         "jump", description="jump: the paper's step change of phase at a band change; smooth: bounded phase rate"
     )
     duration: Positive = Field(0.5, description="smooth mode: time to move a phase offset by pi, s")
-
-
-# --------------------------------------------------------------------------- costs
-class Term(Strict):
-    weight: NonNegative
-
-
-class FootClearance(Term):
-    target_height: Positive = Field(0.07, description="desired swing-foot height p̂_f,z, m")
-
-
-class Costs(Strict):
-    """The paper's ten cost terms c1..c10 (appendix), their weights w1..w10 and parameters."""
-
-    angular_velocity: Term = Term(weight=120.0)  # c1
-    linear_velocity: Term = Term(weight=500.0)  # c2
-    torque: Term = Term(weight=0.5)  # c3
-    joint_speed: Term = Term(weight=0.02)  # c4
-    foot_vertical_velocity: Term = Term(weight=1.0)  # c5
-    foot_clearance: FootClearance = FootClearance(weight=1.5e4)  # c6
-    foot_slip: Term = Term(weight=200.0)  # c7
-    orientation: Term = Term(weight=100.0)  # c8
-    smoothness: Term = Term(weight=0.5)  # c9
-    leg_phase: Term = Term(weight=300.0)  # c10
-    contact_height: Positive = Field(0.03, description="a foot counts as in contact only below this height, m")
-    angular_kernel_sharpness: Positive = Field(10.0, description="K_angular(x) = -1/(e^{ax} + 2 + e^{-ax})")
-    linear_kernel_sharpness: tuple[Positive, Positive] = Field(
-        (1.0, 10.0), description="K_linear(x) = -sum_a 1/(e^{ax} + 2 + e^{-ax})"
-    )
-    linear_velocity_error: Literal["full", "forward"] = Field(
-        "full",
-        description="c2's x: 'full' = |v - v^|_1 over the base's world x, y and z velocity (the paper's Eq. 13); "
-        "'forward' = |v_x - v_cmd| alone (the paper's public code), which does not count a bound's bounce",
-    )
-    joint_speed_norm: Literal["squared", "abs"] = Field(
-        "squared",
-        description="c4's sum over the joints: 'squared' = sum qd^2 (the paper's Eq. 15); 'abs' = sum |qd| (the paper's "
-        "public code, whose weight 0.02/clip(2.5v - 4, 0.1, 1) is 0.2 over the whole command range)",
-    )
-    torque_norm: Literal["l2", "power"] = Field(
-        "l2",
-        description="c3: 'l2' = ||tau|| (the paper); 'power' = sum |tau * qd| over the joints, the mechanical power in W "
-        "that the paper's energy figures measure (our design: it prices what the evaluation reports)",
-    )
-    time_scale: Positive = Field(0.0025, description="every step's cost is multiplied by this (the paper's sim dt)")
-    termination_penalty: NonNegative = Field(10.0, description="reward -penalty on a fall (non-foot ground contact)")
-
-    TERMS: ClassVar[tuple[str, ...]] = (
-        "angular_velocity",
-        "linear_velocity",
-        "torque",
-        "joint_speed",
-        "foot_vertical_velocity",
-        "foot_clearance",
-        "foot_slip",
-        "orientation",
-        "smoothness",
-        "leg_phase",
-    )
-
-    def weights(self) -> tuple[float, ...]:
-        """w1..w10 in the paper's order."""
-        return tuple(getattr(self, name).weight for name in self.TERMS)
-
-
-class Curriculum(Strict):
-    """The cost curriculum: k_c <- k_c ** rate once per iteration, so k_c(n) = k_c0 ** (rate ** n)."""
-
-    k_c0: UnitOpen = Field(0.3, description="initial cost scale k_c")
-    k_d: UnitOpen = Field(0.999, description="schedule 'iteration': k_c <- k_c ** k_d once per iteration")
-    schedule: Literal["iteration", "budget"] = Field(
-        "iteration",
-        description="'iteration': the paper's fixed k_d, which needs its 10 000 iterations to bring k_c near 1; "
-        "'budget': the rate is chosen so that k_c reaches k_c_final at the end of train.iterations",
-    )
-    k_c_final: UnitOpen = Field(0.97, description="schedule 'budget': k_c after train.iterations iterations")
-
-    @model_validator(mode="after")
-    def _final_above_start(self) -> Curriculum:
-        if self.schedule == "budget" and not self.k_c_final > self.k_c0:
-            raise ValueError(f"k_c_final ({self.k_c_final}) must exceed k_c0 ({self.k_c0}) for the budget schedule")
-        return self
-
-    def rate(self, iterations: int) -> float:
-        """The per-iteration exponent of a run of ``iterations`` iterations."""
-        if self.schedule == "iteration":
-            return self.k_d
-        return (math.log(self.k_c_final) / math.log(self.k_c0)) ** (1.0 / iterations)
-
-    def advance(self, k_c: float, done: int, iterations: int) -> float:
-        """k_c after iteration ``done`` + 1 of a run of ``iterations`` iterations. 'budget': the exponent
-        that takes this k_c to k_c_final in the iterations left (``rate`` when nothing changed), so a run
-        resumed under another budget still ends at k_c_final; past the budget k_c stays."""
-        if self.schedule == "iteration":
-            return k_c**self.k_d
-        left = iterations - done
-        if left <= 0 or k_c >= self.k_c_final:
-            return k_c
-        return k_c ** ((math.log(self.k_c_final) / math.log(k_c)) ** (1.0 / left))
-
-
-# --------------------------------------------------------------------------- learning
-class PolicyNet(Strict):
-    hidden: list[Annotated[int, Field(ge=1, le=4096)]] = Field(min_length=1)
-    activation: Literal["leaky_relu", "elu", "relu", "tanh"] = "leaky_relu"
-    init_std: Positive = 1.0
-    min_std: NonNegative = 0.0
-    learn_std: bool = True
-    noise_hold: Annotated[int, Field(ge=1, le=100000)] = Field(
-        1, description="policy steps one draw of exploration noise is kept (1: fresh every step, the paper's)"
-    )
-    std_type: Literal["softplus", "scalar"] = Field(
-        "softplus",
-        description="a learned std's parameter: 'softplus': std = min_std + softplus(raw); 'scalar': std = "
-        "max(raw, min_std), the parameter itself clamped at the floor (rsl_rl's 'scalar' std)",
-    )
-    init: Literal["orthogonal", "torch"] = Field(
-        "orthogonal",
-        description="actor and critic weights: 'orthogonal' (gain sqrt 2 hidden, 0.01 actor output, 1 critic "
-        "output; zero biases) or 'torch' (PyTorch's default nn.Linear initialisation, rsl_rl's)",
-    )
-
-    @model_validator(mode="after")
-    def _std_bounds(self) -> PolicyNet:
-        if self.min_std > self.init_std:
-            raise ValueError(f"min_std {self.min_std} exceeds init_std {self.init_std}")
-        return self
-
-
-class Policy(Strict):
-    low: PolicyNet = PolicyNet(hidden=[128, 128], init_std=1.0, min_std=0.2)
-    high: PolicyNet = PolicyNet(hidden=[128], init_std=0.1, learn_std=False)
-    critic_hidden: list[Annotated[int, Field(ge=1, le=4096)]] | None = Field(
-        None, description="critic MLP; None = same as the actor's"
-    )
-
-
-class Ppo(Strict):
-    learning_rate: Positive = 5e-4
-    schedule: Literal["fixed", "adaptive"] = "fixed"
-    desired_kl: Positive = 0.01
-    epochs: Annotated[int, Field(ge=1, le=100)] = 4
-    minibatches: Annotated[int, Field(ge=1, le=4096)] = 4
-    gamma: UnitOpen = 0.996
-    lam: Annotated[float, AfterValidator(finite), Field(ge=0, le=1)] = 0.95
-    clip: Positive = 0.2
-    value_coef: NonNegative = 0.5
-    entropy_coef: NonNegative = 0.0
-    max_grad_norm: Positive = 0.5
-    clipped_value_loss: bool = True
-    obs_clip: Positive = 5.0
-    bounds_loss_coef: NonNegative = Field(
-        0.0,
-        description="weight of sum((mu - clamp(mu, lo, hi))^2) in the loss of a learner whose actions the env "
-        "clamps to [lo, hi]: the CPG policy (its period, to cpg.period; the low level's actions are not "
-        "clamped, so there it does nothing). Outside the range every sample is clamped to the same action, "
-        "the surrogate has no gradient there, and a mean that drifted out stays out (rl_games' bounds loss)",
-    )
-    normalizer_update: Literal["act", "update"] = Field(
-        "act",
-        description="when the observation normaliser takes in new observations: 'act': before every action, "
-        "'update': the whole rollout's after each update, so that a rollout is normalised by one set of "
-        "statistics (rsl_rl's)",
-    )
-    grad_clip: Literal["global", "per_network"] = Field(
-        "global",
-        description="max_grad_norm over all parameters at once, or over the actor (with its std) and the critic "
-        "separately (rsl_rl's)",
-    )
-    shuffle: Literal["epoch", "once"] = Field(
-        "epoch", description="minibatch order: a new permutation every epoch, or one per update (rsl_rl's)"
-    )
-    advantage_norm: Literal["minibatch", "rollout"] = Field(
-        "minibatch",
-        description="advantages normalised to zero mean and unit std over each minibatch or over the whole "
-        "rollout once (rsl_rl's default)",
-    )
-
-
-class RandomPeriod(Strict):
-    """Worlds whose CPG period is drawn at random instead of chosen by the CPG policy: the low level
-    learns to walk at every period, not only at the one the CPG policy settles on early. Their CPG-policy
-    samples are left out of its update (the period it chose had no effect there)."""
-
-    fraction: Annotated[float, Field(ge=0.0, le=1.0)] = Field(0.0, description="share of the worlds (0: off)")
-    until: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
-        1.0, description="share of the training budget's iterations during which they draw"
-    )
-    hold: Positive = Field(1.0, description="seconds between draws (whole CPG windows)")
-    period: Interval | None = Field(None, description="range the periods are drawn from, s (default: cpg.period)")
-    draw: Literal["uniform", "command"] = Field(
-        "uniform",
-        description="uniform: T ~ U(period); command: T falls linearly from the range's top at the slowest command "
-        "to its bottom at the fastest, ± jitter (the low level does not see the command: only a period that "
-        "follows it tells the low level how fast to go)",
-    )
-    jitter: Annotated[float, Field(ge=0.0, le=1.0)] = Field(
-        0.1, description="draw 'command': a uniform offset of ± jitter / 2 of the period range, redrawn every hold"
-    )
-
-    @model_validator(mode="after")
-    def _learns_at_all(self) -> RandomPeriod:
-        if self.fraction == 1.0 and self.until == 1.0:
-            raise ValueError("fraction 1 until the end leaves the CPG policy no sample to learn from")
-        return self
-
-
-class Train(Strict):
-    num_envs: Annotated[int, Field(ge=1, le=MAX_ENVS)] = 4096
-    iterations: Annotated[int, Field(ge=1)] = 1500
-    rollout_steps: Annotated[int, Field(ge=1, le=100000)] = Field(
-        50, description="low-level steps per env per iteration (a multiple of the CPG decimation)"
-    )
-    checkpoint_every: Annotated[int, Field(ge=1)] = 100
-    random_period: RandomPeriod = RandomPeriod()
 
 
 # --------------------------------------------------------------------------- the spec

@@ -24,7 +24,7 @@ import pytest
 import torch
 import torch.multiprocessing as mp
 
-from gaitspec.models import Policy, Ppo
+from gaitspec.learning import Policy, Ppo
 from hgait_warp.ppo import PPO, ActorCritic, Batch, EmpiricalNormalization
 from hgait_warp.ppo.modules import gaussian_log_prob
 from hgait_warp.training import distributed as hd

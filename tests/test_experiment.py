@@ -9,21 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-
-TINY = [
-    "--device",
-    "cpu",
-    "--num-envs",
-    "2",
-    "--iterations",
-    "1",
-    "--eval-envs",
-    "1",
-    "--eval-seconds",
-    "1",
-    "--sweep",
-    "0",
-]
+from tests.test_sweep import TINY  # the one-iteration run both commands' tests start
 
 
 @pytest.mark.parametrize(

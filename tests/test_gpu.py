@@ -106,7 +106,7 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, random
     with half the worlds on drawn CPG periods (train.random_period, a new draw every CPG window; uniform or
     following the command)."""
     from gaitspec.io import load_spec
-    from gaitspec.models import RandomPeriod
+    from gaitspec.learning import RandomPeriod
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
@@ -184,7 +184,7 @@ RSL_LIKE = {
 
 
 def _bandit_learner(cuda_graph: bool, options: dict | None = None):
-    from gaitspec.models import PolicyNet, Ppo
+    from gaitspec.learning import PolicyNet, Ppo
     from hgait_warp.ppo import PPO
 
     torch.manual_seed(0)

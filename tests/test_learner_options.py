@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from gaitspec import GaitSpec
-from gaitspec.models import PolicyNet, Ppo
+from gaitspec.learning import PolicyNet, Ppo
 from hgait_warp.ppo import PPO, ActorCritic, EmpiricalNormalization, RolloutStorage
 from hgait_warp.ppo.modules import gaussian_log_prob, mlp
 

@@ -12,7 +12,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from gaitspec.models import PolicyNet, Ppo
+from gaitspec.learning import PolicyNet, Ppo
 from hgait_warp.cuda_graph import GraphCaptureError, Graphed, collector_held
 from hgait_warp.ppo import (
     PPO,

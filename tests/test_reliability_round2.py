@@ -211,7 +211,7 @@ def test_the_lock_dies_with_its_process(tmp_path):
     ],
 )
 def test_spec_numbers_the_kernels_cannot_hold_are_refused_with_the_field(extra, where):
-    # Protection: gaitspec/models.py's float32 range (_finite, _float32_positive), Timing's MIN_SIM_DT and
+    # Protection: gaitspec/fields.py's float32 range (Finite, Positive), Timing's MIN_SIM_DT and
     # int32 step counts, GaitSpec's sim-size check. Without them these validate (and overflow in the kernels).
     from gaitspec.io import SpecError, spec_from_yaml
 

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from gaitspec.io import load_spec
+from hgait_warp.analysis import gl_backend as gl
 from hgait_warp.analysis import render as rd
 
 wp.config.quiet = True
@@ -51,8 +52,8 @@ def controller(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def gl_backend() -> str:
     try:
-        return rd.select_gl_backend()
-    except rd.NoGLBackend as exc:
+        return gl.select_gl_backend()
+    except gl.NoGLBackend as exc:
         pytest.skip(f"no OpenGL backend for MuJoCo's offscreen renderer in this test environment: {exc}")
 
 
@@ -154,11 +155,11 @@ def test_bad_input_exits_2_without_a_traceback(controller, tmp_path, args, needl
 
 def test_no_gl_backend_is_one_clear_message(controller, monkeypatch):
     monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.setattr(rd, "probe_gl_backend", lambda name, timeout=60.0: "library not found")
-    with pytest.raises(rd.NoGLBackend, match="no OpenGL backend for offscreen rendering"):
-        rd.select_gl_backend()
+    monkeypatch.setattr(gl, "probe_gl_backend", lambda name, timeout=60.0: "library not found")
+    with pytest.raises(gl.NoGLBackend, match="no OpenGL backend for offscreen rendering"):
+        gl.select_gl_backend()
     text = clean_exit(invoke(controller, "--device", "cpu", "--seconds", 0.1), 1)
-    assert rd.NO_GL in text and "egl: library not found" in text
+    assert gl.NO_GL in text and "egl: library not found" in text
 
 
 def test_missing_video_writer_is_one_clear_message(controller, monkeypatch, tmp_path):

@@ -9,8 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from gaitspec.io import MAX_NODES, SpecError, load_spec, spec_from_yaml
+from gaitspec.io import SpecError, load_spec, spec_from_yaml
 from gaitspec.lint import lint_file, lint_paths
+from gaitspec.yaml_source import MAX_NODES
 
 DATA = Path(__file__).parent / "data" / "lint"
 ROOT = Path(__file__).resolve().parents[1]

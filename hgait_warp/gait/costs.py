@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from gaitspec.models import Costs
+from gaitspec.costs import Costs
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS, GaitConstants
 
 # c1..c10 in the spec's order, the order of the weights and of the kernel's terms

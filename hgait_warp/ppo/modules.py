@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from gaitspec.models import PolicyNet
+from gaitspec.learning import PolicyNet
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "leaky_relu": nn.LeakyReLU,
@@ -32,7 +32,7 @@ STD_FLOOR = 1e-6
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
-# the spec's choices (gaitspec.models.PolicyNet), one list for both
+# the spec's choices (gaitspec.learning.PolicyNet), one list for both
 INITS = get_args(PolicyNet.model_fields["init"].annotation)
 STD_TYPES = get_args(PolicyNet.model_fields["std_type"].annotation)
 
@@ -134,7 +134,7 @@ class ActorCritic(nn.Module):
     @classmethod
     def from_spec(
         cls,
-        net,  # gaitspec.models.PolicyNet
+        net,  # gaitspec.learning.PolicyNet
         critic_hidden: Sequence[int] | None,
         num_obs: int,
         num_actions: int,

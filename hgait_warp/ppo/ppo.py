@@ -180,7 +180,7 @@ class PPO:
     def __init__(
         self,
         actor_critic: ActorCritic,
-        cfg,  # gaitspec.models.Ppo
+        cfg,  # gaitspec.learning.Ppo
         num_envs: int,
         num_steps: int,
         obs_dim: int,
@@ -233,9 +233,9 @@ class PPO:
     @classmethod
     def from_spec(
         cls,
-        net,  # gaitspec.models.PolicyNet
+        net,  # gaitspec.learning.PolicyNet
         critic_hidden: Sequence[int] | None,
-        cfg,  # gaitspec.models.Ppo
+        cfg,  # gaitspec.learning.Ppo
         num_envs: int,
         num_steps: int,
         obs_dim: int,
