@@ -506,6 +506,21 @@ def test_env_launches_pass_each_buffer_under_its_own_name(monkeypatch):
                 assert held & aliases.get(stem, {stem}), f"{key}.{param} gets {held or type(value).__name__}"
 
 
+def record_launched_modules(monkeypatch) -> set[str]:
+    """The names of the Warp modules launched from now on (filled in as ``wp.launch`` is called)."""
+    launched: set[str] = set()
+    real_launch = wp.launch
+
+    def recording_launch(kernel, *args, **kwargs):
+        dim = kwargs.get("dim", args[0] if args else 0)
+        if math.prod(dim if isinstance(dim, (tuple, list)) else (dim,)) > 0:  # Warp loads nothing for an
+            launched.add(kernel.module.name)  # empty launch (MuJoCo Warp's sensors, of which we have none)
+        return real_launch(kernel, *args, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", recording_launch)
+    return launched
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("randomized", [False, True])
 @pytest.mark.parametrize("name", ["multigait", "baseline"])
@@ -517,20 +532,11 @@ def test_the_preloaded_modules_are_those_an_env_step_launches(monkeypatch, name,
 
     from hgait_warp.sim.env import GaitEnv, step_modules
 
-    launched = set()
-    real_launch = wp.launch
-
-    def recording_launch(kernel, *args, **kwargs):
-        dim = kwargs.get("dim", args[0] if args else 0)
-        if math.prod(dim if isinstance(dim, (tuple, list)) else (dim,)) > 0:  # Warp loads nothing for an
-            launched.add(kernel.module.name)  # empty launch (MuJoCo Warp's sensors, of which we have none)
-        return real_launch(kernel, *args, **kwargs)
-
     spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / f"{name}.yaml")
     if randomized:
         spec = spec.model_copy(update={"randomization": spec.randomization.model_validate({"friction": [0.6, 1.0]})})
     env = GaitEnv(spec, 2)
-    monkeypatch.setattr(wp, "launch", recording_launch)
+    launched = record_launched_modules(monkeypatch)
     env.reset()
     if env.hierarchical:
         env.step_high()
@@ -538,3 +544,22 @@ def test_the_preloaded_modules_are_those_an_env_step_launches(monkeypatch, name,
     module_level = {m for m in launched if m in sys.modules}
     assert module_level == set(step_modules(spec))
     assert {m.name for m in env.kernels.modules()} <= launched
+
+
+@pytest.mark.slow
+def test_the_runner_preloads_the_modules_its_rollout_adds(monkeypatch):
+    """Beyond the env step's modules a training rollout launches exactly ``Runner.WARP_MODULES``, which
+    ``hgait train`` hands to ``GaitEnv(preload=)`` so that a cold cache compiles them with the rest."""
+    import sys
+
+    from hgait_warp.sim.env import GaitEnv, step_modules
+    from hgait_warp.training.runner import Runner
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait.yaml")
+    data = spec.model_dump()
+    data["train"] = {**data["train"], "num_envs": 2, "rollout_steps": 10}
+    spec = type(spec).model_validate(data)
+    runner = Runner(spec, GaitEnv(spec, 2, preload=Runner.WARP_MODULES), cuda_graph=False)
+    launched = record_launched_modules(monkeypatch)
+    runner.rollout()
+    assert {m for m in launched if m in sys.modules} - set(step_modules(spec)) == set(Runner.WARP_MODULES)

@@ -64,7 +64,9 @@ def train_hgait(
 
     torch.manual_seed(spec.seed)  # as hgait train does
     # graphs on a GPU, as hgait train
-    runner = Runner(spec, GaitEnv(spec, num_envs, device), cuda_graph=True, fixed_period=period)
+    runner = Runner(
+        spec, GaitEnv(spec, num_envs, device, preload=Runner.WARP_MODULES), cuda_graph=True, fixed_period=period
+    )
     out: dict[str, list] = {key: [] for key in ("reward", "tracking", *DETAILS)}
     for _ in range(iterations):
         stats = runner.step()

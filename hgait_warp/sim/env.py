@@ -9,6 +9,7 @@ allocated once and shared with torch without copies (``env.torch.<name>``); the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from types import SimpleNamespace
 
 import numpy as np
@@ -44,14 +45,17 @@ def step_modules(spec: GaitSpec) -> tuple[str, ...]:
 
 
 class GaitEnv:
-    def __init__(self, spec: GaitSpec, num_envs: int, device: str = "cpu", seed: int | None = None):
+    def __init__(
+        self, spec: GaitSpec, num_envs: int, device: str = "cpu", seed: int | None = None, preload: Sequence[str] = ()
+    ):
         self.spec = spec
         self.device = device
         self.num_envs = num_envs
         self.seed = spec.seed if seed is None else seed
         use_shared_stream(device)
         self.kernels = compile_gait(spec)
-        preload_modules(device, [*step_modules(spec), *self.kernels.modules()])  # cold cache: compiled in parallel
+        # cold cache: the step's modules and the caller's (``preload``, e.g. the runner's) compiled in parallel
+        preload_modules(device, [*step_modules(spec), *self.kernels.modules(), *preload])
         self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed)
         k = self.kernels.constants
         self.constants = k

@@ -52,6 +52,8 @@ class Runner:
     ``fixed_period`` (s) the CPG policy's (every world walks on it and the CPG policy learns nothing), and
     ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum)."""
 
+    WARP_MODULES = ("hgait_warp.training.rollout_stats",)  # its own kernels: GaitEnv(preload=) compiles them early
+
     def __init__(
         self,
         spec: GaitSpec,

@@ -29,7 +29,7 @@ from rich.console import Console
 
 from gaitspec import GaitSpec
 from gaitspec.io import SpecError, error_messages, load_spec, save_spec
-from gaitspec.models import Train
+from gaitspec.learning import Train
 from hgait_warp.provenance import device_name, git_commit, process_age
 from hgait_warp.training import distributed as hd
 from hgait_warp.training.checkpoint import (
@@ -293,7 +293,7 @@ def _train(
 
     main = hd.is_main()
     torch.manual_seed(spec.seed)  # the same initial policies on every rank
-    env = GaitEnv(spec, spec.train.num_envs, device=device, seed=spec.seed + hd.rank())
+    env = GaitEnv(spec, spec.train.num_envs, device, spec.seed + hd.rank(), preload=Runner.WARP_MODULES)
     runner = Runner(spec, env, cuda_graph=cuda_graph)
     latest = run_dir / "checkpoints" / "latest.pt"
     if resume:
