@@ -282,6 +282,14 @@ def test_cli_invalid_inputs_exit_2(tmp_path):
     assert runner.invoke(app, [str(good), "--paper", str(tmp_path / "missing.json")]).exit_code == 2
 
 
+def test_cli_a_binary_file_given_as_an_eval_is_named_as_such(tmp_path):
+    pt = tmp_path / "controller.pt"
+    pt.write_bytes(b"PK\x03\x04\xe1\x00\xff")  # a controller.pt passed where an eval.json belongs
+    result = runner.invoke(app, [str(pt), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "not an eval result" in result.output and "codec" not in result.output
+
+
 def test_cli_names_the_bad_field_of_a_paper_file(paper, tmp_path):
     bad = copy.deepcopy(paper)
     bad["energy"]["power"]["trot"].pop()

@@ -48,8 +48,10 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
     for f in files:
         try:
             data = json.loads(f.read_text())
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ReportError(f"{f}: cannot read: {exc}") from None
+        except UnicodeDecodeError:  # a controller.pt or a figure given by mistake
+            raise ReportError(f"{f}: not an eval result (not UTF-8 text; hgait eval writes eval.json)") from None
+        except OSError as exc:
+            raise ReportError(f"{f}: cannot read: {exc.strerror or exc}") from None
         except json.JSONDecodeError as exc:
             raise ReportError(f"{f}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
         items = data if isinstance(data, list) else [data]
