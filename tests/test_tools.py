@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from gaitspec.io import load_spec
 
@@ -247,3 +248,37 @@ def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
     proc = run_tool(str(ROOT / "tools" / "power_by_joint.py"), str(path), "--spectrum", "--commands", "0.3")
     assert proc.returncode == 2 and "end-to-end; it has no gait period" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_bench_normalizer_candidate_keeps_the_statistics_and_the_tool_runs():
+    tool = load_tool("bench_normalizer")
+    from hgait_warp.ppo.normalizer import batch_stats
+
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(64, 5, generator=gen) * 3 + 1
+    x[7, 2] = float("nan")  # a diverged world's row, masked out
+    mask = torch.ones(64, dtype=torch.bool)
+    mask[7] = mask[40] = False
+    n, mean, m2 = batch_stats(x, mask)
+    n_c, mean_c, m2_c = tool.batch_stats_matmul(x, mask)
+    ref = x[mask].double()  # float64 two-pass reference over the kept rows
+    assert n_c == n == 62
+    torch.testing.assert_close(mean_c, ref.mean(0), rtol=1e-14, atol=0)
+    torch.testing.assert_close(m2_c, ((ref - ref.mean(0)) ** 2).sum(0), rtol=1e-12, atol=0)
+    torch.testing.assert_close(m2_c, m2, rtol=1e-12, atol=0)
+    torch.testing.assert_close(mean_c, mean, rtol=1e-14, atol=0)
+
+    proc = run_tool(
+        str(ROOT / "tools" / "bench_normalizer.py"),
+        str(ROOT / "specs" / "multigait.yaml"),
+        "--device",
+        "cpu",
+        "--num-envs",
+        "8",
+        "--repeats",
+        "2",
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert [r["learner"] for r in rows] == ["low", "high"]
+    assert all(r["current_us"] > 0 and r["matmul_us"] > 0 and r["max_rel_diff"] < 1e-12 for r in rows)
