@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Annotated, Optional
@@ -14,6 +15,7 @@ from cli.common import (
     FAILURE,
     check_number,
     check_output_file,
+    err,
     fail,
     fmt,
     load_heavy_modules,
@@ -108,20 +110,23 @@ def evaluate(
     if out is None and condition_name:  # nor does an eval under other conditions
         target = target.with_name(f"{target.stem}-{condition_name}.json")
     check_output_file("--out" if out is not None else "the result file", target, force=force)
+    progress = _StepProgress() if not as_json and err.is_terminal else None
     try:
-        result = run_eval(
-            path,
-            dev,
-            velocities,
-            envs or default_envs_per_command(dev),
-            seconds,
-            warmup,
-            sweep,
-            period,
-            condition=condition,
-            robustness=robustness,
-            on_condition=_progress if robustness and not as_json else None,
-        )
+        with progress or contextlib.nullcontext():
+            result = run_eval(
+                path,
+                dev,
+                velocities,
+                envs or default_envs_per_command(dev),
+                seconds,
+                warmup,
+                sweep,
+                period,
+                condition=condition,
+                robustness=robustness,
+                on_condition=_progress if robustness and not as_json else None,
+                on_progress=progress,
+            )
     except ControllerNotFound as exc:
         fail(str(exc))
     except ValueError as exc:  # e.g. --period for an end-to-end controller
@@ -202,9 +207,38 @@ def _condition(friction, mass_scale, push, push_interval, latency, randomization
     return condition, "-".join(parts)
 
 
-def _progress(axis: str, value: float, row: dict) -> None:
-    from cli.common import err
+class _StepProgress:
+    """A transient bar on stderr per rollout of the evaluation (the commands, then the sweep): a CPU
+    evaluation takes minutes."""
 
+    def __init__(self):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.bar = Progress(
+            TextColumn("[bold]hgait eval[/] {task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("control steps · ETA"),
+            TimeRemainingColumn(),
+            console=err,
+            transient=True,
+        )
+        self.tasks: dict[str, int] = {}
+
+    def __enter__(self):
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.stop()
+
+    def __call__(self, part: str, done: int, steps: int) -> None:
+        if part not in self.tasks:
+            self.tasks[part] = self.bar.add_task(part, total=steps)
+        self.bar.update(self.tasks[part], completed=done)
+
+
+def _progress(axis: str, value: float, row: dict) -> None:
     err.print(
         f"robustness {axis} = {value:g}: |v−v*| {fmt(row.get('tracking_error'), '.3f')} m/s, "
         f"falls {fmt(row.get('fall_rate'), '.0%')}"

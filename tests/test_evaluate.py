@@ -50,6 +50,18 @@ def test_rollout_holds_each_envs_command(multigait):
     assert np.all((r.period >= lo - 1e-6) & (r.period <= hi + 1e-6))  # the clamped CPG period
 
 
+def test_evaluate_reports_every_control_step_of_each_rollout(multigait):
+    from hgait_warp.analysis.evaluate import evaluate
+
+    heard: list[tuple[str, int, int]] = []
+    evaluate(multigait, "cpu", [0.6], 1, 0.5, 0.1, 0.3, on_progress=lambda *a: heard.append(a))
+    for part, seconds in (("commands", 0.5), ("sweep", 0.3)):
+        steps = round(seconds / 0.01)  # the 100 Hz control rate, whole CPG periods (5 steps)
+        assert [d for p, d, n in heard if p == part] == list(range(1, steps + 1))
+        assert {n for p, _, n in heard if p == part} == {steps}
+    assert [p for p, *_ in heard] == ["commands"] * 50 + ["sweep"] * 30  # in order, nothing else
+
+
 def test_a_fixed_period_bypasses_the_high_level(multigait, tmp_path):
     from hgait_warp.analysis.evaluate import load, rollout
 

@@ -86,6 +86,7 @@ def rollout(
     seed: int = 0,
     period: float | None = None,
     cost_scale: float | None = None,
+    on_step=None,
 ) -> Rollout:
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
     by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
@@ -97,7 +98,8 @@ def rollout(
 
     ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
     makes of a period it is given (a diagnostic of the hierarchy). ``cost_scale``: the curriculum's
-    k_c for the recorded reward (default: its start, ``curriculum.k_c0``)."""
+    k_c for the recorded reward (default: its start, ``curriculum.k_c0``). ``on_step(done, steps)``
+    hears of each control step recorded."""
     from hgait_warp.sim.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
@@ -147,6 +149,8 @@ def rollout(
         rec["alive"][step] = alive
         rec["reward"][step] = t.reward
         rec["reward_terms"][step] = t.terms * term_scale
+        if on_step is not None:
+            on_step(step + 1, steps)
     host = {k: v.cpu().numpy() for k, v in rec.items()}
     return Rollout(dt=spec.timing.control_dt, mass=env.world.domain.mean_mass(env.world.mjm), **host)
 
@@ -163,6 +167,7 @@ def evaluate(
     condition=None,
     robustness: bool = False,
     on_condition=None,
+    on_progress=None,
 ) -> dict:
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
@@ -171,7 +176,8 @@ def evaluate(
     ``condition`` (a ``Randomization``, ``robustness.conditions``) is the robot and floor it runs on
     in place of the training randomisation: None is the nominal robot. ``robustness``: also the
     robustness curves (``robustness.curves``) at the same commands, under ``result["robustness"]``;
-    ``on_condition(axis, value, row)`` hears of each condition as it is measured."""
+    ``on_condition(axis, value, row)`` hears of each condition as it is measured, and
+    ``on_progress(part, done, steps)`` of each control step of the commands' and the sweep's rollouts."""
     from hgait_warp.analysis import metrics
     from hgait_warp.analysis import robustness as robust
     from hgait_warp.provenance import device_name, git_commit
@@ -181,7 +187,13 @@ def evaluate(
     trained_randomization = spec.randomization
     spec = robust.under(spec, condition)
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
-    traj = rollout(controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period).as_trajectory()
+
+    def heard(part: str):
+        return None if on_progress is None else lambda done, steps: on_progress(part, done, steps)
+
+    traj = rollout(
+        controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period, on_step=heard("commands")
+    ).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
     phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
     per_command = metrics.summarize_by_command(
@@ -216,6 +228,7 @@ def evaluate(
             device,
             command_schedule=ramp,
             period=period,
+            on_step=heard("sweep"),
         )
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     if robustness:
