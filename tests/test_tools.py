@@ -51,6 +51,8 @@ def test_train_high_level_over_a_frozen_low_level(tmp_path):
         "1",
         "--envs",
         "2",
+        "--cost-scale",
+        "0.97",  # at the budget schedule's k_c_final: held, so no schedule bound applies
         "--set",
         "policy.high.noise_hold=4",
         "--set",

@@ -15,7 +15,7 @@ import time
 
 import torch
 
-from gaitspec.overrides import apply_overrides
+from gaitspec.overrides import OverrideError, apply_overrides
 from hgait_warp.analysis.evaluate import load
 from hgait_warp.analysis.metrics import PAPER_COMMANDS
 from hgait_warp.sim.env import GaitEnv
@@ -58,8 +58,13 @@ def main() -> None:
     args = parser.parse_args()
 
     controller, spec = load(args.controller, args.device)
-    spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
-    spec = apply_overrides(spec, [f"train.num_envs={args.envs}", f"curriculum.k_c0={args.cost_scale}"])
+    # k_c is held at --cost-scale (the runner's curriculum is the identity), so no schedule's bounds apply
+    held = ["curriculum.schedule=iteration", f"curriculum.k_c0={args.cost_scale}"]
+    try:
+        spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
+        spec = apply_overrides(spec, [f"train.num_envs={args.envs}", *held])
+    except OverrideError as exc:
+        parser.error(str(exc))
     torch.manual_seed(args.seed)  # the high level's initial weights, as hgait train seeds them
     env = GaitEnv(spec, args.envs, device=args.device, seed=args.seed + 4)
     runner = Runner(spec, env, cuda_graph=False, low=FrozenLowLevel(controller), curriculum=lambda k_c: k_c)
