@@ -22,7 +22,8 @@ err = Console(stderr=True, highlight=False)
 
 
 def fail(message: str, code: int = USAGE) -> NoReturn:
-    err.print(f"[bold red]error:[/] {message}")
+    # soft_wrap: the terminal wraps, so a long path in the message stays one piece to copy
+    err.print(f"[bold red]error:[/] {message}", soft_wrap=True)
     raise typer.Exit(code)
 
 
