@@ -13,4 +13,7 @@ echo "working tree ${tree_mib} MiB: parts of ${PART_MB} MiB"
 export PKGS="warp-lang==1.19.0 mujoco-core==4.0.1 mujoco-warp==4.0.0 pydantic==2.14.4 pydantic-core==2.50.5
   typing-inspection annotated-types rsl-rl-lib==6.1.0 tensordict==0.15.7 GitPython==3.2.1 gitdb==4.0.12 smmap==5.0.3
   pyvers==0.2.3 cloudpickle==3.1.3"
+if ls .gpu/warp-cache.tar.gz.* > /dev/null 2>&1; then  # packed by `gpu_session.sh startup` on an earlier machine
+  echo "carry .gpu with the last part too: tools/gpu_session.sh unpacks its Warp kernel cache (no 1-2 min compile)"
+fi
 exec bash ../shared/device/stage-wheels
