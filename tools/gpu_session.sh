@@ -109,9 +109,6 @@ case "$phase" in
       tee -a "$OUT/bench-update.jsonl"
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
       tee -a "$OUT/bench-update.jsonl"
-    # the act path's normaliser update as it is and with matmul column sums (tools/bench_normalizer.py)
-    python3 tools/bench_normalizer.py specs/multigait.yaml --device "$DEVICE" --num-envs 4096,16384,65536 |
-      tee "$OUT/bench-normalizer.jsonl"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --no-cuda-graph \
       > "$OUT/profile.txt" 2>&1
