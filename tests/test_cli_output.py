@@ -90,3 +90,15 @@ def test_validate_does_not_import_warp():
         timeout=120,
     )
     assert out.stdout.split() == ["0", "False"], out.stderr[-2000:]
+
+
+def test_an_error_message_keeps_a_long_path_in_one_piece():
+    """A path longer than the terminal is not folded across lines, so it can be copied (the terminal wraps)."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    path = "/tmp/" + "a-rather-long-folder-name-" * 4 + "/specs/missing-spec.yaml"
+    result = CliRunner().invoke(app, ["train", path])
+    assert result.exit_code == 2
+    assert f"{path}:1:1: cannot read the file" in result.output

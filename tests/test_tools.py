@@ -68,6 +68,16 @@ def test_train_high_level_over_a_frozen_low_level(tmp_path):
     assert all(0 < p < 2 * hi for p in line["period_at"].values())
 
 
+def test_train_high_level_names_a_bad_override_without_a_traceback(tmp_path, monkeypatch, capsys):
+    controller = untrained_pace_controller(tmp_path)
+    argv = ["train_high_level.py", str(controller), "--set", "policy.high.noise_hold=-1"]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit) as stop:
+        load_tool("train_high_level").main()
+    assert stop.value.code == 2  # argparse's usage error
+    assert "policy.high.noise_hold" in capsys.readouterr().err
+
+
 def test_reward_vs_period_scores_each_held_period(tmp_path):
     controller = untrained_pace_controller(tmp_path)
     proc = run_tool(
