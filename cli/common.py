@@ -18,12 +18,11 @@ USAGE = 2  # a bad flag, a missing file, an invalid spec or checkpoint
 FAILURE = 1  # the run itself failed
 INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 
-err = Console(stderr=True, highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)  # the terminal wraps: a path in a message stays one piece
 
 
 def fail(message: str, code: int = USAGE) -> NoReturn:
-    # soft_wrap: the terminal wraps, so a long path in the message stays one piece to copy
-    err.print(f"[bold red]error:[/] {message}", soft_wrap=True)
+    err.print(f"[bold red]error:[/] {message}")
     raise typer.Exit(code)
 
 
