@@ -96,21 +96,26 @@ def deterministic_physics(monkeypatch):
 
 @cuda
 @pytest.mark.parametrize(
-    "random_period, draw",
-    [(0.0, "uniform"), (0.5, "uniform"), (0.5, "command")],
-    ids=["policy-periods", "random-periods", "command-periods"],
+    "spec_name, random_period, draw",
+    [
+        ("multigait", 0.0, "uniform"),
+        ("multigait", 0.5, "uniform"),
+        ("multigait", 0.5, "command"),
+        ("multigait-robust", 0.0, "uniform"),
+    ],
+    ids=["policy-periods", "random-periods", "command-periods", "randomized"],
 )
-def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, random_period, draw):
+def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, spec_name, random_period, draw):
     """Two runners of one seed, one replaying the rollout graph: the same storages, logged sums and
     generator states (the graph draws the noise the eager ops draw), and each replay draws anew; also
     with half the worlds on drawn CPG periods (train.random_period, a new draw every CPG window; uniform or
-    following the command)."""
+    following the command), and under domain randomisation (resets, pushes, latency, observation noise)."""
     from gaitspec.io import load_spec
     from gaitspec.learning import RandomPeriod
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
-    spec = load_spec(SPECS / "multigait.yaml")
+    spec = load_spec(SPECS / f"{spec_name}.yaml")
     drawing = RandomPeriod(fraction=random_period, hold=spec.timing.cpg_dt, draw=draw)
     train = spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10, "random_period": drawing})
     spec = spec.model_copy(update={"train": train})

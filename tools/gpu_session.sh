@@ -17,6 +17,7 @@
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
 #   bash tools/gpu_session.sh robust [CAP]     # issue 19: multigait-robust and baseline-robust side by side, then
 #                                              # hgait eval --robustness of each into $OUT
+#   bash tools/gpu_session.sh curves RUN...    # issue 19: hgait eval --robustness of each RUN, side by side
 #   bash tools/gpu_session.sh learning [SEEDS] # issue 23 on the GPU: the baseline trained by rsl_rl, hgait and
 #                                              # hgait's rsl_rl-matching combination, 8 192 envs x 150 iterations
 #   bash tools/gpu_session.sh learning-low [SEEDS] [PERIOD]  # the same on multigait's low level, period held
@@ -165,9 +166,20 @@ case "$phase" in
   robust)
     # issue 19: the robust specs side by side (tools/sweeps/robust-a.txt), then their robustness curves
     budget_runs "${1:-300}" tools/sweeps/robust-a.txt
-    for r in multigait-robust baseline-robust; do
-      hg eval "runs/$r" --device "$DEVICE" --robustness --out "$OUT/$r-robustness.json" < /dev/null | tail -n 3
+    bash "$0" curves runs/multigait-robust runs/baseline-robust
+    ;;
+  curves)
+    # issue 19: the robustness curves of each RUN (hgait eval --robustness at its defaults), side by side,
+    # into $CURVES (default $OUT) as NAME-robustness.json
+    dir=${CURVES:-$OUT}
+    mkdir -p "$dir"
+    for r in "$@"; do
+      name=$(basename "$r")
+      { time hg eval "$r" --device "$DEVICE" --robustness --out "$dir/$name-robustness.json" < /dev/null; } \
+        > "$dir/$name-robustness.log" 2>&1 &
     done
+    wait
+    tail -n 2 "$dir"/*-robustness.log
     ;;
   next)
     cap=${1:?CAP seconds} controller=${2:?CONTROLLER} seeds=${3:?SEEDS e.g. 2,3}
@@ -176,5 +188,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | curves RUN... | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
