@@ -41,8 +41,10 @@ def test_shipped_spec_loads_and_round_trips(path):
 @pytest.mark.parametrize("path", SPECS, ids=lambda p: p.name)
 def test_shipped_spec_has_the_papers_values(path):
     spec = load_spec(path)
-    weights = PAPER_WEIGHTS[:9] + ((0.0,) if spec.controller == "end_to_end" else PAPER_WEIGHTS[9:])
-    assert spec.costs.weights() == weights
+    weights = list(PAPER_WEIGHTS[:9] + ((0.0,) if spec.controller == "end_to_end" else PAPER_WEIGHTS[9:]))
+    if spec.costs.torque_norm == "power":  # c3 prices mechanical power instead (specs/pace.yaml says why)
+        weights[2] = spec.costs.torque.weight
+    assert spec.costs.weights() == tuple(weights)
     assert spec.costs.foot_clearance.target_height == 0.07
     assert (spec.curriculum.k_c0, spec.curriculum.k_d) == (0.3, 0.999)
     assert spec.timing.sim_dt == 0.0025
