@@ -289,8 +289,37 @@ def test_bench_normalizer_candidate_keeps_the_statistics_and_the_tool_runs():
         "8",
         "--repeats",
         "2",
+        "--candidate",
+        "matmul",
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
     assert [r["learner"] for r in rows] == ["low", "high"]
-    assert all(r["current_us"] > 0 and r["matmul_us"] > 0 and r["max_rel_diff"] < 1e-12 for r in rows)
+    assert all(r["current_us"] > 0 and r["candidate_us"] > 0 and r["max_rel_diff"] < 1e-12 for r in rows)
+
+
+def test_bench_normalizer_warp_update_matches_a_float64_reference():
+    # the fused candidate (two Warp kernels) against numpy in float64: masked and non-finite rows left out,
+    # the running count, mean and M2 over three batches, and forward's float32 mean and std
+    import numpy as np
+
+    from hgait_warp.ppo.normalizer import EmpiricalNormalization
+
+    tool = load_tool("bench_normalizer")
+    gen = torch.Generator().manual_seed(0)
+    norm, seen = EmpiricalNormalization(5), []
+    for step in range(3):
+        x = torch.randn(40, 5, generator=gen) * (step + 1) + 3
+        x[4, 2] = float("nan") if step == 1 else x[4, 2]
+        mask = (torch.rand(40, generator=gen) > 0.25).float()
+        tool.warp_update(norm, x, mask)
+        keep = (mask > 0) & torch.isfinite(x).all(1)
+        seen.append(x[keep].double().numpy())
+    ref = np.concatenate(seen)
+    n, mean, m2 = norm.stats()
+    assert n.item() == len(ref)
+    np.testing.assert_allclose(mean.numpy(), ref.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(m2.numpy(), ((ref - ref.mean(0)) ** 2).sum(0), rtol=1e-10)
+    used_mean, used_std = norm.applied()
+    np.testing.assert_allclose(used_mean.numpy(), ref.mean(0).astype(np.float32), rtol=1e-6)
+    np.testing.assert_allclose(used_std.numpy(), ref.std(0).astype(np.float32), rtol=1e-6)

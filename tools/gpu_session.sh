@@ -110,6 +110,9 @@ case "$phase" in
       tee -a "$OUT/bench-update.jsonl"
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
       tee -a "$OUT/bench-update.jsonl"
+    # issue 21: the normaliser's update as two Warp kernels against its ≈ 40 torch ops (BENCHMARKS.md)
+    python3 tools/bench_normalizer.py specs/multigait.yaml --device "$DEVICE" --num-envs 4096,16384,65536 --candidate warp |
+      tee "$OUT/bench-normalizer.jsonl"
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --no-cuda-graph \
       > "$OUT/profile.txt" 2>&1
