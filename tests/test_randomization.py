@@ -262,6 +262,37 @@ def test_latency_delays_the_applied_target_by_its_physics_steps(latency):
 
 # --------------------------------------------------------------------------- pushes
 @pytest.mark.slow
+def test_each_world_can_be_held_to_its_own_condition():
+    # robustness curves run every condition in one rollout: world w draws from conditions[w], not the spec
+    from hgait_warp.analysis import robustness as robust
+
+    conds = [
+        robust.conditions(friction=0.3),
+        robust.conditions(mass_scale=1.4),
+        robust.conditions(push=0.75),
+        robust.conditions(latency=4),
+        robust.conditions(),
+    ]
+    spec = make_spec(robust.covering(conds).model_dump())
+    world = LaikagoWorld(spec, len(conds), seed=5)
+    d = world.domain
+    d.hold_per_world(conds)
+    d.reset(wp.ones(len(conds), dtype=int, device=world.device))
+    s, trunk = d.sampled.numpy(), R.trunk_body_id(world.mjm)
+    np.testing.assert_allclose(s[:, COL["friction"]], [0.3, 0.8, 0.8, 0.8, 0.8], rtol=1e-6)
+    np.testing.assert_allclose(world.m.geom_friction.numpy()[:, 0, 0], [0.3, 0.8, 0.8, 0.8, 0.8], rtol=1e-6)
+    np.testing.assert_allclose(s[:, COL["trunk_mass_scale"]], [1, 1.4, 1, 1, 1], rtol=1e-6)
+    np.testing.assert_allclose(
+        world.m.body_mass.numpy()[:, trunk], world.mjm.body_mass[trunk] * np.array([1, 1.4, 1, 1, 1]), rtol=1e-6
+    )
+    np.testing.assert_array_equal(d.latency.numpy(), [0, 0, 0, 4, 0])
+    step = wp.full(len(conds), round(robust.PUSH_INTERVAL / spec.timing.control_dt), dtype=int, device=world.device)
+    d.push(step, world.qvel, spec.timing.control_dt)
+    np.testing.assert_allclose(np.linalg.norm(d.kick.numpy()[:, :2], axis=1), [0, 0, 0.75, 0, 0], atol=1e-6)
+    with pytest.raises(ValueError, match="3 conditions for 5 worlds"):
+        d.hold_per_world(conds[:3])
+
+
 def test_a_push_adds_the_drawn_kick_to_the_trunk_velocity():
     spec = make_spec({"pushes": {"interval": 0.02, "velocity": [0.3, 0.6]}})  # every 2 control steps
     n = 256

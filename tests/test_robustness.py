@@ -168,6 +168,7 @@ def test_robustness_curves_in_the_eval_json(robust_controller, monkeypatch, tmp_
     from hgait_warp.analysis.evaluate import evaluate
 
     monkeypatch.setattr(robust, "AXES", {"friction": (0.5, 1.0), "push": (0.0, 0.5)})
+    monkeypatch.setattr(robust, "MAX_WORLDS", 4)  # two conditions side by side a rollout, two rollouts
     seen = []
     result = evaluate(
         robust_controller,

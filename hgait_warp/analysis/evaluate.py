@@ -52,6 +52,10 @@ class Rollout:
     def as_trajectory(self) -> dict:
         return {**vars(self), "gravity": 9.81}
 
+    def worlds(self, start: int, stop: int) -> dict:
+        """The trajectory of envs ``start:stop`` alone (``mass`` stays the rollout's mean)."""
+        return {k: v[:, start:stop] if isinstance(v, np.ndarray) else v for k, v in self.as_trajectory().items()}
+
 
 def resolve_controller(path: Path) -> Path:
     path = Path(path)
@@ -87,6 +91,7 @@ def rollout(
     period: float | None = None,
     cost_scale: float | None = None,
     on_step=None,
+    per_world=None,
 ) -> Rollout:
     """Run ``len(commands)`` envs for ``seconds`` with each env's command held fixed (or given per step
     by ``command_schedule(step) -> tensor``). Falls end an env's record; it is not reused.
@@ -99,7 +104,8 @@ def rollout(
     ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
     makes of a period it is given (a diagnostic of the hierarchy). ``cost_scale``: the curriculum's
     k_c for the recorded reward (default: its start, ``curriculum.k_c0``). ``on_step(done, steps)``
-    hears of each control step recorded."""
+    hears of each control step recorded. ``per_world``: a ``Randomization`` per env that holds its robot
+    and floor (within what ``spec.randomization`` switches on), for many conditions in one rollout."""
     from hgait_warp.sim.env import GaitEnv
 
     steps = int(round(seconds / spec.timing.control_dt))
@@ -113,6 +119,8 @@ def rollout(
         raise ValueError("--period: a fixed CPG period needs a hierarchical controller; this one is end_to_end")
     fixed_period = None if period is None else torch.full((n, 1), float(period), device=device)
     env.fix_command(commands)
+    if per_world is not None:
+        env.world.domain.hold_per_world(per_world)
     if cost_scale is not None:
         env.set_cost_scale(cost_scale)
     env.reset()
@@ -233,9 +241,26 @@ def evaluate(
         result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     if robustness:
 
-        def measure(conditioned: GaitSpec) -> list[dict]:
-            run = rollout(controller, conditioned, cmds, seconds, device, perturb_seconds=warmup / 2, period=period)
-            return metrics.summarize_by_command(run.as_trajectory(), warmup_steps)
+        def measure(covering: GaitSpec, conds: list) -> list[list[dict]]:
+            # the conditions' envs side by side, up to robust.MAX_WORLDS a rollout, summarised condition by condition
+            n, out = len(cmds), []
+            each = max(1, robust.MAX_WORLDS // n)
+            for group in (conds[i : i + each] for i in range(0, len(conds), each)):
+                run = rollout(
+                    controller,
+                    covering,
+                    np.tile(cmds, len(group)),
+                    seconds,
+                    device,
+                    perturb_seconds=warmup / 2,
+                    period=period,
+                    per_world=[c for c in group for _ in range(n)],
+                )
+                out += [
+                    metrics.summarize_by_command(run.worlds(k * n, (k + 1) * n), warmup_steps)
+                    for k in range(len(group))
+                ]
+            return out
 
         result["robustness"] = robust.curves(spec, measure, on_condition=on_condition)
     provenance_file = path.parent / "provenance.json"

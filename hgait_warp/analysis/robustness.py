@@ -32,6 +32,7 @@ AXIS_UNITS = {
     "latency": "action latency (physics steps)",
 }
 PUSH_INTERVAL = 3.0  # s between kicks
+MAX_WORLDS = 8192  # worlds per rollout of the curves: conditions side by side up to this many
 
 
 def conditions(
@@ -95,21 +96,43 @@ def summarize(per_command: Sequence[Mapping]) -> dict:
     }
 
 
+def covering(conds: Sequence[Randomization]) -> Randomization:
+    """One randomisation whose ranges hold every condition of ``conds`` (friction, trunk mass, latency,
+    kick speed at ``PUSH_INTERVAL``): the spec of a rollout that runs them all side by side, each world
+    held to its own (``DomainRandomization.hold_per_world``)."""
+
+    def span(values: Sequence[tuple[float, float] | None]) -> tuple[float, float] | None:
+        held = [v for v in values if v is not None]
+        return (min(v[0] for v in held), max(v[1] for v in held)) if held else None
+
+    kicks = span([c.pushes.velocity if c.pushes else None for c in conds])
+    return Randomization.model_validate(
+        {
+            "friction": span([c.friction for c in conds]),
+            "trunk_mass_scale": span([c.trunk_mass_scale for c in conds]),
+            "latency": (0, max(c.latency[1] for c in conds)),
+            "pushes": {"interval": PUSH_INTERVAL, "velocity": (0.0, kicks[1])} if kicks else None,
+        }
+    )
+
+
 def curves(
     spec: GaitSpec,
-    measure: Callable[[GaitSpec], list[dict]],
+    measure: Callable[[GaitSpec, list[Randomization]], list[list[dict]]],
     axes: Mapping[str, Sequence[float]] | None = None,
     on_condition: Callable[[str, float, dict], None] | None = None,
 ) -> dict:
-    """``{axis: [{value, tracking_error, fall_rate, per_command}, ...]}``: ``measure(spec under the
-    condition)`` (its per-command summaries) for every value of every axis (default ``AXES``)."""
-    out: dict[str, list[dict]] = {}
-    for axis, values in (AXES if axes is None else axes).items():
-        rows = []
-        for value in values:
-            row = {"value": value, **summarize(measure(under(spec, axis_condition(axis, value))))}
-            rows.append(row)
-            if on_condition is not None:
-                on_condition(axis, value, row)
-        out[axis] = rows
+    """``{axis: [{value, tracking_error, fall_rate, per_command}, ...]}`` for every value of every axis
+    (default ``AXES``): ``measure(spec under covering(conditions), conditions)`` runs them all at once and
+    gives each condition's per-command summaries, in order."""
+    axes = AXES if axes is None else axes
+    grid = [(axis, value) for axis, values in axes.items() for value in values]
+    conds = [axis_condition(axis, value) for axis, value in grid]
+    measured = measure(under(spec, covering(conds)), conds)
+    out: dict[str, list[dict]] = {axis: [] for axis in axes}
+    for (axis, value), per_command in zip(grid, measured):
+        row = {"value": value, **summarize(per_command)}
+        out[axis].append(row)
+        if on_condition is not None:
+            on_condition(axis, value, row)
     return {"push_interval": PUSH_INTERVAL, "axes": out}

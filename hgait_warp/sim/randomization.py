@@ -42,10 +42,10 @@ def stream(seed: int, counter: int, world: int) -> wp.uint32:
 def sample_domain(
     # Model:
     seed: int,
-    lo: wp.array(dtype=float),  # (8,) in SAMPLED order
-    hi: wp.array(dtype=float),
-    latency_lo: int,
-    latency_hi: int,
+    lo: wp.array2d(dtype=float),  # (N, 8) in SAMPLED order: each world's own ranges (the spec's, or an eval's)
+    hi: wp.array2d(dtype=float),
+    latency_lo: wp.array(dtype=int),  # (N,)
+    latency_hi: wp.array(dtype=int),
     write_friction: int,
     write_mass: int,
     write_com: int,
@@ -78,9 +78,9 @@ def sample_domain(
         return
     state = stream(seed, resets_out[w], w)
     resets_out[w] = resets_out[w] + 1
-    for c in range(lo.shape[0]):
-        sampled_out[w, c] = lo[c] + (hi[c] - lo[c]) * wp.randf(state)  # randf advances state in place
-    latency_out[w] = wp.randi(state, latency_lo, latency_hi + 1)
+    for c in range(lo.shape[1]):
+        sampled_out[w, c] = lo[w, c] + (hi[w, c] - lo[w, c]) * wp.randf(state)  # randf advances state in place
+    latency_out[w] = wp.randi(state, latency_lo[w], latency_hi[w] + 1)
     for s in range(ring_out.shape[1]):
         for j in range(ring_out.shape[2]):
             ring_out[w, s, j] = q0[j]
@@ -107,8 +107,8 @@ def push_trunk(
     # Model:
     push_seed: int,
     push_steps: int,
-    speed_lo: float,
-    speed_hi: float,
+    speed_lo: wp.array(dtype=float),  # (N,): each world's kick range
+    speed_hi: wp.array(dtype=float),
     # Data in:
     step_in: wp.array(dtype=int),
     # Data out:
@@ -124,7 +124,7 @@ def push_trunk(
         return
     state = stream(push_seed, pushes_out[w], w)
     pushes_out[w] = pushes_out[w] + 1
-    speed = speed_lo + (speed_hi - speed_lo) * wp.randf(state)
+    speed = speed_lo[w] + (speed_hi[w] - speed_lo[w]) * wp.randf(state)
     angle = 2.0 * wp.pi * wp.randf(state)
     dx = speed * wp.cos(angle)
     dy = speed * wp.sin(angle)
@@ -191,8 +191,12 @@ class DomainRandomization:
                 break
             b = int(mjm.body_parentid[b])
         nj = q0.shape[0]
+        speed = r.pushes.velocity if r.pushes is not None else (0.0, 0.0)
         with wp.ScopedDevice(device):
-            self._lo, self._hi = wp.array(lo, dtype=float), wp.array(hi, dtype=float)
+            # every world draws from the spec's ranges unless ``hold_per_world`` gives it its own
+            self._lo, self._hi = (wp.array(np.repeat(b[None], n, axis=0), dtype=float) for b in (lo, hi))
+            self._latency = tuple(wp.full(n, int(v), dtype=int) for v in r.latency)
+            self._speed = tuple(wp.full(n, float(v), dtype=float) for v in speed)
             self._ancestors = wp.array(np.array(ancestors, dtype=np.int32), dtype=int)
             self._nominal = (m.geom_friction, m.body_mass, m.body_subtreemass, m.body_inertia, m.body_ipos)
             groups = (("geom_friction",), ("body_mass", "body_subtreemass", "body_inertia"), ("body_ipos",))
@@ -209,10 +213,28 @@ class DomainRandomization:
             self.pushes = wp.zeros(n, dtype=int)
             self.kick = wp.zeros((n, 3), dtype=float)
         self.device = device
+        self.nominal_friction = float(nominal_friction)
         col = {name: i for i, name in enumerate(SAMPLED)}
         self.kp_scale = self.sampled[:, col["kp_scale"]]
         self.kd_scale = self.sampled[:, col["kd_scale"]]
         self.strength = self.sampled[:, col["motor_strength"]]
+
+    def hold_per_world(self, conditions) -> None:
+        """World w draws from ``conditions[w]`` (a ``Randomization`` each: its ranges, latency and kick speed)
+        instead of the spec's, from the next reset on: many eval conditions in one rollout. Each must fit
+        what the spec switched on (a field it leaves unwritten stays nominal; latency within the spec's ring;
+        pushes at the spec's interval)."""
+        if len(conditions) != self.num_envs:
+            raise ValueError(f"{len(conditions)} conditions for {self.num_envs} worlds")
+        bounds = [_bounds(c, self.nominal_friction) for c in conditions]
+        latency = np.array([c.latency for c in conditions], dtype=np.int32)
+        if latency.max() > self.config.latency[1]:
+            raise ValueError(f"latency {latency.max()} beyond the spec's {self.config.latency[1]} physics steps")
+        speed = np.array([c.pushes.velocity if c.pushes else (0.0, 0.0) for c in conditions], dtype=np.float32)
+        with wp.ScopedDevice(self.device):
+            self._lo, self._hi = (wp.array(np.stack([b[i] for b in bounds]), dtype=float) for i in (0, 1))
+            self._latency = tuple(wp.array(latency[:, i].copy(), dtype=int) for i in (0, 1))
+            self._speed = tuple(wp.array(speed[:, i].copy(), dtype=float) for i in (0, 1))
 
     def reset(self, mask: wp.array) -> None:
         """New draws for the masked worlds (capturable); nothing when the spec draws nothing at a reset."""
@@ -226,8 +248,7 @@ class DomainRandomization:
                 self.seed,
                 self._lo,
                 self._hi,
-                r.latency[0],
-                r.latency[1],
+                *self._latency,
                 *self.writes,
                 self.trunk,
                 self._ancestors,
@@ -259,7 +280,7 @@ class DomainRandomization:
         wp.launch(
             push_trunk,
             dim=self.num_envs,
-            inputs=[self.push_seed, push_steps, float(p.velocity[0]), float(p.velocity[1]), step],
+            inputs=[self.push_seed, push_steps, *self._speed, step],
             outputs=[self.pushes, qvel, self.kick],
             device=self.device,
         )
