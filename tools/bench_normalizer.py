@@ -120,7 +120,7 @@ def warp_update(norm: EmpiricalNormalization, x: torch.Tensor, mask=None, refres
         )
     ok, counts, ones = scratch
     m = ones if mask is None else mask.reshape(-1).float()
-    device = str(x.device) if x.device.type == "cpu" else f"cuda:{x.device.index or 0}"
+    device = wp.device_from_torch(x.device)
     wp.launch(
         finite_rows, dim=rows, inputs=[wp.from_torch(x), wp.from_torch(m)], outputs=[wp.from_torch(ok)], device=device
     )

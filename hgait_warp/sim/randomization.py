@@ -191,12 +191,7 @@ class DomainRandomization:
                 break
             b = int(mjm.body_parentid[b])
         nj = q0.shape[0]
-        speed = r.pushes.velocity if r.pushes is not None else (0.0, 0.0)
         with wp.ScopedDevice(device):
-            # every world draws from the spec's ranges unless ``hold_per_world`` gives it its own
-            self._lo, self._hi = (wp.array(np.repeat(b[None], n, axis=0), dtype=float) for b in (lo, hi))
-            self._latency = tuple(wp.full(n, int(v), dtype=int) for v in r.latency)
-            self._speed = tuple(wp.full(n, float(v), dtype=float) for v in speed)
             self._ancestors = wp.array(np.array(ancestors, dtype=np.int32), dtype=int)
             self._nominal = (m.geom_friction, m.body_mass, m.body_subtreemass, m.body_inertia, m.body_ipos)
             groups = (("geom_friction",), ("body_mass", "body_subtreemass", "body_inertia"), ("body_ipos",))
@@ -214,6 +209,9 @@ class DomainRandomization:
             self.kick = wp.zeros((n, 3), dtype=float)
         self.device = device
         self.nominal_friction = float(nominal_friction)
+        # every world draws from the spec's ranges unless ``hold_per_world`` gives it its own
+        speed = r.pushes.velocity if r.pushes is not None else (0.0, 0.0)
+        self._hold(*(np.repeat(np.asarray(v)[None], n, axis=0) for v in (lo, hi, r.latency, speed)))
         col = {name: i for i, name in enumerate(SAMPLED)}
         self.kp_scale = self.sampled[:, col["kp_scale"]]
         self.kd_scale = self.sampled[:, col["kd_scale"]]
@@ -231,10 +229,14 @@ class DomainRandomization:
         if latency.max() > self.config.latency[1]:
             raise ValueError(f"latency {latency.max()} beyond the spec's {self.config.latency[1]} physics steps")
         speed = np.array([c.pushes.velocity if c.pushes else (0.0, 0.0) for c in conditions], dtype=np.float32)
+        self._hold(*(np.stack([b[i] for b in bounds]) for i in (0, 1)), latency, speed)
+
+    def _hold(self, lo: np.ndarray, hi: np.ndarray, latency: np.ndarray, speed: np.ndarray) -> None:
+        """The draw kernels' per-world ranges: lo, hi (N, 8) in SAMPLED order, latency and kick speed (N, 2)."""
         with wp.ScopedDevice(self.device):
-            self._lo, self._hi = (wp.array(np.stack([b[i] for b in bounds]), dtype=float) for i in (0, 1))
-            self._latency = tuple(wp.array(latency[:, i].copy(), dtype=int) for i in (0, 1))
-            self._speed = tuple(wp.array(speed[:, i].copy(), dtype=float) for i in (0, 1))
+            self._lo, self._hi = wp.array(lo, dtype=float), wp.array(hi, dtype=float)
+            self._latency = tuple(wp.array(np.ascontiguousarray(latency[:, i]), dtype=int) for i in (0, 1))
+            self._speed = tuple(wp.array(np.ascontiguousarray(speed[:, i]), dtype=float) for i in (0, 1))
 
     def reset(self, mask: wp.array) -> None:
         """New draws for the masked worlds (capturable); nothing when the spec draws nothing at a reset."""
