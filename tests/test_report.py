@@ -322,6 +322,21 @@ def test_cli_writes_the_report_from_folders(evals, tmp_path):
     assert "0.811" in (out / "summary.md").read_text()  # default paper.json found
 
 
+def test_a_folder_of_linked_seed_folders_gives_every_seed(tmp_path):
+    # results/seeds/GAIT/seed-N link to the folders the seeds were trained in
+    from hgait_warp.analysis.report import load_eval_file
+
+    for seed in (1, 2):
+        run = tmp_path / "sweeps" / f"trot-s{seed}"
+        run.mkdir(parents=True)
+        ev = synthetic_eval("trot", {"trot": PHASES["trot"]}, seed=seed)
+        ev["seed"] = seed
+        (run / "eval.json").write_text(json.dumps(ev))
+        (tmp_path / "seeds").mkdir(exist_ok=True)
+        (tmp_path / "seeds" / f"seed-{seed}").symlink_to(run, target_is_directory=True)
+    assert [ev["seed"] for ev in load_eval_file(tmp_path / "seeds")] == [1, 2]
+
+
 def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_path):
     # three seeds of one multigait, whose 0.3 m/s errors are set by hand: 0.02, 0.06, 0.04 (the paper: 0.054)
     evals = []

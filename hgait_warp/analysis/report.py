@@ -7,6 +7,7 @@ Matplotlib only (the Agg canvas, no pyplot state); no Warp, MuJoCo or torch. An 
 
 from __future__ import annotations
 
+import glob
 import json
 import re
 from collections.abc import Mapping
@@ -37,7 +38,9 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
     or invalid."""
     path = Path(path)
     if path.is_dir():
-        files = [path / "eval.json"] if (path / "eval.json").is_file() else sorted(path.glob("**/eval.json"))
+        # glob.glob follows linked folders (results/seeds/ links each seed to where it was trained)
+        found = sorted(Path(f) for f in glob.glob(str(path / "**" / "eval.json"), recursive=True))
+        files = [path / "eval.json"] if (path / "eval.json").is_file() else found
         if not files:
             raise ReportError(f"{path}: no eval.json in this folder")
     elif path.is_file():

@@ -20,6 +20,8 @@ cpg:
   period: [0.1, 1.0]
   initial_period: 0.5
   amplitude: relu
+  initial_amplitude: 0.5
+  amplitude_std: 0.25
 gaits:
   trot:
     phase: [pi, 0.0, 0.0, pi]
@@ -31,7 +33,7 @@ transition: {mode: jump, duration: 0.5}
 costs:
   angular_velocity: {weight: 120.0}
   linear_velocity: {weight: 500.0}
-  torque: {weight: 0.5}
+  torque: {weight: 0.3}
   joint_speed: {weight: 0.02}
   foot_vertical_velocity: {weight: 1.0}
   foot_clearance: {weight: 15000.0, target_height: 0.07}
@@ -44,6 +46,7 @@ costs:
   linear_kernel_sharpness: [1.0, 10.0]
   linear_velocity_error: forward
   joint_speed_norm: squared
+  torque_norm: power
   time_scale: 0.0025
   termination_penalty: 10.0
 curriculum: {k_c0: 0.3, k_d: 0.999, schedule: budget, k_c_final: 0.97}
@@ -55,7 +58,7 @@ policy:
     min_std: 0.2
     learn_std: true
     noise_hold: 1
-    std_type: softplus
+    std_type: scalar
     init: orthogonal
   high:
     hidden: [128]
@@ -70,9 +73,15 @@ policy:
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
   clipped_value_loss: true, obs_clip: 5.0, bounds_loss_coef: 0.0, normalizer_update: act,
-  grad_clip: global, shuffle: epoch, advantage_norm: minibatch}
-ppo_high: {}
-train: {num_envs: 8192, iterations: 400, rollout_steps: 50, checkpoint_every: 100}
+  grad_clip: per_network, shuffle: epoch, advantage_norm: rollout}
+ppo_high: {bounds_loss_coef: 10}
+train:
+  num_envs: 8192
+  iterations: 400
+  rollout_steps: 50
+  checkpoint_every: 100
+  random_period: {fraction: 0.5, until: 1.0, hold: 1.0, period: null, draw: command,
+    jitter: 0.1}
 seed: 1
 randomization:
   friction: null
