@@ -200,6 +200,11 @@ def _train(
     try:
         spec = with_budget(spec, base_train, seed, **budget)
     except ValueError as exc:  # one line naming the field, as --set's errors
+        if resume is not None and base_train is not spec.train:  # the run's train section, under another spec
+            fail(
+                f"{resume}: the run's training settings do not fit the spec given ({exc}); was it trained with "
+                f"another spec? Resume with {resume / 'spec.yaml'}"
+            )
         fail(f"options do not fit the spec: {exc}")
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import Interrupted, RunDirExists

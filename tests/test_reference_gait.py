@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gaitspec import GaitSpec
+from gaitspec import Costs, GaitSpec
 
 try:
     from tests import reference_gait as ref
@@ -371,8 +371,8 @@ def test_cost_terms_hand_made(trot):
     g = np.zeros((1, 4), int)
     G = np.array([[1, 1, 1, 1]])
 
-    def with_c2(form):  # the paper's Eq. 13 (full) or its code's (forward, what specs/trot.yaml takes)
-        return trot.model_copy(update={"costs": trot.costs.model_copy(update={"linear_velocity_error": form})})
+    def with_c2(form):  # the paper's costs, c2 as its Eq. 13 (full) or as its code (forward)
+        return trot.model_copy(update={"costs": Costs(linear_velocity_error=form)})
 
     c = ref.cost_terms(s, a, a_prev, G, g, np.array([1.0]), 0.5, with_c2("full"))[0]
     k = lambda x: 1 / (math.exp(x) + 2 + math.exp(-x))  # noqa: E731
@@ -384,7 +384,8 @@ def test_cost_terms_hand_made(trot):
 
 
 def test_reward_sign_rule(trot):
-    # r = −0.0025·Σ w·c − 10·fell
+    # r = −0.0025·Σ w·c − 10·fell, with the paper's weights (specs/trot.yaml prices power at 0.3)
+    trot = trot.model_copy(update={"costs": Costs()})
     t = np.zeros((4, 10))
     t[0, 2] = 1.0  # c3 = 1 → −0.0025·0.5 = −0.00125
     t[1, 9] = -1.0  # c10 = −1 (all legs match) → +0.0025·300 = +0.75
