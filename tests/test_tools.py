@@ -5,6 +5,7 @@ profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -325,3 +326,25 @@ def test_bench_normalizer_warp_update_matches_a_float64_reference():
     used_mean, used_std = norm.applied()
     np.testing.assert_allclose(used_mean.numpy(), ref.mean(0).astype(np.float32), rtol=1e-6)
     np.testing.assert_allclose(used_std.numpy(), ref.std(0).astype(np.float32), rtol=1e-6)
+
+
+def test_gpu_session_packs_runs_in_parts_that_come_back_whole(tmp_path):
+    # what comes back from the device's $OUT is cut at 16 MiB a file: pack_runs splits, cat + tar restores
+    script = (ROOT / "tools" / "gpu_session.sh").read_text()
+    start = script.index("pack_runs() {")
+    (tmp_path / "pack.sh").write_text(script[start : script.index("\n}\n", start) + 3])
+    checkpoint = tmp_path / "runs" / "a" / "checkpoints" / "latest.pt"
+    checkpoint.parent.mkdir(parents=True)
+    data = os.urandom(17 << 20)  # incompressible: two parts
+    checkpoint.write_bytes(data)
+    (tmp_path / "runs" / "sweep.json").write_text("{}")
+    (tmp_path / "out").mkdir()
+    cmd = "set -uo pipefail; source pack.sh; pack_runs runs/*/checkpoints/latest.pt > /dev/null"
+    subprocess.run(["bash", "-c", cmd], cwd=tmp_path, env={**os.environ, "OUT": str(tmp_path / "out")}, check=True)
+    parts = sorted((tmp_path / "out").glob("runs.tar.gz.*"))
+    assert len(parts) == 2 and all(p.stat().st_size <= 15 << 20 for p in parts)
+    back = tmp_path / "back"
+    back.mkdir()
+    subprocess.run(["bash", "-c", f"cat {tmp_path}/out/runs.tar.gz.* | tar xz"], cwd=back, check=True)
+    assert (back / "runs" / "a" / "checkpoints" / "latest.pt").read_bytes() == data
+    assert (back / "runs" / "sweep.json").read_text() == "{}"

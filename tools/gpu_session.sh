@@ -40,8 +40,17 @@ if ls .gpu/warp-cache.tar.gz.* > /dev/null 2>&1 && [ ! -e /tmp/warp-cache-unpack
 fi
 CONTROLLERS=${CONTROLLERS:-"trot pace bound multigait multigait-smooth baseline"}
 
+# runs/ (and the extra files given, e.g. checkpoints) as $OUT/runs.tar.gz.NN, parts of at most 15 MiB: what comes
+# back from $OUT is cut at 16 MiB a file, and five runs' checkpoints pack to about 24 MB. `cat runs.tar.gz.* | tar xz`.
+pack_runs() {
+  rm -f "$OUT"/runs.tar.gz*
+  tar cz runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml runs/*/metrics.jsonl \
+    runs/*/eval.json runs/*/eval.txt runs/*/train.log "$@" 2>/dev/null | split -b 15M -d - "$OUT/runs.tar.gz."
+  ls -la "$OUT"
+}
+
 # Train the runs of a sweep file side by side (hgait sweep: one process each, sharing the GPU) for SECS
-# seconds each, evaluate each, and pack them into $OUT/runs.tar.gz. $TRAIN_FLAGS go to hgait sweep
+# seconds each, evaluate each, and pack them into $OUT/runs.tar.gz.NN (pack_runs). $TRAIN_FLAGS go to hgait sweep
 # (e.g. TRAIN_FLAGS=--no-cuda-graph).
 sweep_runs() {
   local secs=$1 envs=$2 file=$3
@@ -49,20 +58,18 @@ sweep_runs() {
   # shellcheck disable=SC2086  # TRAIN_FLAGS are flags
   hg sweep "$file" --device "$DEVICE" --num-envs "$envs" --iterations 100000 --max-time "$secs" --out runs \
     --eval-envs 128 --eval-seconds 6 --sweep 10 ${TRAIN_FLAGS:-} < /dev/null
-  tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
-    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log 2>/dev/null
-  ls -la "$OUT"
+  pack_runs
 }
 
 # The runs of a sweep file at their specs' own iterations and env counts, capped at CAP s each, over
-# SEEDS (hgait sweep --seeds) if given; packed into $OUT/runs.tar.gz like sweep_runs. In slices (a machine
+# SEEDS (hgait sweep --seeds) if given; packed like sweep_runs. In slices (a machine
 # may be taken back mid-call, and then nothing of the call comes back): RESUME=1 continues the runs in
-# runs/ (on a fresh machine, those of a carried .gpu/runs.tar.gz) and SLICE=1 trains only, packing the
+# runs/ (on a fresh machine, those of a carried .gpu/runs.tar.gz.NN) and SLICE=1 trains only, packing the
 # checkpoints too, so that the next call, or a later session, goes on from there.
 budget_runs() {
   local cap=$1 file=$2 seeds=${3:-} mode=
   if [ -n "${RESUME:-}" ]; then
-    [ -d runs ] || [ ! -f .gpu/runs.tar.gz ] || tar xzf .gpu/runs.tar.gz
+    if [ ! -d runs ] && ls .gpu/runs.tar.gz* > /dev/null 2>&1; then cat .gpu/runs.tar.gz* | tar xz; fi
     mode=--resume
   else
     rm -rf runs
@@ -70,10 +77,8 @@ budget_runs() {
   # shellcheck disable=SC2086
   hg sweep "$file" --device "$DEVICE" --max-time "$cap" --out runs --eval-envs 128 --eval-seconds 6 --sweep 10 \
     ${seeds:+--seeds "$seeds"} $mode ${SLICE:+--no-eval} ${TRAIN_FLAGS:-} < /dev/null
-  tar czf "$OUT/runs.tar.gz" runs/sweep.json runs/*/controller.pt runs/*/provenance.json runs/*/spec.yaml \
-    runs/*/metrics.jsonl runs/*/eval.json runs/*/eval.txt runs/*/train.log \
-    ${SLICE:+runs/*/checkpoints/latest.pt} 2>/dev/null
-  ls -la "$OUT"
+  # shellcheck disable=SC2086  # a glob, to expand
+  pack_runs ${SLICE:+runs/*/checkpoints/latest.pt}
 }
 
 # Issue 23: SPEC trained by rsl_rl, hgait and hgait's rsl_rl-matching combination, 8 192 envs x 150
