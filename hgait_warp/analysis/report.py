@@ -38,9 +38,10 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
     or invalid."""
     path = Path(path)
     if path.is_dir():
-        # glob.glob follows linked folders (results/seeds/ links each seed to where it was trained)
-        found = sorted(Path(f) for f in glob.glob(str(path / "**" / "eval.json"), recursive=True))
-        files = [path / "eval.json"] if (path / "eval.json").is_file() else found
+        if (path / "eval.json").is_file():
+            files = [path / "eval.json"]
+        else:  # glob.glob follows linked folders (results/seeds/ links each seed to where it was trained)
+            files = sorted(Path(f) for f in glob.glob(str(path / "**" / "eval.json"), recursive=True))
         if not files:
             raise ReportError(f"{path}: no eval.json in this folder")
     elif path.is_file():
