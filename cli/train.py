@@ -192,15 +192,14 @@ def _train(
             budget[name] = value
     # A resumed run keeps its own budget (its spec.yaml) except for the flags given now: the spec
     # file's defaults (4096 envs) would otherwise replace the run's env count and break the resume.
-    base_train = spec.train
-    if resume is not None and (resume / "spec.yaml").is_file():
-        base_train = load_spec_or_exit(resume / "spec.yaml").train
+    budget_from_run = resume is not None and (resume / "spec.yaml").is_file()
+    base_train = load_spec_or_exit(resume / "spec.yaml").train if budget_from_run else spec.train
     from hgait_warp.training.train import with_budget
 
     try:
         spec = with_budget(spec, base_train, seed, **budget)
     except ValueError as exc:  # one line naming the field, as --set's errors
-        if resume is not None and base_train is not spec.train:  # the run's train section, under another spec
+        if budget_from_run:  # the run's train section, under another spec
             fail(
                 f"{resume}: the run's training settings do not fit the spec given ({exc}); was it trained with "
                 f"another spec? Resume with {resume / 'spec.yaml'}"
