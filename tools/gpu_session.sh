@@ -69,7 +69,7 @@ sweep_runs() {
 budget_runs() {
   local cap=$1 file=$2 seeds=${3:-} mode=
   if [ -n "${RESUME:-}" ]; then
-    if [ ! -d runs ] && ls .gpu/runs.tar.gz* > /dev/null 2>&1; then cat .gpu/runs.tar.gz* | tar xz; fi
+    if [ ! -d runs ] && ls .gpu/runs.tar.gz.* > /dev/null 2>&1; then cat .gpu/runs.tar.gz.* | tar xz; fi
     mode=--resume
   else
     rm -rf runs
