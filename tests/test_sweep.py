@@ -88,6 +88,13 @@ def test_a_bad_sweep_line_is_named_with_its_file_and_line(tmp_path, line, needle
     assert str(exc.value).startswith(f"{path}:3: ") and needle in str(exc.value)
 
 
+@pytest.mark.parametrize("path", sorted((ROOT / "tools" / "sweeps").glob("*.txt")), ids=lambda p: p.name)
+def test_every_shipped_sweep_file_reads(path):
+    # a typo in a --set path must show here, not after a GPU machine has started
+    runs = read_sweep_file(path, root=ROOT)
+    assert runs and all(run.spec.is_file() for run in runs)
+
+
 def test_a_sweep_file_needs_runs_and_distinct_names(tmp_path):
     path = tmp_path / "s.txt"
     path.write_text("# nothing\n\n")
