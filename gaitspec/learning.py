@@ -30,6 +30,13 @@ class PolicyNet(Strict):
         "output; zero biases) or 'torch' (PyTorch's default nn.Linear initialisation, rsl_rl's)",
     )
 
+    monotone: Literal["none", "decreasing", "increasing"] = Field(
+        "none",
+        description="the actor's mean as a monotone function of its inputs (weights |W|, monotone activations): "
+        "'decreasing' on the CPG policy, whose one input is the command, means a faster command never gets a "
+        "longer period; only the CPG policy may take it (the low level's inputs are the robot's state)",
+    )
+
     @model_validator(mode="after")
     def _std_bounds(self) -> PolicyNet:
         if self.min_std > self.init_std:
@@ -43,6 +50,15 @@ class Policy(Strict):
     critic_hidden: list[Annotated[int, Field(ge=1, le=4096)]] | None = Field(
         None, description="critic MLP; None = same as the actor's"
     )
+
+    @model_validator(mode="after")
+    def _low_not_monotone(self) -> Policy:
+        if self.low.monotone != "none":
+            raise ValueError(
+                f"low.monotone must be 'none', not {self.low.monotone!r}: only the CPG policy (policy.high), whose "
+                "one input is the command, maps it monotonically"
+            )
+        return self
 
 
 class Ppo(Strict):

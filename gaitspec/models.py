@@ -373,7 +373,7 @@ class GaitSpec(Strict):
 # they existed (their behaviour then). Not necessarily today's default: a default may change, and a spec
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
-    "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal"},
+    "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None},
     "Train": {"random_period": RandomPeriod()},
     "Ppo": {

@@ -34,10 +34,12 @@ def make_spec(name: str):
     data["train"] = {**data["train"], "num_envs": N, "rollout_steps": 10}
     if variant == "12dof":  # hips actuated: the low level also outputs four hip targets
         data["robot"] = {**data["robot"], "dof": 12}
+    if variant == "monotone":  # the CPG policy a monotone net, which the file must rebuild as one
+        data["policy"]["high"] = {**data["policy"]["high"], "monotone": "decreasing"}
     return type(spec).model_validate(data)
 
 
-@pytest.fixture(scope="module", params=["trot", "multigait", "multigait-smooth@12dof", "baseline"])
+@pytest.fixture(scope="module", params=["trot", "multigait", "multigait-smooth@12dof", "baseline", "trot@monotone"])
 def exported(request, tmp_path_factory):
     spec = make_spec(request.param)
     runner = Runner(spec, GaitEnv(spec, N, "cpu"))
@@ -74,6 +76,15 @@ def test_act_high_is_the_clamped_high_level_mean(exported):
         rtol=0,
         atol=ATOL,
     )
+
+
+def test_a_monotone_cpg_policy_exports_as_one(exported):
+    runner, controller, _ = exported
+    if runner.high is None or runner.spec.policy.high.monotone == "none":
+        pytest.skip("no monotone CPG policy")
+    command = torch.linspace(-3.0, 5.0, 801).unsqueeze(1)
+    period = controller.act_high(command).squeeze(1)
+    assert (period.diff() <= 1e-7).all()  # a faster command never gets a longer period
 
 
 def test_step_reproduces_the_env_joint_targets(exported):

@@ -111,6 +111,54 @@ def test_torch_init_is_nn_linears_own_and_rsl_rls_mlp():
         assert torch.equal(a.weight, b.weight) and torch.equal(a.bias, b.bias)
 
 
+# --------------------------------------------------------------------------- monotone
+@pytest.mark.parametrize("direction", ["decreasing", "increasing"])
+def test_a_monotone_actor_is_the_abs_weight_net_and_never_turns(direction):
+    torch.manual_seed(3)
+    net = mlp(1, [16, 16], 1, "leaky_relu", 0.01, monotone=direction)
+    with torch.no_grad():  # weights of either sign, as training leaves the raw parameters
+        for p in net.parameters():
+            p.copy_(torch.randn_like(p))
+    x = torch.linspace(-6.0, 6.0, 2001).unsqueeze(1)
+    y = net(x).squeeze(1).detach().double().numpy()
+    # float64 reference, by hand: h <- act(h |W|^T + b), the last layer's sign the direction
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    h = x.double().numpy()
+    for i, layer in enumerate(linears):
+        last = i == len(linears) - 1
+        w, b = np.abs(layer.weight.detach().double().numpy()), layer.bias.detach().double().numpy()
+        h = (-1.0 if last and direction == "decreasing" else 1.0) * h @ w.T + b
+        h = h if last else np.where(h > 0, h, 0.01 * h)
+    np.testing.assert_allclose(y, h[:, 0], rtol=1e-5, atol=1e-5)
+    steps = np.diff(h[:, 0])
+    assert (steps <= 0).all() if direction == "decreasing" else (steps >= 0).all()
+    assert np.abs(steps).max() > 1e-3  # monotone, not flat
+
+
+def test_a_monotone_cpg_policy_starts_with_its_hinges_spread_and_its_critic_free():
+    torch.manual_seed(0)
+    ac = ActorCritic.from_spec(PolicyNet(hidden=[64], init_std=0.2, monotone="decreasing"), None, 1, 1, [0.5])
+    first = ac.actor[0]
+    knots = (-first.bias / first.weight.abs().squeeze(1)).detach()
+    assert knots.min() >= -2.0 - 1e-5 and knots.max() <= 2.0 + 1e-5 and knots.std() > 0.5
+    period = ac.act_inference(torch.linspace(-3, 3, 61).unsqueeze(1)).squeeze(1).detach()
+    assert (period.diff() <= 0).all() and (period - 0.5).abs().max() < 0.05  # starts near its bias
+    assert not any(isinstance(m, type(first)) for m in ac.critic)
+    assert all(type(m) is torch.nn.Linear for m in mlp(1, [8], 1, "elu", 1.0) if isinstance(m, torch.nn.Linear))
+    with pytest.raises(ValueError, match="monotone"):
+        mlp(1, [8], 1, "elu", 1.0, monotone="convex")
+
+
+def test_only_the_cpg_policy_may_be_monotone():
+    from pydantic import ValidationError
+
+    from gaitspec.learning import Policy
+
+    with pytest.raises(ValidationError, match=r"low\.monotone must be 'none'"):
+        Policy(low=PolicyNet(hidden=[8], monotone="decreasing"))
+    assert Policy(high=PolicyNet(hidden=[8], monotone="decreasing")).high.monotone == "decreasing"
+
+
 # --------------------------------------------------------------------------- normalizer_update
 def test_normalizer_update_after_the_update_uses_one_set_of_statistics_per_rollout():
     ppo = make_ppo(normalizer_update="update")

@@ -35,26 +35,64 @@ LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 # the spec's choices (gaitspec.learning.PolicyNet), one list for both
 INITS = get_args(PolicyNet.model_fields["init"].annotation)
 STD_TYPES = get_args(PolicyNet.model_fields["std_type"].annotation)
+MONOTONE = get_args(PolicyNet.model_fields["monotone"].annotation)
+# A monotone net's first-layer hinges start spread over the normalised input's range, not all at 0
+MONOTONE_KNOTS = 2.0
+
+
+class MonotoneLinear(nn.Linear):
+    """y = sign * x |W|^T + b: every output non-decreasing (sign 1) or non-increasing (sign -1) in every input.
+    Stored like nn.Linear (the raw W), so the state dict and the exported file keep their shape."""
+
+    def __init__(self, num_in: int, num_out: int, sign: float = 1.0):
+        super().__init__(num_in, num_out)
+        self.sign = float(sign)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.linear(x, self.sign * self.weight.abs(), self.bias)
 
 
 def mlp(
-    num_in: int, hidden: Sequence[int], num_out: int, activation: str, output_gain: float, init: str = "orthogonal"
+    num_in: int,
+    hidden: Sequence[int],
+    num_out: int,
+    activation: str,
+    output_gain: float,
+    init: str = "orthogonal",
+    monotone: str = "none",
 ) -> nn.Sequential:
     """Linear-activation stack. ``init`` 'orthogonal': gain sqrt(2) on hidden layers, ``output_gain`` on the
-    last, zero biases; 'torch': nn.Linear's own initialisation (``output_gain`` unused)."""
+    last, zero biases; 'torch': nn.Linear's own initialisation (``output_gain`` unused). ``monotone``
+    'increasing' / 'decreasing': every layer a ``MonotoneLinear`` (the activations are all non-decreasing), the
+    last one's sign giving the direction; with 'orthogonal' the first layer's hinges start at -2..2."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; choose one of {sorted(ACTIVATIONS)}")
     if init not in INITS:
         raise ValueError(f"unknown init {init!r}; choose one of {list(INITS)}")
+    if monotone not in MONOTONE:
+        raise ValueError(f"unknown monotone {monotone!r}; choose one of {list(MONOTONE)}")
     ortho = init == "orthogonal"
+
+    def linear(a: int, b: int, sign: float = 1.0) -> nn.Linear:
+        return nn.Linear(a, b) if monotone == "none" else MonotoneLinear(a, b, sign)
+
     layers: list[nn.Module] = []
     sizes = [num_in, *hidden]
     for a, b in zip(sizes[:-1], sizes[1:]):
-        layer = nn.Linear(a, b)
+        layer = linear(a, b)
         layers += [_orthogonal(layer, HIDDEN_GAIN) if ortho else layer, ACTIVATIONS[activation]()]
-    last = nn.Linear(sizes[-1], num_out)
+    last = linear(sizes[-1], num_out, -1.0 if monotone == "decreasing" else 1.0)
     layers.append(_orthogonal(last, output_gain) if ortho else last)
+    if monotone != "none" and ortho and hidden:
+        _spread_hinges(layers[0])
     return nn.Sequential(*layers)
+
+
+def _spread_hinges(layer: nn.Linear) -> None:
+    # zero biases put every unit's hinge at input 0, so the net starts as two linear pieces; spread them instead
+    with torch.no_grad():
+        knots = torch.empty(layer.out_features).uniform_(-MONOTONE_KNOTS, MONOTONE_KNOTS)
+        layer.bias.copy_(-layer.weight.abs().sum(1) * knots)
 
 
 def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
@@ -85,6 +123,7 @@ class ActorCritic(nn.Module):
     max(raw, min_std, STD_FLOOR), whose gradient is the same as the std's above the floor and zero below it.
     raw is initialised so that std starts at ``init_std`` (one value, or one per action); with
     ``learn_std=False`` std is a fixed buffer equal to ``init_std``. ``init``: see ``mlp``.
+    ``monotone``: the actor's mean monotone in the observations (see ``mlp``); the critic is never constrained.
     ``output_bias``: initial bias of the actor's output layer, one value per action (e.g. to start the
     CPG period at its initial value); with the 0.01 output gain the initial mean is ~ this bias.
     """
@@ -102,6 +141,7 @@ class ActorCritic(nn.Module):
         output_bias: Sequence[float] | Tensor | None = None,
         std_type: str = "softplus",
         init: str = "orthogonal",
+        monotone: str = "none",
     ):
         super().__init__()
         if std_type not in STD_TYPES:
@@ -115,7 +155,7 @@ class ActorCritic(nn.Module):
             raise ValueError(f"min_std must lie in [0, init_std={min(stds)}], got {min_std}")
         self.num_obs, self.num_actions = num_obs, num_actions
         self.min_std, self.learn_std, self.std_type = float(min_std), bool(learn_std), std_type
-        self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN, init)
+        self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN, init, monotone)
         self.critic = mlp(num_obs, critic_hidden, 1, activation, CRITIC_OUTPUT_GAIN, init)
         if output_bias is not None:
             bias = torch.as_tensor(output_bias, dtype=torch.float32).reshape(-1)
@@ -155,6 +195,7 @@ class ActorCritic(nn.Module):
             output_bias=output_bias,
             std_type=net.std_type,
             init=net.init,
+            monotone=net.monotone,
         )
 
     @property

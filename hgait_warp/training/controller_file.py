@@ -155,7 +155,7 @@ def _rebuild(spec, root: _Record) -> torch.nn.Module:
     high_actor = high_norm = None
     if k.hierarchical:
         high = spec.policy.high
-        high_actor = mlp(1, high.hidden, 1, high.activation, 1.0)
+        high_actor = mlp(1, high.hidden, 1, high.activation, 1.0, monotone=high.monotone)
         high_norm = Normalizer(torch.zeros(1), torch.ones(1), clip(root.high_norm))
     metadata = getattr(root, "metadata", "")
     controller = Controller(
