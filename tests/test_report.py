@@ -340,19 +340,25 @@ def test_a_folder_of_linked_seed_folders_gives_every_seed(tmp_path):
 def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_path):
     # three seeds of one multigait, whose 0.3 m/s errors are set by hand: 0.02, 0.06, 0.04 (the paper: 0.054)
     evals = []
-    for seed, e03 in ((1, 0.02), (2, 0.06), (3, 0.04)):
+    # and their 0.3 m/s footfall errors 0.01, 0.30, 0.05 (the bar: <= 0.05), periods 0.8, 0.9, 1.0 s
+    for seed, e03, fid in ((1, 0.02, 0.01), (2, 0.06, 0.30), (3, 0.04, 0.05)):
         ev = synthetic_eval("multigait", PHASES, seed=seed)
         ev["seed"] = seed
         for row in ev["per_command"]:
             if row["command"] == 0.3:
                 row["tracking_error"], row["power"] = e03, 100.0 * seed
+                row["fidelity_error_max"], row["period"] = fid, 0.7 + 0.1 * seed
+            else:
+                row["tracking_error"] = 0.001  # better than the paper everywhere else
         evals.append(ev)
     evals.append(synthetic_eval("trot", {"trot": PHASES["trot"]}, seed=9))  # alone: no spread
     make_report(evals, tmp_path, paper)
     text = (tmp_path / "summary.md").read_text()
     assert "## multigait over 3 seeds (1, 2, 3)" in text and "trot over" not in text
     row = next(line for line in text.splitlines() if line.startswith("| 0.3 | 0.040 [0.020–0.060]"))
-    assert row.rstrip(" |").split(" | ")[2:5] == ["0.054", "2/3", "200.0 [100.0–300.0]"]
+    cells = row.rstrip(" |").split(" | ")
+    assert cells[2:8] == ["0.054", "2/3", "200.0 [100.0–300.0]", "0.90 [0.80–1.00]", "0.05 [0.01–0.30]", "2/3"]
+    assert "Seeds better than the paper at every command: 2/3 (seeds 1, 3)." in text
 
 
 @pytest.fixture

@@ -49,9 +49,13 @@ def seed_groups(evals: Sequence[dict]) -> list[list[int]]:
     return [members for members in groups.values() if len(members) > 1]
 
 
+FIDELITY_BAR = 0.05  # issue 17's footfall bar: a leg's touchdown within 0.05 cycle of the spec's
+
+
 def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float]]) -> list[str]:
-    """Markdown lines: per group of seeds, each command's tracking error and power as median [min–max], beside
-    the paper's (``paper_rows[i]``: {command: the paper's error} for eval i), and how many seeds beat it."""
+    """Markdown lines: per group of seeds, each command's tracking error, power, CPG period and footfall fidelity
+    error as median [min–max], beside the paper's (``paper_rows[i]``: {command: the paper's error} for eval i),
+    how many seeds beat the paper and keep the footfall bar, then which seeds beat the paper at every command."""
     lines: list[str] = []
     for members in seed_groups(evals):
         first = evals[members[0]]
@@ -64,17 +68,19 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
         paper = paper_rows[members[0]]
         rows = []
         for c in sorted(by_command):
-            errors = [r["tracking_error"] for r in by_command[c] if r.get("tracking_error") is not None]
-            power = [r["power"] for r in by_command[c] if r.get("power") is not None]
+            errors = _values(by_command[c], "tracking_error")
+            fidelity = _values(by_command[c], "fidelity_error_max")
             ref = paper.get(c)
-            beat = "—" if ref is None else f"{sum(e < ref for e in errors)}/{len(errors)}"
             rows.append(
                 [
                     f"{c:g}",
                     Spread.of(errors).text(),
                     "—" if ref is None else f"{ref:.3f}",
-                    beat,
-                    Spread.of(power).text(1),
+                    "—" if ref is None else f"{sum(e < ref for e in errors)}/{len(errors)}",
+                    Spread.of(_values(by_command[c], "power")).text(1),
+                    Spread.of(_values(by_command[c], "period")).text(2),
+                    Spread.of(fidelity).text(2),
+                    f"{sum(f <= FIDELITY_BAR for f in fidelity)}/{len(fidelity)}" if fidelity else "—",
                 ]
             )
         header = [
@@ -83,8 +89,26 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
             "paper (m/s)",
             "seeds better than the paper",
             "power (W), median [min–max]",
+            "CPG period (s)",
+            "fidelity error (cycles)",
+            f"seeds within {FIDELITY_BAR} cycle",
         ]
         lines += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
+        everywhere = [seed for seed, i in zip(seeds, members) if _beats_everywhere(evals[i], paper)]
+        if paper:
+            word = "seed" if len(everywhere) == 1 else "seeds"
+            named = f" ({word} {', '.join(map(str, everywhere))})" if everywhere else ""
+            lines += ["", f"Seeds better than the paper at every command: {len(everywhere)}/{len(members)}{named}."]
         lines.append("")
     return lines
+
+
+def _values(rows: Sequence[dict], key: str) -> list[float]:
+    return [float(r[key]) for r in rows if isinstance(r.get(key), (int, float))]
+
+
+def _beats_everywhere(ev: dict, paper: dict[float, float]) -> bool:
+    """Every command the paper reports is tracked better than the paper's (a missing command fails)."""
+    ours = {round(float(r["command"]), 6): r.get("tracking_error") for r in ev["per_command"]}
+    return all(isinstance(ours.get(c), (int, float)) and ours[c] < ref for c, ref in paper.items())
