@@ -48,10 +48,30 @@ def _smooth_12dof():
     return Controller(k, low, low_norm, high, high_norm, "test").requires_grad_(False).eval(), spec
 
 
-@pytest.fixture(scope="module", params=["multigait", "baseline", "smooth-12dof"])
+def _monotone_cpg():
+    # the shipped multigait with its CPG policy replaced by a decreasing monotone net of random weights
+    from hgait_warp.gait.constants import gait_constants
+    from hgait_warp.ppo.modules import mlp
+
+    controller, spec = controller_from_file(ROOT / "results" / "multigait" / "controller.pt")
+    spec = type(spec).model_validate(
+        {**spec.model_dump(), "policy": {**spec.policy.model_dump(), "high": {"hidden": [16], "monotone": "decreasing"}}}
+    )
+    torch.manual_seed(2)
+    high = mlp(1, [16], 1, "leaky_relu", 1.0, monotone="decreasing")
+    with torch.no_grad():
+        high[-1].bias.fill_(0.6)
+    k = gait_constants(spec)
+    rebuilt = Controller(k, controller.low_actor, controller.low_norm, high, controller.high_norm, "test")
+    return rebuilt.requires_grad_(False).eval(), spec
+
+
+@pytest.fixture(scope="module", params=["multigait", "baseline", "smooth-12dof", "monotone-cpg"])
 def exported(request, tmp_path_factory):
     if request.param == "smooth-12dof":
         controller, spec = _smooth_12dof()
+    elif request.param == "monotone-cpg":
+        controller, spec = _monotone_cpg()
     else:
         controller, spec = controller_from_file(ROOT / "results" / request.param / "controller.pt")
     path = export_onnx(controller, spec, tmp_path_factory.mktemp("onnx") / "controller.onnx")
