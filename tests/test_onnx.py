@@ -55,7 +55,10 @@ def _monotone_cpg():
 
     controller, spec = controller_from_file(ROOT / "results" / "multigait" / "controller.pt")
     spec = type(spec).model_validate(
-        {**spec.model_dump(), "policy": {**spec.policy.model_dump(), "high": {"hidden": [16], "monotone": "decreasing"}}}
+        {
+            **spec.model_dump(),
+            "policy": {**spec.policy.model_dump(), "high": {"hidden": [16], "monotone": "decreasing"}},
+        }
     )
     torch.manual_seed(2)
     high = mlp(1, [16], 1, "leaky_relu", 1.0, monotone="decreasing")
