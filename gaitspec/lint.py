@@ -78,6 +78,22 @@ def _cpg_too_fast(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     return [smap.problem(("cpg", "period"), message, "warning")]
 
 
+def _cpg_policy_monotone_astray(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    monotone = spec.policy.high.monotone
+    if monotone == "none":
+        return []
+    if spec.controller != "hierarchical":
+        message = "an end-to-end controller has no CPG policy: policy.high.monotone has no effect"
+    elif monotone == "increasing":
+        message = (
+            "an increasing CPG policy gives a faster command a longer period, so a stride's speed falls as the "
+            "command rises; 'decreasing' is the direction a gait's period takes with speed"
+        )
+    else:
+        return []
+    return [smap.problem(("policy", "high", "monotone"), message, "warning")]
+
+
 # --------------------------------------------------------------------------- randomization
 def _pushes_never_happen(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     pushes = spec.randomization.pushes
@@ -126,6 +142,7 @@ CHECKS: tuple[Callable[[GaitSpec, SourceMap], list[Problem]], ...] = (
     _unused_gaits,
     _duplicate_gaits,
     _cpg_too_fast,
+    _cpg_policy_monotone_astray,
     _pushes_never_happen,
     _latency_beyond_a_control_step,
     _range_excludes_nominal,

@@ -81,6 +81,13 @@ EXPECTED = {
     "cpg_fast.yaml": [
         (4, 11, "warning", "cpg.period", "shortest CPG period 0.03 s spans only 3 low-level steps of control_dt 0.01 s")
     ],
+    "monotone_warnings.yaml": [
+        (6, 34, "warning", "policy.high.monotone", "an increasing CPG policy gives a faster command a longer period")
+    ],
+    "monotone_end_to_end.yaml": [
+        (5, 34, "warning", "policy.high.monotone", "an end-to-end controller has no CPG policy")
+    ],
+    "monotone_low.yaml": [(6, 33, "error", "policy.low.monotone", "low.monotone must be 'none', not 'decreasing'")],
     "randomization_errors.yaml": [
         (6, 13, "error", "randomization.friction", "range is empty: lower 1.2 must not exceed upper 0.4"),
         (7, 21, "error", "randomization.trunk_mass_scale", "lower bound 0.0 must be above 0"),
