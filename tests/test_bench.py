@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from cli.bench import DEFAULT_SPEC
 from cli.main import app
 from gaitspec.io import load_spec
+from gaitspec.overrides import apply_overrides
 
 ROW_FIELDS = {
     "num_envs",
@@ -54,12 +55,16 @@ def test_bench_json_on_the_cpu(tmp_path):
             "--json",
             "--plot",
             str(plot),
+            "--set",
+            "ppo.normalizer_update=update",  # a variant: the rollout without the normaliser's per-act update
         ],
     )
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout[result.stdout.index("{") :])
     for key in ("device", "versions", "commit", "spec", "spec_hash", "decimation", "rows"):
         assert key in data
+    variant = apply_overrides(load_spec(DEFAULT_SPEC), ["ppo.normalizer_update=update"])
+    assert data["spec_hash"] == variant.hash() != load_spec(DEFAULT_SPEC).hash()
     assert set(data["versions"]) == {"warp-lang", "mujoco", "mujoco-warp", "torch"}
     (row,) = data["rows"]
     assert set(row) == ROW_FIELDS
@@ -90,6 +95,9 @@ def test_bench_rejects_bad_env_counts():
     result = CliRunner().invoke(app, ["bench", "--device", "cpu", "--num-envs", "eight"])
     assert result.exit_code == 2
     assert "Traceback" not in result.output
+    result = CliRunner().invoke(app, ["bench", "--device", "cpu", "--set", "ppo.normaliser_update=update"])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "ppo.normaliser_update" in result.output
 
 
 @pytest.mark.slow

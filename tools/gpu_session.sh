@@ -108,6 +108,10 @@ case "$phase" in
     python3 -m pytest -q -p no:cacheprovider tests/test_gpu.py 2>&1 | tail -n 15
     hg bench --device "$DEVICE" --num-envs "${1:-4096,16384,65536}" --repeats 20 --train-iterations 2 \
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
+    # issue 21: the same at 16 384 envs with the normaliser updated once per update instead of before every act
+    # (rsl_rl's timing: about 40 of a low-level step's 137 torch ops; issue 23 found no learning difference)
+    hg bench --device "$DEVICE" --num-envs 16384 --repeats 20 --train-iterations 2 --set ppo.normalizer_update=update \
+      --out "$OUT/bench-normalizer-update.json"
     # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
     # issue 21's update levers: TF32 matmuls, fewer and larger minibatches
