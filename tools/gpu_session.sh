@@ -109,7 +109,8 @@ case "$phase" in
     hg bench --device "$DEVICE" --num-envs "${1:-4096,16384,65536}" --repeats 20 --train-iterations 2 \
       --out "$OUT/bench.json" --plot "$OUT/bench.png"
     # issue 21: the same at 16 384 envs with the normaliser updated once per update instead of before every act
-    # (rsl_rl's timing: about 40 of a low-level step's 137 torch ops; issue 23 found no learning difference)
+    # (rsl_rl's timing: 137.2 -> 128.8 torch ops a low-level step on the CPU, but on an H100 its float64 column sums
+    # were about 13 ms of a 364 ms iteration; issue 23 found no learning difference)
     hg bench --device "$DEVICE" --num-envs 16384 --repeats 20 --train-iterations 2 --set ppo.normalizer_update=update \
       --out "$OUT/bench-normalizer-update.json"
     # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
