@@ -163,7 +163,7 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "variant": run.variant,
             "tracking_error": {f"{c['command']:g}": c["tracking_error"] for c in ev["per_command"]},
             "fall_rate": max(c["fall_rate"] for c in ev["per_command"]),
-            # footfall fidelity (cycles; target <= 0.1): the worst leg at each command
+            # footfall fidelity (cycles; metrics.FIDELITY_TARGET is the bar): the worst leg at each command
             "fidelity_error": {f"{c['command']:g}": c.get("fidelity_error_max") for c in ev["per_command"]},
             "power": {f"{c['command']:g}": c.get("power") for c in ev["per_command"]},  # W, sum |tau qd|
             "period": {f"{c['command']:g}": c.get("period") for c in ev["per_command"]},  # s, the CPG's mean

@@ -154,5 +154,5 @@ def circular_distance(a: Any, b: Any) -> Any:
 
 def fidelity_error(measured: Any, expected: Any) -> np.ndarray:
     """Gait fidelity error per leg, cycles: circular distance between the measured and expected
-    footfall phases (report the max over legs; the issue's target is <= 0.1 cycle)."""
+    footfall phases (report the max over legs; ``metrics.FIDELITY_TARGET`` is the bar)."""
     return np.asarray(circular_distance(measured, expected), float).reshape(-1)

@@ -56,7 +56,7 @@ NUM_LEGS = 4
 PAPER_COMMANDS = (0.3, 0.6, 0.9, 1.2, 1.5)
 ENERGY_BIN_CENTERS = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5)
 ENERGY_BIN_WIDTH = 0.2
-FIDELITY_TARGET = 0.1  # cycles: the issue's "matches its spec within 0.1 cycle"
+FIDELITY_TARGET = 0.05  # cycles: issue 17's bar, every leg's touchdown within 0.05 cycle of its spec's
 GRAVITY = 9.81
 
 

@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 from pydantic import BaseModel, ConfigDict
 
+from hgait_warp.analysis.metrics import FIDELITY_TARGET
+
 
 class Spread(BaseModel):
     """Median and range of one number over seeds."""
@@ -49,9 +51,6 @@ def seed_groups(evals: Sequence[dict]) -> list[list[int]]:
     return [members for members in groups.values() if len(members) > 1]
 
 
-FIDELITY_BAR = 0.05  # issue 17's footfall bar: a leg's touchdown within 0.05 cycle of the spec's
-
-
 def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float]]) -> list[str]:
     """Markdown lines: per group of seeds, each command's tracking error, power, CPG period and footfall fidelity
     error as median [min–max], beside the paper's (``paper_rows[i]``: {command: the paper's error} for eval i),
@@ -80,7 +79,7 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
                     Spread.of(_values(by_command[c], "power")).text(1),
                     Spread.of(_values(by_command[c], "period")).text(2),
                     Spread.of(fidelity).text(2),
-                    f"{sum(f <= FIDELITY_BAR for f in fidelity)}/{len(fidelity)}" if fidelity else "—",
+                    f"{sum(f <= FIDELITY_TARGET for f in fidelity)}/{len(fidelity)}" if fidelity else "—",
                 ]
             )
         header = [
@@ -91,7 +90,7 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
             "power (W), median [min–max]",
             "CPG period (s)",
             "fidelity error (cycles)",
-            f"seeds within {FIDELITY_BAR} cycle",
+            f"seeds within {FIDELITY_TARGET} cycle",
         ]
         lines += ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
