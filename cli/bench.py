@@ -12,6 +12,8 @@ from rich.table import Table
 
 from cli.common import (
     FAILURE,
+    SpecOverrides,
+    apply_overrides_or_exit,
     check_output_file,
     err,
     fail,
@@ -21,7 +23,6 @@ from cli.common import (
 )
 from gaitspec.catalogue import paper_spec
 from gaitspec.fields import MAX_ENVS
-from gaitspec.overrides import OverrideError, apply_overrides
 
 DEFAULT_SPEC = paper_spec("multigait")
 
@@ -49,21 +50,10 @@ def bench(
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="also write the JSON result here")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="write a throughput-vs-envs PNG here")] = None,
-    overrides: Annotated[
-        Optional[list[str]],
-        typer.Option(
-            "--set",
-            metavar="FIELD=VALUE",
-            help="bench a variant of the spec, e.g. --set ppo.normalizer_update=update (repeatable, as hgait train)",
-        ),
-    ] = None,
+    overrides: SpecOverrides = None,
 ) -> None:
     """Measure speed, cost and scale: one process, one run, ratios within the run."""
-    spec = load_spec_or_exit(spec_path or DEFAULT_SPEC)
-    try:
-        spec = apply_overrides(spec, overrides or [])
-    except OverrideError as exc:
-        fail(str(exc))
+    spec = apply_overrides_or_exit(load_spec_or_exit(spec_path or DEFAULT_SPEC), overrides)
     if num_envs is not None:
         _env_counts(num_envs)
     # Before the run (minutes on a GPU), not after it: a result that cannot be written is lost.

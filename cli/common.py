@@ -9,7 +9,7 @@ import signal
 import tempfile
 import threading
 from pathlib import Path
-from typing import NoReturn
+from typing import Annotated, NoReturn, Optional
 
 import typer
 from rich.console import Console
@@ -33,6 +33,27 @@ def load_spec_or_exit(path: Path):
         return load_spec(path)
     except SpecError as exc:
         fail(f"invalid spec\n{exc}")
+
+
+# hgait train's and hgait bench's --set, repeatable: FIELD=VALUE with the spec's dotted field paths
+SpecOverrides = Annotated[
+    Optional[list[str]],
+    typer.Option(
+        "--set",
+        metavar="FIELD=VALUE",
+        help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)",
+    ),
+]
+
+
+def apply_overrides_or_exit(spec, overrides: list[str] | None):
+    """The spec with ``--set``'s overrides applied; a bad one exits with the field's message."""
+    from gaitspec.overrides import OverrideError, apply_overrides
+
+    try:
+        return apply_overrides(spec, overrides or [])
+    except OverrideError as exc:
+        fail(str(exc))
 
 
 def resolve_device_or_exit(name: str) -> str:

@@ -11,6 +11,8 @@ import typer
 from cli.common import (
     FAILURE,
     INTERRUPTED,
+    SpecOverrides,
+    apply_overrides_or_exit,
     check_number,
     check_output_dir,
     err,
@@ -19,7 +21,6 @@ from cli.common import (
     load_spec_or_exit,
     resolve_device_or_exit,
 )
-from gaitspec.overrides import OverrideError, apply_overrides
 
 # On a machine without a GPU a paper-sized run would take days: these keep it to about a minute.
 CPU_NUM_ENVS = 16
@@ -71,14 +72,7 @@ def train(
             help="GPU: replay the rollout and each learner's update as captured CUDA graphs (--no-cuda-graph: op by op)",
         ),
     ] = True,
-    overrides: Annotated[
-        Optional[list[str]],
-        typer.Option(
-            "--set",
-            metavar="FIELD=VALUE",
-            help="override a spec field, e.g. --set ppo.epochs=8 --set policy.high.init_std=0.3 (repeatable)",
-        ),
-    ] = None,
+    overrides: SpecOverrides = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
     try:
@@ -131,10 +125,7 @@ def _train(
     if resume is not None and out is not None and out.resolve() != resume.resolve():
         fail(f"--out {out} with --resume {resume}: a resumed run stays in its own folder; give one of them")
     check_number("--max-time", max_time, lo=1.0)
-    try:
-        spec = apply_overrides(spec, overrides or [])
-    except OverrideError as exc:
-        fail(str(exc))
+    spec = apply_overrides_or_exit(spec, overrides)
     loggers = loggers or ["tensorboard"]
     unknown = [name for name in loggers if name not in LOGGERS]
     if unknown:
