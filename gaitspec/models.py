@@ -171,6 +171,11 @@ class Cpg(Strict):
         description="the initial exploration std of the low level's amplitude output (default: policy.low.init_std, "
         "as every other output); a small one leaves the policy no noise to escape by holding A below 0",
     )
+    amplitude_min: NonNegative = Field(
+        0.0,
+        description="a floor on A after its transform (0: the paper's), so that the CPG keeps driving the thighs "
+        "where the low level would let them die out and set the footfalls with the calves alone",
+    )
 
     @model_validator(mode="after")
     def _positive_bounds(self) -> Cpg:
@@ -374,7 +379,7 @@ class GaitSpec(Strict):
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
-    "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None},
+    "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
     "Train": {"random_period": RandomPeriod()},
     "Ppo": {
         "bounds_loss_coef": 0.0,

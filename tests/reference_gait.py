@@ -221,14 +221,14 @@ def action_dim(spec) -> int:
 
 def joint_targets(action, theta, spec) -> np.ndarray:
     """(N, nj) joint targets.
-    hierarchical: thigh_i = q0_t + s·A·sin θ_i, calf_i = q0_c + s·a_{1+i}, hip_i = q0_h + s·a_{5+i} (12 DOF);
+    hierarchical: thigh_i = q0_t + s·A·sin θ_i (A floored at cpg.amplitude_min), calf_i = q0_c + s·a_{1+i}, hip_i = q0_h + s·a_{5+i} (12 DOF);
     end_to_end:   target_j = q0_j + s·a_j."""
     a = _f64(action)
     s = spec.robot.action_scale
     if spec.controller == "end_to_end":
         return nominal_joints(spec)[None, :] + s * a
     nom = spec.robot.nominal
-    A = amplitude(a[:, 0], spec.cpg.amplitude)
+    A = np.maximum(amplitude(a[:, 0], spec.cpg.amplitude), spec.cpg.amplitude_min)
     thigh = nom.thigh + s * A[:, None] * np.sin(_f64(theta))
     calf = nom.calf + s * a[:, 1:5]
     if spec.robot.dof == 8:

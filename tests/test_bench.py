@@ -111,6 +111,7 @@ def test_bench_rejects_bad_env_counts():
             "costs.joint_speed_norm=abs",
             "costs.torque_norm=power",
             "cpg.amplitude=softplus",
+            "cpg.amplitude_min=0.05",
         ],
     ],
     ids=["multigait", "every-option"],

@@ -34,8 +34,9 @@ def make_spec(name: str):
     data["train"] = {**data["train"], "num_envs": N, "rollout_steps": 10}
     if variant == "12dof":  # hips actuated: the low level also outputs four hip targets
         data["robot"] = {**data["robot"], "dof": 12}
-    if variant == "monotone":  # the CPG policy a monotone net, which the file must rebuild as one
+    if variant == "monotone":  # the CPG policy a monotone net, which the file must rebuild as one; A floored
         data["policy"]["high"] = {**data["policy"]["high"], "monotone": "decreasing"}
+        data["cpg"] = {**data["cpg"], "amplitude_min": 0.3}
     return type(spec).model_validate(data)
 
 

@@ -286,6 +286,7 @@ def valid_specs(draw) -> GaitSpec:
                 "period": [t_lo, t_lo + 0.5],
                 "initial_period": t_lo + 0.25,
                 "amplitude": draw(st.sampled_from(["relu", "abs", "softplus"])),
+                "amplitude_min": draw(st.sampled_from([0.0, 0.05, 0.3])),
             },
             "gaits": gaits,
             "bands": bands,

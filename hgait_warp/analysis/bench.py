@@ -193,7 +193,7 @@ def eager_gait_step(env) -> Callable[[], None]:
         theta = torch.where(theta >= 2 * math.pi, torch.zeros_like(theta), theta)
         stance = torch.cos(theta) > 0
         targets = q0.repeat(a.shape[0], 1).view(-1, 4, per_leg)
-        targets[:, :, thigh] += k.action_scale * amplitude(a[:, :1]) * torch.sin(theta)
+        targets[:, :, thigh] += k.action_scale * amplitude(a[:, :1]).clamp_min(k.amplitude_min) * torch.sin(theta)
         targets[:, :, thigh + 1] += k.action_scale * a[:, 1:5]
         if per_leg == 3:
             targets[:, :, 0] += k.action_scale * a[:, 5:9]

@@ -38,6 +38,7 @@ class GaitConstants:
     period_hi: float
     period_init: float
     amplitude: int  # 0 relu, 1 abs, 2 softplus
+    amplitude_min: float  # A's floor after the transform
     # timing
     control_dt: float
     sim_dt: float
@@ -122,6 +123,7 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         period_hi=float(spec.cpg.period[1]),
         period_init=float(spec.cpg.initial_period),
         amplitude=AMPLITUDE_CODE[spec.cpg.amplitude],
+        amplitude_min=float(spec.cpg.amplitude_min),
         control_dt=float(t.control_dt),
         sim_dt=float(t.sim_dt),
         cpg_decimation=t.cpg_decimation,

@@ -137,10 +137,11 @@ def make_synchronize(k: GaitConstants):
 
 
 def make_joint_targets(k: GaitConstants):
-    """Low-level action → joint targets. Hierarchical: thigh = q0 + s·A·sin θ_i, calf = q0 + s·a_{1+i}
+    """Low-level action → joint targets. Hierarchical: thigh = q0 + s·A·sin θ_i (A floored at cpg.amplitude_min),
+    calf = q0 + s·a_{1+i}
     (hip = q0 + s·a_{5+i} with 12 DOF); end-to-end: q0 + s·a_j. Also records θ_i and the leg-phase
     mask G_i (stance while the CPG signal rises) that this step's leg-phase cost compares with."""
-    nj, scale, dt, mode = k.nj, k.action_scale, k.control_dt, k.amplitude
+    nj, scale, dt, mode, amp_min = k.nj, k.action_scale, k.control_dt, k.amplitude, k.amplitude_min
     q0 = wp.constant(wp.types.vector(nj, wp.float32)(*k.q0))
     hierarchical = k.hierarchical
     per_leg = nj // NUM_LEGS  # 2 (thigh, calf) or 3 (hip, thigh, calf)
@@ -161,7 +162,7 @@ def make_joint_targets(k: GaitConstants):
     ):
         i = wp.tid()
         if hierarchical:
-            amp = amplitude(action_in[i, 0], mode)
+            amp = wp.max(amplitude(action_in[i, 0], mode), amp_min)
             for leg in range(NUM_LEGS):
                 th = leg_phase_angle(freq_in[i], psi_in[i], offset_in[i, leg], step_in[i], dt)
                 theta_out[i, leg] = th

@@ -64,6 +64,7 @@ class Controller(nn.Module):
         self.smooth = k.smooth
         self.max_step = k.phase_rate_step
         self.amplitude_mode = k.amplitude
+        self.amplitude_min = k.amplitude_min
         self.metadata = metadata
 
     @torch.jit.export
@@ -95,10 +96,12 @@ class Controller(nn.Module):
 
     def _amplitude(self, x: Tensor) -> Tensor:
         if self.amplitude_mode == 0:
-            return torch.relu(x)
-        if self.amplitude_mode == 1:
-            return torch.abs(x)
-        return nn.functional.softplus(x)
+            amp = torch.relu(x)
+        elif self.amplitude_mode == 1:
+            amp = torch.abs(x)
+        else:
+            amp = nn.functional.softplus(x)
+        return amp.clamp_min(self.amplitude_min)
 
     @torch.jit.export
     def step(self, robot_obs: Tensor, command: Tensor, state: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
