@@ -251,6 +251,13 @@ def test_kernels_match_reference_on_shipped_specs(path, check):
     check(load_spec(path), np.random.default_rng(abs(hash(path.stem)) % 2**32))
 
 
+def test_the_amplitude_floor_holds_the_thighs_swinging():
+    # cpg.amplitude_min 0.3: actions drawn from N(0, 1) put about half the raw amplitudes below the floor
+    spec = load_spec(SPECS[0].parent / "multigait.yaml")
+    spec = spec.model_copy(update={"cpg": spec.cpg.model_copy(update={"amplitude_min": 0.3})})
+    check_cpg(spec, np.random.default_rng(5))
+
+
 @st.composite
 def valid_specs(draw) -> GaitSpec:
     phases = st.floats(-2 * math.pi, 2 * math.pi, allow_nan=False)
