@@ -34,13 +34,13 @@ def make_spec(name: str):
     data["train"] = {**data["train"], "num_envs": N, "rollout_steps": 10}
     if variant == "12dof":  # hips actuated: the low level also outputs four hip targets
         data["robot"] = {**data["robot"], "dof": 12}
-    if variant == "monotone":  # the CPG policy a monotone net, which the file must rebuild as one; A floored
+    if variant == "cpg-options":  # the CPG policy a monotone net, which the file must rebuild as one; A floored
         data["policy"]["high"] = {**data["policy"]["high"], "monotone": "decreasing"}
         data["cpg"] = {**data["cpg"], "amplitude_min": 0.3}
     return type(spec).model_validate(data)
 
 
-@pytest.fixture(scope="module", params=["trot", "multigait", "multigait-smooth@12dof", "baseline", "trot@monotone"])
+@pytest.fixture(scope="module", params=["trot", "multigait", "multigait-smooth@12dof", "baseline", "trot@cpg-options"])
 def exported(request, tmp_path_factory):
     spec = make_spec(request.param)
     runner = Runner(spec, GaitEnv(spec, N, "cpu"))

@@ -206,6 +206,11 @@ def number(x: Any) -> float:
         return math.nan
 
 
+def command_key(x: Any) -> float:
+    """A command velocity as the key that per-command tables share (rounded, so 0.3 from JSON meets 0.3)."""
+    return round(float(x), 6)
+
+
 def numbers(x: Any) -> np.ndarray:
     """A JSON list of numbers/nulls as a float array (null -> NaN)."""
     if x is None:
@@ -264,7 +269,7 @@ def paper_tracking(paper: Mapping[str, Any] | None, key: str | None) -> dict[flo
     """{command: paper's tracking error} for one paper row (empty without one)."""
     if not paper or key is None:
         return {}
-    return {round(float(c), 6): number(v) for c, v in zip(paper["commands"], paper["tracking_error"][key])}
+    return {command_key(c): number(v) for c, v in zip(paper["commands"], paper["tracking_error"][key])}
 
 
 def paper_energy(paper: Mapping[str, Any] | None, key: str | None) -> dict[str, Any] | None:

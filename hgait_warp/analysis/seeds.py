@@ -3,11 +3,13 @@ names its spread rather than its best draw (hgait sweep --seeds, hgait report, r
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Sequence
 
 from pydantic import BaseModel, ConfigDict
 
+from hgait_warp.analysis.eval_result import command_key, number
 from hgait_warp.analysis.metrics import FIDELITY_TARGET
 
 
@@ -63,7 +65,7 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
         by_command: dict[float, list[dict]] = {}
         for i in members:
             for row in evals[i]["per_command"]:
-                by_command.setdefault(round(float(row["command"]), 6), []).append(row)
+                by_command.setdefault(command_key(row["command"]), []).append(row)
         paper = paper_rows[members[0]]
         rows = []
         for c in sorted(by_command):
@@ -104,10 +106,11 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
 
 
 def _values(rows: Sequence[dict], key: str) -> list[float]:
-    return [float(r[key]) for r in rows if isinstance(r.get(key), (int, float))]
+    """The finite numbers of ``key`` over ``rows`` (null and missing left out)."""
+    return [v for v in (number(r.get(key)) for r in rows) if math.isfinite(v)]
 
 
 def _beats_everywhere(ev: dict, paper: dict[float, float]) -> bool:
-    """Every command the paper reports is tracked better than the paper's (a missing command fails)."""
-    ours = {round(float(r["command"]), 6): r.get("tracking_error") for r in ev["per_command"]}
-    return all(isinstance(ours.get(c), (int, float)) and ours[c] < ref for c, ref in paper.items())
+    """Every command the paper reports is tracked better than the paper's (a missing command fails: NaN)."""
+    ours = {command_key(r["command"]): number(r.get("tracking_error")) for r in ev["per_command"]}
+    return all(ours.get(c, math.nan) < ref for c, ref in paper.items())
