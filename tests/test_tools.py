@@ -348,3 +348,26 @@ def test_gpu_session_packs_runs_in_parts_that_come_back_whole(tmp_path):
     subprocess.run(["bash", "-c", f"cat {tmp_path}/out/runs.tar.gz.* | tar xz"], cwd=back, check=True)
     assert (back / "runs" / "a" / "checkpoints" / "latest.pt").read_bytes() == data
     assert (back / "runs" / "sweep.json").read_text() == "{}"
+
+
+def test_period_line_draws_line_is_the_command_draws_centre():
+    # trot: periods 0.1-1.0 s over commands 0.1-1.5 m/s; by hand at 0.3 m/s: 1.0 - 0.9 * 0.2 / 1.4
+    tool = load_tool("period_line")
+    spec = load_spec(ROOT / "specs" / "trot.yaml")
+    line = tool.draws_line(spec, [0.1, 0.3, 1.5, 2.0])
+    assert line == pytest.approx([1.0, 1.0 - 0.9 * 0.2 / 1.4, 0.1, 0.1], abs=1e-12)
+    # a widened CPG range with the draws kept on 0.1-1.0 s (quiet-j's trot-T12): the draws' range sets the line
+    from gaitspec.overrides import apply_overrides
+
+    wide = apply_overrides(spec, ["cpg.period=[0.1,1.2]", "train.random_period.period=[0.1,1.0]"])
+    assert tool.draws_line(wide, [0.3]) == pytest.approx([1.0 - 0.9 * 0.2 / 1.4], abs=1e-12)
+
+
+def test_period_line_prints_each_controllers_clamped_mean(capsys, monkeypatch):
+    tool = load_tool("period_line")
+    monkeypatch.setattr(sys, "argv", ["period_line.py", str(ROOT / "results" / "trot"), "--commands", "0.1,0.9"])
+    tool.main()
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.startswith("{")]
+    assert [r["controller"] for r in rows] == [str(ROOT / "results" / "trot"), "the draws' line"]
+    low, high = load_spec(ROOT / "specs" / "trot.yaml").cpg.period
+    assert all(low <= p <= high for p in rows[0]["period"]) and rows[0]["period"][0] > rows[0]["period"][1]

@@ -17,6 +17,14 @@ from torch import Tensor
 from gaitspec import GaitSpec
 
 
+def command_period(command: Tensor, period: tuple[float, float], velocity: tuple[float, float]) -> Tensor:
+    """The centre of ``draw: command``: the period range's top at the slowest command, its bottom at the
+    fastest, linear between (commands outside the range clamped to it)."""
+    (lo, hi), (v_lo, v_hi) = period, velocity
+    x = ((command - v_lo) / (v_hi - v_lo)).clamp(0.0, 1.0)
+    return hi - (hi - lo) * x
+
+
 class RandomPeriod:
     """``fixed``: every world on that period for the whole run (the CPG policy learns nothing): the low
     level alone under a fixed period, as rsl_rl's VecEnv adapter trains it (tools/compare_rsl_rl.py)."""
@@ -55,9 +63,9 @@ class RandomPeriod:
         self.held.copy_(torch.where(self.windows % self.hold == 0, u, self.held))  # held uniform draws in [0, 1)
         self.windows += 1
         span = self.hi - self.lo
-        if self.follow:  # the slowest command at the range's top, the fastest at its bottom, +- jitter / 2
-            x = ((command[:, None] - self.v_lo) / (self.v_hi - self.v_lo)).clamp(0.0, 1.0)
-            drawn = (self.hi - span * x + span * self.jitter * (self.held - 0.5)).clamp(self.lo, self.hi)
+        if self.follow:  # the line command_period draws around, +- jitter / 2
+            centre = command_period(command[:, None], (self.lo, self.hi), (self.v_lo, self.v_hi))
+            drawn = (centre + span * self.jitter * (self.held - 0.5)).clamp(self.lo, self.hi)
         else:
             drawn = self.lo + span * self.held
         return torch.where(self.mask[:, None], drawn, period)
