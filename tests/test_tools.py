@@ -371,3 +371,22 @@ def test_period_line_prints_each_controllers_clamped_mean(capsys, monkeypatch):
     assert [r["controller"] for r in rows] == [str(ROOT / "results" / "trot"), "the draws' line"]
     low, high = load_spec(ROOT / "specs" / "trot.yaml").cpg.period
     assert all(low <= p <= high for p in rows[0]["period"]) and rows[0]["period"][0] > rows[0]["period"][1]
+
+
+def test_eval_overrides_changes_only_what_it_sets_and_names_a_bad_field(tmp_path, capsys):
+    from hgait_warp.analysis.evaluate import evaluate
+
+    run = untrained_pace_controller(tmp_path)
+    tool = load_tool("eval_overrides")
+    opts = ["--commands", "0.6", "--envs", "2", "--seconds", "3", "--out", str(tmp_path / "lines.jsonl")]
+    assert tool.main([str(run), *opts]) == 0
+    assert tool.main([str(run), *opts, "--set", "cpg.amplitude_min=0.5"]) == 0
+    plain, floored = (json.loads(line) for line in (tmp_path / "lines.jsonl").read_text().splitlines())
+    direct = evaluate(run, "cpu", commands=(0.6,), envs_per_command=2, seconds=3.0, sweep_seconds=0.0)
+    assert plain["overrides"] == [] and floored["overrides"] == ["cpg.amplitude_min=0.5"]
+    assert plain["per_command"][0]["tracking_error"] == direct["per_command"][0]["tracking_error"]
+    # an untrained policy's A sits near the transform's middle; a floor of 0.5 rad swings the thighs harder
+    assert floored["per_command"][0]["power"] != plain["per_command"][0]["power"]
+    capsys.readouterr()
+    assert tool.main([str(run), *opts, "--set", "cpg.amplitude_mni=0.5"]) == 2
+    assert "amplitude_mni" in capsys.readouterr().err

@@ -176,6 +176,7 @@ def evaluate(
     robustness: bool = False,
     on_condition=None,
     on_progress=None,
+    spec_overrides=(),
 ) -> dict:
     """The eval result of one controller (the contract at the top of ``report.py``): per command
     velocity tracking error, power, COT, CPG period, falls and gait fidelity, plus a 0.3 → 1.5 m/s
@@ -185,13 +186,19 @@ def evaluate(
     in place of the training randomisation: None is the nominal robot. ``robustness``: also the
     robustness curves (``robustness.curves``) at the same commands, under ``result["robustness"]``;
     ``on_condition(axis, value, row)`` hears of each condition as it is measured, and
-    ``on_progress(part, done, steps)`` of each control step of the commands' and the sweep's rollouts."""
+    ``on_progress(part, done, steps)`` of each control step of the commands' and the sweep's rollouts.
+    ``spec_overrides``: ``--set`` strings applied to the run's spec at inference (fields that leave the
+    networks' inputs and outputs alone, e.g. ``cpg.amplitude_min=0.1``; tools/eval_overrides.py)."""
     from hgait_warp.analysis import metrics
     from hgait_warp.analysis import robustness as robust
     from hgait_warp.provenance import device_name, git_commit
 
     path = resolve_controller(path)
     controller, spec = load(path, device)
+    if spec_overrides:
+        from gaitspec.overrides import apply_overrides
+
+        spec = apply_overrides(spec, spec_overrides)
     trained_randomization = spec.randomization
     spec = robust.under(spec, condition)
     cmds = np.repeat(np.asarray(commands, dtype=np.float32), envs_per_command)
