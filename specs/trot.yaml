@@ -12,7 +12,7 @@ train:
   iterations: 400
   # Half the worlds walk CPG periods drawn around the command's (1 s each): the low level then learns
   # every speed, and the CPG policy's choice follows the command instead of parking at one period.
-  random_period: {fraction: 0.5, draw: command}
+  random_period: {fraction: 0.5, draw: command, period: [0.1, 1.0]}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advantage_norm: rollout}
 # The bounds loss keeps the CPG policy's mean inside the period's range: at 0.3 m/s it drifted past the
 # 1.0 s clamp, where no sample tells it which period pays (results/README.md).
@@ -23,7 +23,9 @@ ppo_high: {bounds_loss_coef: 10}
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
-cpg: {amplitude_std: 0.25, initial_amplitude: 0.5}
+# The CPG period may reach 1.2 s while the draws keep 0.1-1.0 s: at the 1.0 s clamp the policy's slow end
+# sat above the period that tracks 0.3 m/s (results/README.md, quiet-j).
+cpg: {amplitude_std: 0.25, initial_amplitude: 0.5, period: [0.1, 1.2]}
 # c2 on the forward velocity, as the paper's code; c3 prices mechanical power (0.3 x sum |tau qdot|)
 # instead of the paper's torque norm, which let power grow to 600-1 000 W at 1.5 m/s. The cost
 # curriculum over the budget, so k_c ends near 1 as after the paper's 10 000 iterations.

@@ -50,7 +50,12 @@ def test_shipped_spec_has_the_papers_values(path):
     assert spec.timing.sim_dt == 0.0025
     assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
     assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
-    assert spec.cpg.period == (0.1, 1.0)
+    # trot's CPG may reach 1.2 s (specs/trot.yaml says why); the periods its low level trains on keep the paper's range
+    if spec.cpg.period != (0.1, 1.0):
+        assert path.stem == "trot" and spec.cpg.period == (0.1, 1.2)
+        assert spec.train.random_period.period == (0.1, 1.0)
+    else:
+        assert spec.cpg.period == (0.1, 1.0)
     assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
     assert spec.policy.high.activation == spec.policy.low.activation == "leaky_relu"
     if path.stem != "walk":  # our own gait, over the speeds a walk covers
