@@ -46,6 +46,9 @@ def experiment(
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
     sweep: Annotated[float, typer.Option(min=0.0, help="seconds of the eval's 0.3 → 1.5 m/s sweep (0: none)")] = 12.0,
     force: Annotated[bool, typer.Option(help="overwrite existing runs")] = False,
+    onnx: Annotated[
+        bool, typer.Option("--onnx/--no-onnx", envvar="HGAIT_ONNX", help="also write each controller.onnx")
+    ] = True,
 ) -> None:
     """Train, evaluate and report one of the paper's two experiments."""
     if number not in EXPERIMENTS:
@@ -70,9 +73,9 @@ def experiment(
             "--num-envs/--iterations say otherwise): a demonstration, not the paper's numbers"
         )
     if side_by_side:
-        controllers = _train_side_by_side(names, dev, out, budget, max_time, force)
+        controllers = _train_side_by_side(names, dev, out, budget, max_time, force, onnx)
     else:
-        controllers = [_train_one(name, dev, out, budget, max_time, force) for name in names]
+        controllers = [_train_one(name, dev, out, budget, max_time, force, onnx) for name in names]
 
     from hgait_warp.analysis.evaluate import default_envs_per_command, evaluate
     from hgait_warp.analysis.report import make_report
@@ -89,7 +92,9 @@ def experiment(
     err.print("report: " + ", ".join(str(p) for p in written))
 
 
-def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> Path:
+def _train_one(
+    name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool = True
+) -> Path:
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import RunDirExists, train
 
@@ -97,7 +102,7 @@ def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | N
     spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
     err.print(f"[bold]training {name}[/] → {out / name}")
     try:
-        controller = train(spec, out / name, device=dev, force=force, max_time=max_time).controller
+        controller = train(spec, out / name, device=dev, force=force, max_time=max_time, onnx=onnx).controller
     except (RunDirExists, CheckpointError) as exc:
         fail(str(exc))
     except RuntimeError as exc:
@@ -107,9 +112,11 @@ def _train_one(name: str, dev: str, out: Path, budget: dict, max_time: float | N
     return controller
 
 
-def _train_side_by_side(names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool) -> list[Path]:
+def _train_side_by_side(
+    names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool = True
+) -> list[Path]:
     """One ``hgait train`` process per controller, all at once; each one's output goes to OUT/NAME.log."""
-    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force
+    flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--no-onnx"] * (not onnx)
     flags += [f"--{k.replace('_', '-')}={v}" for k, v in budget.items()]
     flags += [f"--max-time={max_time}"] if max_time is not None else []
     for name in names:

@@ -72,6 +72,14 @@ def train(
             help="GPU: replay the rollout and each learner's update as captured CUDA graphs (--no-cuda-graph: op by op)",
         ),
     ] = True,
+    onnx: Annotated[
+        bool,
+        typer.Option(
+            "--onnx/--no-onnx",
+            envvar="HGAIT_ONNX",
+            help="also write controller.onnx beside controller.pt (about 10 s on a CPU; hgait export RUN makes it later)",
+        ),
+    ] = True,
     overrides: SpecOverrides = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
@@ -92,6 +100,7 @@ def train(
             cuda_graph,
             overrides,
             loggers,
+            onnx,
         )
     except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
         err.print("[yellow]interrupted while starting; nothing was written[/]")
@@ -114,6 +123,7 @@ def _train(
     cuda_graph,
     overrides,
     loggers=None,
+    onnx=True,
 ) -> None:
     load_heavy_modules()
     from hgait_warp.training import distributed
@@ -158,6 +168,7 @@ def _train(
             cuda_graph,
             overrides or [],
             loggers,
+            onnx,
         )
     budget = {}
     # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
@@ -217,6 +228,7 @@ def _train(
             max_time=max_time,
             cuda_graph=cuda_graph,
             wandb=_wandb_options(spec) if "wandb" in loggers else None,
+            onnx=onnx,
         )
     except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
@@ -270,6 +282,7 @@ def _launch(
     cuda_graph,
     overrides,
     loggers=(),
+    onnx=True,
 ) -> None:
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
@@ -295,6 +308,7 @@ def _launch(
         if value is not None:
             args += [flag, str(value)]
     args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)
+    args += ["--no-onnx"] * (not onnx)
     for override in overrides:
         args += ["--set", override]
     for name in loggers:

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
+
+# The ONNX export ends every training and takes about 10 s a process on a CPU; tests that train for other reasons
+# skip it (hgait train's --no-onnx, whose env var child processes inherit). test_onnx.py tests the export and the flag.
+os.environ["HGAIT_ONNX"] = "0"
 
 
 @pytest.fixture

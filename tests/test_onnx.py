@@ -220,3 +220,19 @@ def test_play_drives_the_onnx_controller_like_the_torchscript_one(exported):
     assert a["alive"].all() and b["alive"].all()
     np.testing.assert_allclose(b["velocity"], a["velocity"], atol=1e-3)
     np.testing.assert_allclose(b["period"], a["period"], rtol=1e-5)
+
+
+def test_training_writes_the_onnx_controller_unless_told_not_to(tmp_path):
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    spec = tmp_path / "trot.yaml"
+    spec.write_text((ROOT / "specs" / "trot.yaml").read_text())
+    args = ["train", str(spec), "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--no-tensorboard"]
+    default = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "a")], env={"HGAIT_ONNX": None})
+    assert default.exit_code == 0, default.output
+    assert OnnxController(tmp_path / "a" / "controller.onnx").spec().name == "trot"
+    skipped = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "b"), "--no-onnx"], env={"HGAIT_ONNX": "1"})
+    assert skipped.exit_code == 0, skipped.output
+    assert (tmp_path / "b" / "controller.pt").is_file() and not (tmp_path / "b" / "controller.onnx").exists()

@@ -37,6 +37,11 @@ def trot():
 
 
 @pytest.fixture(scope="module")
+def pace():
+    return load("pace")
+
+
+@pytest.fixture(scope="module")
 def multi():
     return load("multigait")
 
@@ -227,10 +232,11 @@ def test_synchronizer_period_change_continuous(trot):
     np.testing.assert_allclose(raw, -1.2 * PI, rtol=1e-14)
 
 
-def test_synchronizer_clips_period(trot):
-    # raw 0.05 → 0.1 (B = 20π); raw 3 → 1.0 (B = 2π); at n = 0 ψ is unchanged
+def test_synchronizer_clips_period(pace):
+    # the paper's range: raw 0.05 → 0.1 (B = 20π); raw 3 → 1.0 (B = 2π); at n = 0 ψ is unchanged
+    assert pace.cpg.period == (0.1, 1.0)
     B_new, psi_new = ref.synchronize(
-        np.full(2, 4 * PI), np.array([1.0, 2.0]), np.array([0.05, 3.0]), np.zeros(2, int), trot
+        np.full(2, 4 * PI), np.array([1.0, 2.0]), np.array([0.05, 3.0]), np.zeros(2, int), pace
     )
     np.testing.assert_allclose(B_new, [20 * PI, 2 * PI])
     np.testing.assert_allclose(psi_new, [1.0, 2.0])

@@ -200,8 +200,11 @@ def test_resume_through_the_cli_is_bit_identical(tmp_path):
     b = load_checkpoint(tmp_path / "split" / "checkpoints" / "latest.pt")
     assert a["iteration"] == b["iteration"] == 4 and a["num_envs"] == b["num_envs"] == 8
     assert_payloads_identical(a, b)
-    # the exported controllers are the same too, and the ONNX graph is written beside each
-    assert (tmp_path / "full" / "controller.onnx").exists() and (tmp_path / "split" / "controller.onnx").exists()
+    # the exported controllers are the same too; no ONNX graph beside them, as HGAIT_ONNX=0 (conftest) reaches the
+    # launched CLI (test_onnx.py: the default writes it)
+    assert (
+        not (tmp_path / "full" / "controller.onnx").exists() and not (tmp_path / "split" / "controller.onnx").exists()
+    )
     ca = torch.jit.load(str(tmp_path / "full" / "controller.pt"))
     cb = torch.jit.load(str(tmp_path / "split" / "controller.pt"))
     for (ka, va), (kb, vb) in zip(ca.state_dict().items(), cb.state_dict().items()):

@@ -207,6 +207,7 @@ def train(
     num_envs: int | None = None,
     checkpoint_every: int | None = None,
     wandb: dict | None = None,
+    onnx: bool = True,
 ) -> TrainResult:
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
@@ -215,7 +216,8 @@ def train(
     anything is written. ``iterations``, ``num_envs``, ``checkpoint_every``: the budget, in place of the
     spec's ``train`` fields (checked as the spec checks them). ``cuda_graph``: replay the rollout and the
     updates as CUDA graphs on a GPU (see ``Runner``). ``wandb``: ``wandb.init`` arguments to log to
-    Weights & Biases too (``TrainLogger``). One process writes a run folder at a time
+    Weights & Biases too (``TrainLogger``). ``onnx``: write ``controller.onnx`` beside the exported
+    ``controller.pt`` (``export`` on). One process writes a run folder at a time
     (``RunDirLocked`` for a second); a new run stopped before its first checkpoint leaves no folder.
 
     Example::
@@ -249,7 +251,7 @@ def train(
     progress = _Progress()
     try:
         return _train(
-            spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress, wandb
+            spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress, wandb, onnx
         )
     except BaseException:
         if main and not resume and not progress.saved and not progress.trained:
@@ -281,6 +283,7 @@ def _train(
     cuda_graph: bool,
     progress: _Progress,
     wandb: dict | None = None,
+    onnx: bool = True,
 ) -> TrainResult:
     entered = time.perf_counter()
     commit = git_commit()  # the code the run starts with, whatever is committed while it trains
@@ -372,7 +375,8 @@ def _train(
         controller = None
         if export:
             controller = export_controller(runner, run_dir / "controller.pt")
-            export_onnx_beside(controller)
+            if onnx:
+                export_onnx_beside(controller)
         # A resumed run's wall time is the whole run's: its earlier segments count too (env steps are in its state).
         earlier = _earlier_provenance(run_dir) if resume else {}
         provenance = {
