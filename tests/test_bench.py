@@ -57,13 +57,15 @@ def test_bench_json_on_the_cpu(tmp_path):
             str(plot),
             "--set",
             "ppo.normalizer_update=update",  # a variant: the rollout without the normaliser's per-act update
+            "--set",
+            "train.rollout_steps=10",  # a short rollout: the same phases in a third of the time
         ],
     )
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout[result.stdout.index("{") :])
     for key in ("device", "versions", "commit", "spec", "spec_hash", "decimation", "rows"):
         assert key in data
-    variant = apply_overrides(load_spec(DEFAULT_SPEC), ["ppo.normalizer_update=update"])
+    variant = apply_overrides(load_spec(DEFAULT_SPEC), ["ppo.normalizer_update=update", "train.rollout_steps=10"])
     assert data["spec_hash"] == variant.hash() != load_spec(DEFAULT_SPEC).hash()
     assert set(data["versions"]) == {"warp-lang", "mujoco", "mujoco-warp", "torch"}
     (row,) = data["rows"]
@@ -83,7 +85,7 @@ def test_bench_json_on_the_cpu(tmp_path):
     # the split of an iteration: its env part is the rollout's steps at the env step time measured above
     # (compared exactly: comparing it with the separately timed rollout was a timing test, and it failed
     # once on a busy 2-core machine, 1905 ms against 1.5 x 1072 ms)
-    steps = load_spec(DEFAULT_SPEC).train.rollout_steps
+    steps = variant.train.rollout_steps
     assert (
         abs(row["rollout_env_ms"] - steps * 1e3 * row["num_envs"] / row["env_steps_per_s"])
         < 1e-6 * row["rollout_env_ms"]
