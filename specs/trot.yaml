@@ -23,8 +23,8 @@ ppo_high: {bounds_loss_coef: 10}
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
-# The CPG period may reach 1.2 s while the draws keep 0.1-1.0 s: at the 1.0 s clamp the policy's slow end
-# sat above the period that tracks 0.3 m/s (results/README.md, quiet-j).
+# The CPG period may reach 1.2 s while the draws keep 0.1-1.0 s: with the clamp at 1.0 s every seed walked
+# 0.3 m/s too slowly, with it at 1.2 s each tracks it better (results/README.md, quiet-j).
 cpg: {amplitude_std: 0.25, initial_amplitude: 0.5, period: [0.1, 1.2]}
 # c2 on the forward velocity, as the paper's code; c3 prices mechanical power (0.3 x sum |tau qdot|)
 # instead of the paper's torque norm, which let power grow to 600-1 000 W at 1.5 m/s. The cost
