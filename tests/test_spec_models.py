@@ -50,10 +50,8 @@ def test_shipped_spec_has_the_papers_values(path):
     assert spec.timing.sim_dt == 0.0025
     assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
     assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
-    # trot's CPG may reach 1.2 s (specs/trot.yaml says why); the periods its low level trains on keep the paper's range
-    if spec.cpg.period != (0.1, 1.0):
-        assert path.stem == "trot" and spec.cpg.period == (0.1, 1.2)
-        assert spec.train.random_period.period == (0.1, 1.0)
+    if path.stem == "trot":  # its CPG may reach 1.2 s (specs/trot.yaml says why); its draws keep the paper's range
+        assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)
     assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
