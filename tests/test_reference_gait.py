@@ -37,11 +37,6 @@ def trot():
 
 
 @pytest.fixture(scope="module")
-def pace():
-    return load("pace")
-
-
-@pytest.fixture(scope="module")
 def multi():
     return load("multigait")
 
@@ -232,9 +227,9 @@ def test_synchronizer_period_change_continuous(trot):
     np.testing.assert_allclose(raw, -1.2 * PI, rtol=1e-14)
 
 
-def test_synchronizer_clips_period(pace):
+def test_synchronizer_clips_period():
     # the paper's range: raw 0.05 → 0.1 (B = 20π); raw 3 → 1.0 (B = 2π); at n = 0 ψ is unchanged
-    assert pace.cpg.period == (0.1, 1.0)
+    pace = load("pace", cpg={"period": [0.1, 1.0]})
     B_new, psi_new = ref.synchronize(
         np.full(2, 4 * PI), np.array([1.0, 2.0]), np.array([0.05, 3.0]), np.zeros(2, int), pace
     )

@@ -50,7 +50,7 @@ def test_shipped_spec_has_the_papers_values(path):
     assert spec.timing.sim_dt == 0.0025
     assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
     assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
-    if path.stem == "trot":  # its CPG may reach 1.2 s (specs/trot.yaml says why); its draws keep the paper's range
+    if path.stem in ("trot", "pace"):  # their CPG may reach 1.2 s (their specs say why); the draws keep the paper's
         assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)

@@ -17,11 +17,12 @@ sim: {njmax: null, nconmax: null}
 command:
   velocity: [0.1, 1.5]
 cpg:
-  period: [0.1, 1.0]
+  period: [0.1, 1.2]
   initial_period: 0.5
   amplitude: relu
   initial_amplitude: 0.5
   amplitude_std: 0.25
+  amplitude_min: 0.0
 gaits:
   pace:
     phase: [pi, 0.0, pi, 0.0]
@@ -60,6 +61,7 @@ policy:
     noise_hold: 1
     std_type: scalar
     init: orthogonal
+    monotone: none
   high:
     hidden: [128]
     activation: leaky_relu
@@ -69,6 +71,7 @@ policy:
     noise_hold: 20
     std_type: softplus
     init: orthogonal
+    monotone: none
   critic_hidden: null
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
@@ -80,8 +83,13 @@ train:
   iterations: 400
   rollout_steps: 50
   checkpoint_every: 100
-  random_period: {fraction: 0.5, until: 1.0, hold: 1.0, period: null, draw: command,
-    jitter: 0.1}
+  random_period:
+    fraction: 0.5
+    until: 1.0
+    hold: 1.0
+    period: [0.1, 1.0]
+    draw: command
+    jitter: 0.1
 seed: 1
 randomization:
   friction: null
