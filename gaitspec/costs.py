@@ -19,6 +19,15 @@ class FootClearance(Term):
     target_height: Positive = Field(0.07, description="desired swing-foot height p̂_f,z, m")
 
 
+class LegPhase(Term):
+    initial_weight: NonNegative | None = Field(
+        None,
+        description="c10's weight while k_c is at k_c0, eased to `weight` as the cost curriculum raises k_c: "
+        "w10 = weight + (initial_weight - weight) * (1 - k_c) / (1 - k_c0) (our design: the footfall pattern is set "
+        "early, then tracking may weigh more); None: `weight` throughout (the paper)",
+    )
+
+
 class Costs(Strict):
     """The paper's ten cost terms c1..c10 (appendix), their weights w1..w10 and parameters."""
 
@@ -31,7 +40,7 @@ class Costs(Strict):
     foot_slip: Term = Term(weight=200.0)  # c7
     orientation: Term = Term(weight=100.0)  # c8
     smoothness: Term = Term(weight=0.5)  # c9
-    leg_phase: Term = Term(weight=300.0)  # c10
+    leg_phase: LegPhase = LegPhase(weight=300.0)  # c10
     contact_height: Positive = Field(0.03, description="a foot counts as in contact only below this height, m")
     angular_kernel_sharpness: Positive = Field(10.0, description="K_angular(x) = -1/(e^{ax} + 2 + e^{-ax})")
     linear_kernel_sharpness: tuple[Positive, Positive] = Field(

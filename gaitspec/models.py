@@ -359,8 +359,11 @@ class GaitSpec(Strict):
             for name, old in (("linear_velocity_error", "full"), ("joint_speed_norm", "squared"), ("torque_norm", "l2"))
             if getattr(self.costs, name) == old
         }
-        if unset_costs:
-            exclude["costs"] = unset_costs
+        costs: dict = {name: True for name in unset_costs}
+        if _at_v1(self.costs.leg_phase):
+            costs["leg_phase"] = _at_v1(self.costs.leg_phase)
+        if costs:
+            exclude["costs"] = costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
             exclude["curriculum"] = {"schedule", "k_c_final"}
         if not self.randomization.active:
@@ -381,6 +384,7 @@ V1_VALUES: dict[str, dict[str, object]] = {
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
     "Train": {"random_period": RandomPeriod()},
+    "LegPhase": {"initial_weight": None},
     "Ppo": {
         "bounds_loss_coef": 0.0,
         "normalizer_update": "act",

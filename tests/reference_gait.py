@@ -316,16 +316,21 @@ def cost_terms(state, action, prev_action, G, g, v, k_c, spec) -> np.ndarray:
     return np.stack([c1, c2, c3, c4, c5, c6, c7, c8, c9, c10], axis=1)
 
 
-def weighted_terms(terms, spec) -> np.ndarray:
-    """(N, 10) −time_scale·w_m·c_m: each term's contribution to r_low (for logging)."""
+def weighted_terms(terms, spec, k_c: float = 1.0) -> np.ndarray:
+    """(N, 10) −time_scale·w_m·c_m: each term's contribution to r_low (for logging). With
+    costs.leg_phase.initial_weight, w10 goes linearly in k_c from it (at k_c0) to its weight (at k_c = 1)."""
     w = np.asarray(spec.costs.weights(), dtype=np.float64)
+    lp = spec.costs.leg_phase
+    if lp.initial_weight is not None and spec.controller == "hierarchical":
+        k_c0 = spec.curriculum.k_c0
+        w[9] = lp.weight + (lp.initial_weight - lp.weight) * max(0.0, (1.0 - k_c) / (1.0 - k_c0))
     return -spec.costs.time_scale * w[None, :] * _f64(terms)
 
 
-def reward_low(terms, fell, spec) -> np.ndarray:
+def reward_low(terms, fell, spec, k_c: float = 1.0) -> np.ndarray:
     """r_low = −time_scale·Σ_m w_m·c_m − termination_penalty·[fell]."""
     fell = np.asarray(fell).astype(np.float64)
-    return np.sum(weighted_terms(terms, spec), axis=1) - spec.costs.termination_penalty * fell
+    return np.sum(weighted_terms(terms, spec, k_c), axis=1) - spec.costs.termination_penalty * fell
 
 
 def reward_high(rewards, dones) -> np.ndarray:

@@ -85,9 +85,9 @@ def check_costs(spec: GaitSpec, rng) -> None:
     G = stance if spec.controller == "hierarchical" else None
     expected = ref.cost_terms(state, action, prev, G, g, v, k_c, spec)
     np.testing.assert_allclose(terms.numpy(), expected, rtol=RTOL, atol=ATOL)
-    scale = np.abs(ref.weighted_terms(expected, spec)).sum(1) + spec.costs.termination_penalty
+    scale = np.abs(ref.weighted_terms(expected, spec, k_c)).sum(1) + spec.costs.termination_penalty
     # relative to the sum of the magnitudes it adds up (the float32 sum cancels terms of both signs)
-    error = np.abs(reward.numpy() - ref.reward_low(expected, fell, spec)) / scale
+    error = np.abs(reward.numpy() - ref.reward_low(expected, fell, spec, k_c)) / scale
     assert error.max() < RTOL, f"reward relative error {error.max():.2e}"
 
 
@@ -435,6 +435,60 @@ def test_costs_with_the_power_torque_norm_match_reference():
     spec = load_spec(SPECS[0])
     spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"torque_norm": "power"})})
     check_costs(spec, np.random.default_rng(13))
+
+
+def test_costs_with_c10_eased_by_the_curriculum_match_reference():
+    # costs.leg_phase.initial_weight: w10 from 900 at k_c0 to 300 at k_c = 1, linear in k_c
+    spec = load_spec(SPECS[0].parent / "multigait.yaml")
+    leg_phase = spec.costs.leg_phase.model_copy(update={"initial_weight": 900.0})
+    spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"leg_phase": leg_phase})})
+    for seed in (17, 19):
+        check_costs(spec, np.random.default_rng(seed))
+
+
+def test_the_eased_c10_weight_by_hand():
+    # one world, every foot where the CPG wants it (c10 = -1) and nothing else moving: r = -time_scale * w10 * c10,
+    # w10 = 300 + 600 * (1 - k_c) / 0.7; at k_c0 = 0.3 it is 900, at k_c = 0.65 600, at 1 300
+    spec = load_spec(SPECS[0].parent / "multigait.yaml")
+    assert (spec.costs.leg_phase.weight, spec.curriculum.k_c0) == (300.0, 0.3)
+    leg_phase = spec.costs.leg_phase.model_copy(update={"initial_weight": 900.0})
+    spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"leg_phase": leg_phase})})
+    w = spec.costs.weights()
+    kn = compiler.compile_gait(spec)
+    nj, na = spec.robot.dof, kn.constants.num_actions
+    for k_c, w10 in ((0.3, 900.0), (0.65, 600.0), (1.0, 300.0)):
+        terms, reward = wp.zeros((1, 10), dtype=wp.float32, device=DEVICE), wp.zeros(1, dtype=wp.float32, device=DEVICE)
+        foot_pos = np.zeros((1, 4, 3))
+        foot_pos[..., 2] = 0.01  # below contact_height: in contact
+        up = np.array([[0.0, 0.0, 1.0]])
+        zeros = np.zeros
+        wp.launch(
+            kn.costs,
+            dim=1,
+            device=DEVICE,
+            inputs=[
+                arr([k_c]),
+                arr([0.0]),
+                arr(zeros((1, 3))),
+                arr(zeros((1, 3))),
+                arr(up),
+                arr(zeros((1, nj))),
+                arr(zeros((1, nj))),
+                arr(foot_pos),
+                arr(zeros((1, 4, 3))),
+                arr(np.ones((1, 4)), wp.int32),
+                arr(np.ones((1, 4)), wp.int32),
+                arr(zeros((1, na))),
+                arr(zeros((1, na))),
+                arr([0], wp.int32),
+            ],
+            outputs=[terms, reward],
+        )
+        t = terms.numpy()[0]
+        assert t[9] == -1.0 and np.all(t[2:9] == 0.0)
+        # c1 and c2 at zero error: -1/4 and -1/4 - 1/4 (the logistic kernel at 0)
+        expected = -spec.costs.time_scale * (w[0] * -0.25 + w[1] * -0.5 + w10 * -1.0)
+        assert reward.numpy()[0] == pytest.approx(expected, rel=1e-6), k_c
 
 
 # --------------------------------------------------------------------------- the launch boundary

@@ -50,6 +50,8 @@ class GaitConstants:
     action_scale: float
     # costs
     weights: tuple[float, ...]
+    leg_phase_ease: float  # costs.leg_phase: initial_weight - weight, eased out as k_c rises (0: none)
+    k_c0: float
     angular_sharpness: float
     linear_sharpness: tuple[float, float]
     linear_forward_only: bool  # c2 on |v_x - v_cmd| alone, not the l1 norm over x, y, z
@@ -132,6 +134,10 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         q0=q0,
         action_scale=float(spec.robot.action_scale),
         weights=tuple(float(w) for w in c.weights()),
+        leg_phase_ease=float(c.leg_phase.initial_weight - c.leg_phase.weight)
+        if c.leg_phase.initial_weight is not None and hierarchical
+        else 0.0,
+        k_c0=float(spec.curriculum.k_c0),
         angular_sharpness=float(c.angular_kernel_sharpness),
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),
         linear_forward_only=c.linear_velocity_error == "forward",
