@@ -26,7 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--commands", default="0.9,1.2,1.5", help="command velocities, m/s")
     parser.add_argument("--envs", type=int, default=8, help="envs per command")
-    parser.add_argument("--seconds", type=float, default=6.0, help="seconds simulated per env (the first 2 left out)")
+    parser.add_argument("--seconds", type=float, default=6.0, help="seconds simulated per env")
+    parser.add_argument("--warmup", type=float, default=2.0, help="seconds left out at the start")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path, help="append the line to this JSONL file")
     args = parser.parse_args(argv)
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = evaluate(
             args.run, args.device, commands=commands, envs_per_command=args.envs, seconds=args.seconds,
-            sweep_seconds=0.0, spec_overrides=args.overrides,
+            warmup=args.warmup, sweep_seconds=0.0, spec_overrides=args.overrides,
         )  # fmt: skip
     except OverrideError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -48,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         "overrides": args.overrides,
         "envs_per_command": args.envs,
         "seconds": args.seconds,
+        "warmup": args.warmup,
         "per_command": [{k: row.get(k) for k in KEYS} for row in result["per_command"]],
     }
     text = json.dumps(line)
