@@ -29,13 +29,14 @@ TINY = [
     "--sweep",
     "0",
 ]
+SHORT = "--set train.rollout_steps=10"  # 10 steps an iteration, not 50: nothing checked here depends on it
 
 
 def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_path):
     sweep_file = tmp_path / "variants.txt"
     sweep_file.write_text(
-        f"# two variants\nplain {ROOT}/specs/trot.yaml\n"
-        f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 --num-envs 3\n"
+        f"# two variants\nplain {ROOT}/specs/trot.yaml {SHORT}\n"
+        f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 --num-envs 3 {SHORT}\n"
     )
     out = tmp_path / "sweep"
     result = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out)])
@@ -176,7 +177,7 @@ def test_a_sweep_resumes_its_runs_in_slices_and_evaluates_at_the_end(tmp_path):
     --resume continues each run from its checkpoint with its own spec.yaml, a finished run is not trained
     again, and the provenance counts every segment's wall time."""
     sweep_file = tmp_path / "s.txt"
-    sweep_file.write_text(f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3\n")
+    sweep_file.write_text(f"one-epoch {ROOT}/specs/trot.yaml --set ppo.epochs=1 --seed 3 {SHORT}\n")
     out, run = tmp_path / "out", tmp_path / "out" / "one-epoch"
     first = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out), "--no-eval"])
     assert first.exit_code == 0, first.output
