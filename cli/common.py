@@ -35,7 +35,7 @@ def load_spec_or_exit(path: Path):
         fail(f"invalid spec\n{exc}")
 
 
-# hgait train's and hgait bench's --set, repeatable: FIELD=VALUE with the spec's dotted field paths
+# the --set of hgait train, bench and experiment, repeatable: FIELD=VALUE with the spec's dotted field paths
 SpecOverrides = Annotated[
     Optional[list[str]],
     typer.Option(

@@ -17,6 +17,8 @@ import typer
 
 from cli.common import (
     FAILURE,
+    SpecOverrides,
+    apply_overrides_or_exit,
     check_number,
     check_output_dir,
     err,
@@ -49,6 +51,7 @@ def experiment(
     onnx: Annotated[
         bool, typer.Option("--onnx/--no-onnx", envvar="HGAIT_ONNX", help="also write each controller.onnx")
     ] = True,
+    overrides: SpecOverrides = None,
 ) -> None:
     """Train, evaluate and report one of the paper's two experiments."""
     if number not in EXPERIMENTS:
@@ -59,6 +62,14 @@ def experiment(
     check_output_dir("--out", out)
     dev = resolve_device_or_exit(device)
     names = EXPERIMENTS[number]
+    overrides = overrides or []
+    from gaitspec.overrides import OverrideError, apply_overrides
+
+    for name in names:  # every spec takes every --set, or nothing trains
+        try:
+            apply_overrides(load_spec_or_exit(paper_spec(name)), overrides)
+        except OverrideError as exc:
+            fail(f"{name}: {exc}")
     budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
     if dev == "cpu":  # as `hgait train` does: small defaults that show every part working
         demo = (
@@ -73,9 +84,9 @@ def experiment(
             "--num-envs/--iterations say otherwise): a demonstration, not the paper's numbers"
         )
     if side_by_side:
-        controllers = _train_side_by_side(names, dev, out, budget, max_time, force, onnx)
+        controllers = _train_side_by_side(names, dev, out, budget, max_time, force, onnx, overrides)
     else:
-        controllers = [_train_one(name, dev, out, budget, max_time, force, onnx) for name in names]
+        controllers = [_train_one(name, dev, out, budget, max_time, force, onnx, overrides) for name in names]
 
     from hgait_warp.analysis.evaluate import default_envs_per_command, evaluate
     from hgait_warp.analysis.report import make_report
@@ -93,12 +104,12 @@ def experiment(
 
 
 def _train_one(
-    name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool = True
+    name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool, overrides: list
 ) -> Path:
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import RunDirExists, train
 
-    spec = load_spec_or_exit(paper_spec(name))
+    spec = apply_overrides_or_exit(load_spec_or_exit(paper_spec(name)), overrides)
     spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
     err.print(f"[bold]training {name}[/] → {out / name}")
     try:
@@ -113,12 +124,13 @@ def _train_one(
 
 
 def _train_side_by_side(
-    names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool = True
+    names, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool, overrides: list
 ) -> list[Path]:
     """One ``hgait train`` process per controller, all at once; each one's output goes to OUT/NAME.log."""
     flags = [f"--device={dev}", "--no-tensorboard"] + ["--force"] * force + ["--no-onnx"] * (not onnx)
     flags += [f"--{k.replace('_', '-')}={v}" for k, v in budget.items()]
     flags += [f"--max-time={max_time}"] if max_time is not None else []
+    flags += [arg for override in overrides for arg in ("--set", override)]
     for name in names:
         err.print(f"[bold]training {name}[/] → {out / name} (log: {out / f'{name}.log'})")
     commands = {name: hgait_command("train", str(paper_spec(name)), f"--out={out / name}", *flags) for name in names}
