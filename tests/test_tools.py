@@ -378,18 +378,7 @@ def test_eval_overrides_changes_only_what_it_sets_and_names_a_bad_field(tmp_path
 
     run = untrained_pace_controller(tmp_path)
     tool = load_tool("eval_overrides")
-    opts = [
-        "--commands",
-        "0.6",
-        "--envs",
-        "2",
-        "--seconds",
-        "1",
-        "--warmup",
-        "0.5",
-        "--out",
-        str(tmp_path / "lines.jsonl"),
-    ]
+    opts = "--commands 0.6 --envs 2 --seconds 1 --warmup 0.5".split() + ["--out", str(tmp_path / "lines.jsonl")]
     assert tool.main([str(run), *opts]) == 0
     assert tool.main([str(run), *opts, "--set", "cpg.amplitude_min=0.5"]) == 0
     plain, floored = (json.loads(line) for line in (tmp_path / "lines.jsonl").read_text().splitlines())
