@@ -86,6 +86,9 @@ def sweep(
             commands[run.name] = hgait_command(
                 "train", str(run_dir / "spec.yaml"), f"--resume={run_dir}", *common, *budget
             )
+        elif resume and (run_dir / "controller.pt").is_file():
+            # a trained run without its checkpoints (shipped runs drop them): nothing to continue, too much to overwrite
+            err.print(f"{run_dir}: has a controller but no checkpoint to resume from; not trained again")
         else:  # a line's own options come last, and so win over the common ones
             again = ["--force"] if resume and run_dir.exists() else []  # a folder without a checkpoint holds nothing
             commands[run.name] = hgait_command("train", str(run.spec), f"--out={run_dir}", *fresh, *again, *run.options)

@@ -4,6 +4,7 @@ evaluated, compared in one table; a bad line is named before anything trains."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -201,6 +202,14 @@ def test_a_sweep_resumes_its_runs_in_slices_and_evaluates_at_the_end(tmp_path):
     assert done.exit_code == 0, done.output
     assert "finished, not trained again" in done.output
     assert (run / "checkpoints" / "latest.pt").stat().st_mtime_ns == checkpoint
+
+    # a trained run whose checkpoints are gone (as shipped runs are) is kept, not trained again from the start
+    shutil.rmtree(run / "checkpoints")
+    controller = (run / "controller.pt").read_bytes()
+    kept = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume"])
+    assert kept.exit_code == 0, kept.output
+    assert "no checkpoint to resume from" in " ".join(kept.output.split())
+    assert (run / "controller.pt").read_bytes() == controller and not (run / "checkpoints").exists()
 
     both = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume", "--force"])
     assert both.exit_code == 2 and "--force and --resume" in both.output
