@@ -53,6 +53,12 @@ def sweep(
     evaluate: Annotated[
         bool, typer.Option("--eval/--no-eval", help="evaluate the runs (--no-eval: train only, e.g. one time slice)")
     ] = True,
+    eval_only: Annotated[
+        bool,
+        typer.Option(
+            "--eval-only", help="train nothing: evaluate the runs in --out that have a controller and no eval.json"
+        ),
+    ] = False,
 ) -> None:
     """Train a sweep file's runs side by side, evaluate each, and print their tracking errors (over seeds:
     the median and range of each line's runs)."""
@@ -69,14 +75,16 @@ def sweep(
     out = Path("sweeps") / file.stem if out is None else out
     if force and resume:
         fail("--force and --resume: give one (--force overwrites the runs, --resume continues them)")
+    if eval_only and (force or resume or not evaluate):
+        fail("--eval-only trains nothing: it takes neither --force, --resume nor --no-eval")
     existing = [str(out / run.name) for run in runs if (out / run.name).exists()]
-    if existing and not (force or resume):
+    if existing and not (force or resume or eval_only):
         fail(f"{', '.join(existing)} already exist; pass --resume to continue them or --force to overwrite")
     common = [f"--device={dev}", "--no-tensorboard"] + ["--no-cuda-graph"] * (not cuda_graph)
     budget = [f"--{k}={v}" for k, v in (("iterations", iterations), ("max-time", max_time)) if v is not None]
     fresh = common + budget + ["--force"] * force + [f"--num-envs={num_envs}"] * (num_envs is not None)
     commands = {}
-    for run in runs:
+    for run in [] if eval_only else runs:
         run_dir = out / run.name
         if resume and (run_dir / "checkpoints" / "latest.pt").is_file():
             if _finished(run_dir, iterations):
@@ -92,9 +100,10 @@ def sweep(
         else:  # a line's own options come last, and so win over the common ones
             again = ["--force"] if resume and run_dir.exists() else []  # a folder without a checkpoint holds nothing
             commands[run.name] = hgait_command("train", str(run.spec), f"--out={run_dir}", *fresh, *again, *run.options)
-    err.print(f"[bold]training {len(commands)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
+    if commands:
+        err.print(f"[bold]training {len(commands)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
     logs = {name: out / f"{name}.train.log" for name in commands}
-    failed = run_side_by_side(commands, logs)
+    failed = run_side_by_side(commands, logs) if commands else []
     for name in commands:  # the log beside the run it belongs to (after an earlier segment's), once it exists
         if (out / name).is_dir():
             _append_log(logs[name], out / name / "train.log")

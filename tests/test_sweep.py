@@ -186,6 +186,15 @@ def test_a_sweep_resumes_its_runs_in_slices_and_evaluates_at_the_end(tmp_path):
     before = json.loads((run / "provenance.json").read_text())
     assert (before["iterations"], before["segments"]) == (1, 1)
 
+    # --eval-only (the evaluating call was lost; evaluate elsewhere): no training, the eval and sweep.json
+    checkpoint = (run / "checkpoints" / "latest.pt").stat().st_mtime_ns
+    evaluated = CliRunner().invoke(app, ["sweep", str(sweep_file), *TINY, "--out", str(out), "--eval-only"])
+    assert evaluated.exit_code == 0, evaluated.output
+    assert "training" not in evaluated.output and (run / "checkpoints" / "latest.pt").stat().st_mtime_ns == checkpoint
+    assert json.loads((out / "sweep.json").read_text())["one-epoch"]["tracking_error"]
+    (run / "eval.json").unlink()  # the slices below evaluate at the end
+    assert CliRunner().invoke(app, ["sweep", str(sweep_file), "--eval-only", "--resume"]).exit_code == 2
+
     more = [*TINY, "--iterations", "2"]  # the last --iterations wins
     again = CliRunner().invoke(app, ["sweep", str(sweep_file), *more, "--out", str(out), "--resume"])
     assert again.exit_code == 0, again.output
