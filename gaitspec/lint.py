@@ -94,6 +94,13 @@ def _cpg_policy_monotone_astray(spec: GaitSpec, smap: SourceMap) -> list[Problem
     return [smap.problem(("policy", "high", "monotone"), message, "warning")]
 
 
+def _leg_phase_ease_astray(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
+    if spec.costs.leg_phase.initial_weight is None or spec.controller == "hierarchical":
+        return []
+    message = "an end-to-end controller has no leg-phase term c10: costs.leg_phase.initial_weight has no effect"
+    return [smap.problem(("costs", "leg_phase", "initial_weight"), message, "warning")]
+
+
 # --------------------------------------------------------------------------- randomization
 def _pushes_never_happen(spec: GaitSpec, smap: SourceMap) -> list[Problem]:
     pushes = spec.randomization.pushes
@@ -143,6 +150,7 @@ CHECKS: tuple[Callable[[GaitSpec, SourceMap], list[Problem]], ...] = (
     _duplicate_gaits,
     _cpg_too_fast,
     _cpg_policy_monotone_astray,
+    _leg_phase_ease_astray,
     _pushes_never_happen,
     _latency_beyond_a_control_step,
     _range_excludes_nominal,

@@ -87,6 +87,9 @@ EXPECTED = {
     "monotone_end_to_end.yaml": [
         (5, 34, "warning", "policy.high.monotone", "an end-to-end controller has no CPG policy")
     ],
+    "leg_phase_end_to_end.yaml": [
+        (5, 44, "warning", "costs.leg_phase.initial_weight", "an end-to-end controller has no leg-phase term c10")
+    ],
     "monotone_low.yaml": [(6, 33, "error", "policy.low.monotone", "low.monotone must be 'none', not 'decreasing'")],
     "randomization_errors.yaml": [
         (6, 13, "error", "randomization.friction", "range is empty: lower 1.2 must not exceed upper 0.4"),
