@@ -12,7 +12,8 @@
 #                                              # packs the cache as $OUT/warp-cache.tar.gz.NN (carry them back
 #                                              # in .gpu/ and later machines skip the compiles)
 #   RESUME=1 SLICE=1 bash tools/gpu_session.sh budget CAP FILE  # one slice of CAP s of each run (resumable);
-#                                              # the last slice without SLICE evaluates
+#                                              # the last slice without SLICE evaluates (RESUME=1 EVAL_ONLY=1:
+#                                              # only evaluates, when the slices finished every run)
 #   bash tools/gpu_session.sh checked CAP FILE [SEEDS]  # the rollout-graph GPU test first (it also fills the
 #                                              # kernel cache), then budget CAP FILE, op by op if the test failed
 #   bash tools/gpu_session.sh robust [CAP]     # issue 19: multigait-robust and baseline-robust side by side, then
@@ -71,6 +72,7 @@ budget_runs() {
   if [ -n "${RESUME:-}" ]; then
     if [ ! -d runs ] && ls .gpu/runs.tar.gz.* > /dev/null 2>&1; then cat .gpu/runs.tar.gz.* | tar xz; fi
     mode=--resume
+    [ -n "${EVAL_ONLY:-}" ] && mode=--eval-only  # the runs trained in earlier slices; evaluate them, train nothing
   else
     rm -rf runs
   fi
