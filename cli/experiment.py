@@ -30,6 +30,7 @@ from cli.eval import MAX_SECONDS
 from cli.side_by_side import hgait_command, run_side_by_side
 from cli.train import CPU_ITERATIONS, CPU_NUM_ENVS
 from gaitspec.catalogue import paper_spec
+from gaitspec.overrides import OverrideError, apply_overrides
 
 EXPERIMENTS = {1: ("trot", "pace", "bound"), 2: ("multigait", "multigait-smooth", "baseline")}
 
@@ -63,8 +64,6 @@ def experiment(
     dev = resolve_device_or_exit(device)
     names = EXPERIMENTS[number]
     overrides = overrides or []
-    from gaitspec.overrides import OverrideError, apply_overrides
-
     for name in names:  # every spec takes every --set, or nothing trains
         try:
             apply_overrides(load_spec_or_exit(paper_spec(name)), overrides)
