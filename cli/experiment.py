@@ -18,7 +18,6 @@ import typer
 from cli.common import (
     FAILURE,
     SpecOverrides,
-    apply_overrides_or_exit,
     check_number,
     check_output_dir,
     err,
@@ -64,9 +63,10 @@ def experiment(
     dev = resolve_device_or_exit(device)
     names = EXPERIMENTS[number]
     overrides = overrides or []
+    specs = {}
     for name in names:  # every spec takes every --set, or nothing trains
         try:
-            apply_overrides(load_spec_or_exit(paper_spec(name)), overrides)
+            specs[name] = apply_overrides(load_spec_or_exit(paper_spec(name)), overrides)
         except OverrideError as exc:
             fail(f"{name}: {exc}")
     budget = {k: v for k, v in (("num_envs", num_envs), ("iterations", iterations)) if v is not None}
@@ -85,7 +85,7 @@ def experiment(
     if side_by_side:
         controllers = _train_side_by_side(names, dev, out, budget, max_time, force, onnx, overrides)
     else:
-        controllers = [_train_one(name, dev, out, budget, max_time, force, onnx, overrides) for name in names]
+        controllers = [_train_one(name, specs[name], dev, out, budget, max_time, force, onnx) for name in names]
 
     from hgait_warp.analysis.evaluate import default_envs_per_command, evaluate
     from hgait_warp.analysis.report import make_report
@@ -103,12 +103,11 @@ def experiment(
 
 
 def _train_one(
-    name: str, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool, overrides: list
+    name: str, spec, dev: str, out: Path, budget: dict, max_time: float | None, force: bool, onnx: bool
 ) -> Path:
     from hgait_warp.training.checkpoint import CheckpointError
     from hgait_warp.training.train import RunDirExists, train
 
-    spec = apply_overrides_or_exit(load_spec_or_exit(paper_spec(name)), overrides)
     spec = spec.model_copy(update={"train": spec.train.model_copy(update=budget)})
     err.print(f"[bold]training {name}[/] → {out / name}")
     try:

@@ -103,7 +103,7 @@ def sweep(
     if commands:
         err.print(f"[bold]training {len(commands)} runs side by side[/] → {out}/ (logs: {out}/NAME/train.log)")
     logs = {name: out / f"{name}.train.log" for name in commands}
-    failed = run_side_by_side(commands, logs) if commands else []
+    failed = run_side_by_side(commands, logs)
     for name in commands:  # the log beside the run it belongs to (after an earlier segment's), once it exists
         if (out / name).is_dir():
             _append_log(logs[name], out / name / "train.log")

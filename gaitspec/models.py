@@ -360,8 +360,8 @@ class GaitSpec(Strict):
             if getattr(self.costs, name) == old
         }
         costs: dict = {name: True for name in unset_costs}
-        if _at_v1(self.costs.leg_phase):
-            costs["leg_phase"] = _at_v1(self.costs.leg_phase)
+        if leg_phase := _at_v1(self.costs.leg_phase):
+            costs["leg_phase"] = leg_phase
         if costs:
             exclude["costs"] = costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
