@@ -50,6 +50,11 @@ class Policy(Strict):
     critic_hidden: list[Annotated[int, Field(ge=1, le=4096)]] | None = Field(
         None, description="critic MLP; None = same as the actor's"
     )
+    low_observes_command: bool = Field(
+        False,
+        description="the hierarchical low level also observes the command velocity (after its CPG part), so it can "
+        "fit its stride to the command at any CPG period; the paper's low level sees the robot and the CPG only",
+    )
 
     @model_validator(mode="after")
     def _low_not_monotone(self) -> Policy:

@@ -299,6 +299,10 @@ class GaitSpec(Strict):
                 raise ValueError("cpg.amplitude_std: an end_to_end controller has no CPG amplitude")
             if draw.fraction != 0.0:
                 raise ValueError("train.random_period: an end_to_end controller has no CPG period to draw")
+            if self.policy.low_observes_command:
+                raise ValueError(
+                    "policy.low_observes_command: an end_to_end controller's one policy observes the command already"
+                )
         amplitude_std, floor = self.cpg.amplitude_std, self.policy.low.min_std
         if amplitude_std is not None and amplitude_std < floor:
             raise ValueError(f"cpg.amplitude_std ({amplitude_std}) lies below policy.low.min_std ({floor})")
@@ -349,8 +353,10 @@ class GaitSpec(Strict):
         # spec keeps the hash that its runs' provenance records.
         exclude: dict = {} if self.ppo_high else {"ppo_high": True}
         held = {level: _at_v1(getattr(self.policy, level)) for level in ("low", "high")}
-        if any(held.values()):
-            exclude["policy"] = {level: names for level, names in held.items() if names}
+        policy: dict = {level: names for level, names in held.items() if names}
+        policy.update({name: True for name in _at_v1(self.policy)})
+        if policy:
+            exclude["policy"] = policy
         ppo = _at_v1(self.ppo)
         if ppo:
             exclude["ppo"] = ppo
@@ -381,6 +387,7 @@ class GaitSpec(Strict):
 # they existed (their behaviour then). Not necessarily today's default: a default may change, and a spec
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
+    "Policy": {"low_observes_command": False},
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
     "Train": {"random_period": RandomPeriod()},

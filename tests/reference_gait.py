@@ -371,12 +371,15 @@ def observation_robot(state) -> np.ndarray:
     )
 
 
-def observation_low(state, T, phase_obs, code, spec) -> np.ndarray:
-    """Hierarchical low level: robot part, T, φ_0..3, then the one-hot gait code if several gaits."""
+def observation_low(state, T, phase_obs, code, spec, v=None) -> np.ndarray:
+    """Hierarchical low level: robot part, T, φ_0..3, then the one-hot gait code if several gaits, then v
+    with ``policy.low_observes_command``."""
     parts = [observation_robot(state), _f64(T).reshape(-1, 1), _f64(phase_obs)]
     n_gaits = len(spec.gait_names)
     if n_gaits > 1:
         parts.append(one_hot(code, n_gaits))
+    if spec.policy.low_observes_command:
+        parts.append(_f64(v).reshape(-1, 1))
     return np.concatenate(parts, axis=1)
 
 
@@ -396,7 +399,7 @@ def observation_dim(spec) -> int:
     if spec.controller == "end_to_end":
         return robot + 1
     n_gaits = len(spec.gait_names)
-    return robot + 1 + 4 + (n_gaits if n_gaits > 1 else 0)
+    return robot + 1 + 4 + (n_gaits if n_gaits > 1 else 0) + int(spec.policy.low_observes_command)
 
 
 # =========================================================================== random states

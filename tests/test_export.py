@@ -29,18 +29,23 @@ ATOL = 1e-5
 
 def make_spec(name: str):
     base, _, variant = name.partition("@")
+    variants = variant.split("+")
     spec = load_spec(SPECS / f"{base}.yaml")
     data = spec.model_dump()
     data["train"] = {**data["train"], "num_envs": N, "rollout_steps": 10}
-    if variant == "12dof":  # hips actuated: the low level also outputs four hip targets
+    if "12dof" in variants:  # hips actuated: the low level also outputs four hip targets
         data["robot"] = {**data["robot"], "dof": 12}
-    if variant == "cpg-options":  # the CPG policy a monotone net, which the file must rebuild as one; A floored
+    if "command" in variants:  # the low level also observes the command, after the one-hot gait code
+        data["policy"] = {**data["policy"], "low_observes_command": True}
+    if "cpg-options" in variants:  # the CPG policy a monotone net, which the file must rebuild as one; A floored
         data["policy"]["high"] = {**data["policy"]["high"], "monotone": "decreasing"}
         data["cpg"] = {**data["cpg"], "amplitude_min": 0.3}
     return type(spec).model_validate(data)
 
 
-@pytest.fixture(scope="module", params=["trot", "multigait", "multigait-smooth@12dof", "baseline", "trot@cpg-options"])
+@pytest.fixture(
+    scope="module", params=["trot", "multigait", "multigait-smooth@12dof+command", "baseline", "trot@cpg-options"]
+)
 def exported(request, tmp_path_factory):
     spec = make_spec(request.param)
     runner = Runner(spec, GaitEnv(spec, N, "cpu"))

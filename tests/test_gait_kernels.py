@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from gaitspec import GaitSpec
 from gaitspec.io import load_spec
+from gaitspec.overrides import apply_overrides
 from hgait_warp.gait import compiler
 from hgait_warp.gait.episode import begin_cpg_window
 
@@ -189,7 +190,7 @@ def check_selection_and_observation(spec: GaitSpec, rng) -> None:
     }
     if k.hierarchical:
         theta = ref.leg_phase_angle(B, psi, d, n, spec.timing.control_dt)
-        expected = ref.observation_low(state, 2 * math.pi / B, ref.cpg_phase_obs(theta), code, spec)
+        expected = ref.observation_low(state, 2 * math.pi / B, ref.cpg_phase_obs(theta), code, spec, v)
         got = obs_w.numpy().astype(np.float64)
         phase = slice(k.num_obs_robot + 1, k.num_obs_robot + 5)
         circular = np.abs((got[:, phase] - expected[:, phase] + 0.5) % 1.0 - 0.5)
@@ -444,6 +445,15 @@ def test_costs_with_c10_eased_by_the_curriculum_match_reference():
     spec = spec.model_copy(update={"costs": spec.costs.model_copy(update={"leg_phase": leg_phase})})
     for seed in (17, 19):
         check_costs(spec, np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize("name", ["trot", "multigait"])
+def test_low_observation_with_the_command_matches_reference(name):
+    # policy.low_observes_command: the command velocity after the CPG part (and the one-hot code)
+    spec = apply_overrides(load_spec(SPECS[0].parent / f"{name}.yaml"), ["policy.low_observes_command=true"])
+    k = compiler.compile_gait(spec).constants
+    assert k.num_obs_low == ref.observation_dim(spec) == {"trot": 32, "multigait": 35}[name]
+    check_selection_and_observation(spec, np.random.default_rng(23))
 
 
 def test_the_eased_c10_weight_by_hand():

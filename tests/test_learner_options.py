@@ -332,8 +332,13 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
         }
     )
     dumped = base.model_dump_json(exclude=base._unset_since_v1())
-    for field in (*V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"], *V1_VALUES["LegPhase"]):
+    for field in (*V1_VALUES["Policy"], *V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"], *V1_VALUES["LegPhase"]):
         assert f'"{field}"' not in dumped, field
+    hierarchical = base.model_copy(update={"controller": "hierarchical"})
+    seeing = hierarchical.model_copy(
+        update={"policy": hierarchical.policy.model_copy(update={"low_observes_command": True})}
+    )
+    assert seeing.hash() != hierarchical.hash()
     leg_phase = base.costs.leg_phase.model_copy(update={"initial_weight": 600.0})
     changed = base.model_copy(update={"costs": base.costs.model_copy(update={"leg_phase": leg_phase})})
     assert changed.hash() != base.hash()
@@ -399,6 +404,8 @@ def test_amplitude_std_spec_errors_name_the_field():
         GaitSpec.model_validate(raw)
     with pytest.raises(ValueError, match="cpg.amplitude_std: an end_to_end controller"):
         GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "cpg": {"amplitude_std": 0.3}})
+    with pytest.raises(ValueError, match="policy.low_observes_command: an end_to_end controller"):
+        GaitSpec.model_validate({"name": "x", "controller": "end_to_end", "policy": {"low_observes_command": True}})
 
 
 def test_per_action_init_std_fixes_each_outputs_std_and_its_log_prob():

@@ -35,7 +35,11 @@ def _smooth_12dof():
     from hgait_warp.ppo.modules import mlp
 
     spec = load_spec(ROOT / "specs" / "multigait-smooth.yaml")
-    spec = type(spec).model_validate({**spec.model_dump(), "robot": {**spec.robot.model_dump(), "dof": 12}})
+    # hips actuated, and the low level observes the command (after its one-hot gait code)
+    policy = {**spec.policy.model_dump(), "low_observes_command": True}
+    spec = type(spec).model_validate(
+        {**spec.model_dump(), "robot": {**spec.robot.model_dump(), "dof": 12}, "policy": policy}
+    )
     k = gait_constants(spec)
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(1)
@@ -85,7 +89,9 @@ def _inputs(controller: Controller, n: int, seed: int):
     """Robot observations spread around the normaliser's mean (what a walking robot feeds it)."""
     g = torch.Generator().manual_seed(seed)
     num = controller.low_norm.mean.shape[0] - (
-        1 if not controller.hierarchical else 5 + (controller.num_gaits if controller.one_hot else 0)
+        1
+        if not controller.hierarchical
+        else 5 + (controller.num_gaits if controller.one_hot else 0) + int(controller.low_observes_command)
     )
     mean, std = controller.low_norm.mean[:num], controller.low_norm.std[:num]
     return [mean + std * torch.randn(n, num, generator=g) for _ in range(STEPS)]

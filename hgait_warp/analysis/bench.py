@@ -228,6 +228,8 @@ def eager_gait_step(env) -> Callable[[], None]:
         ]
         if k.num_gaits > 1:
             parts.append(torch.nn.functional.one_hot(t.gait.long(), k.num_gaits).float())
+        if k.low_observes_command:
+            parts.append(t.command.unsqueeze(1))
         t.theta.copy_(theta)
         t.stance.copy_(stance)
         t.reward.copy_(reward)

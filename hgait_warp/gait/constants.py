@@ -65,6 +65,7 @@ class GaitConstants:
     num_obs_robot: int
     num_obs_low: int
     obs_noise_std: tuple[float, ...] = ()  # per robot observation entry (randomization.observation_noise)
+    low_observes_command: bool = False  # the hierarchical low level's last observation is the command
 
     def key(self) -> str:
         """Identity of the compiled kernels."""
@@ -90,6 +91,7 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
     num_obs_robot = 1 + 3 + nj + 3 + 3 + nj
     if hierarchical:
         num_obs_low = num_obs_robot + 1 + NUM_LEGS + (num_gaits if num_gaits > 1 else 0)
+        num_obs_low += 1 if spec.policy.low_observes_command else 0
     else:
         num_obs_low = num_obs_robot + 1  # + command velocity
     t = spec.timing
@@ -149,4 +151,5 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         termination_penalty=float(c.termination_penalty),
         num_obs_robot=num_obs_robot,
         num_obs_low=num_obs_low,
+        low_observes_command=hierarchical and spec.policy.low_observes_command,
     )

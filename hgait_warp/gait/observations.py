@@ -3,7 +3,8 @@
 Robot part (26 with 8 DOF): base height, up axis in the body frame, joint angles, body-frame linear
 and angular velocity, joint velocities — read from the simulator's qpos/qvel so it is exact right
 after a reset too. Hierarchical low level adds the CPG period and each leg's phase in [0, 1) (and the
-one-hot gait code with several gaits); the end-to-end policy adds the command velocity.
+one-hot gait code with several gaits; and last the command velocity with ``policy.low_observes_command``);
+the end-to-end policy adds the command velocity.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ def make_observe_low(k: GaitConstants):
     num_gaits = k.num_gaits
     one_hot = hierarchical and num_gaits > 1
     cpg_at = k.num_obs_robot
+    sees_command = k.low_observes_command
+    command_at = k.num_obs_low - 1
 
     @wp.kernel(enable_backward=False, module="unique")
     def observe_low(
@@ -57,6 +60,8 @@ def make_observe_low(k: GaitConstants):
             if one_hot:
                 for g in range(num_gaits):
                     obs_out[i, cpg_at + 1 + NUM_LEGS + g] = wp.where(gait_in[i] == g, 1.0, 0.0)
+            if sees_command:
+                obs_out[i, command_at] = command_in[i]
         else:
             obs_out[i, cpg_at] = command_in[i]
 

@@ -57,6 +57,7 @@ class Controller(nn.Module):
         self.nj = k.nj
         self.num_gaits = k.num_gaits
         self.one_hot = k.hierarchical and k.num_gaits > 1
+        self.low_observes_command = k.low_observes_command
         self.scale = k.action_scale
         self.period_lo, self.period_hi, self.period_init = k.period_lo, k.period_hi, k.period_init
         self.dt = k.control_dt
@@ -137,6 +138,8 @@ class Controller(nn.Module):
         parts = [robot_obs, ((2.0 * math.pi) / freq).float().unsqueeze(1), (theta / (2.0 * math.pi)).float()]
         if self.one_hot:
             parts.append(nn.functional.one_hot(code, self.num_gaits).float())
+        if self.low_observes_command:
+            parts.append(command.float().unsqueeze(1))
         action = self.act_low(torch.cat(parts, 1))
         amp = self._amplitude(action[:, 0:1])
         sin = torch.sin(theta).float()

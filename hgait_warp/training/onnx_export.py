@@ -193,7 +193,7 @@ def _cpg_obs(controller: Controller) -> int:
     """Observation entries the controller adds to the robot's own (CPG part, or the command)."""
     if not controller.hierarchical:
         return 1
-    return 1 + 4 + (controller.num_gaits if controller.one_hot else 0)
+    return 1 + 4 + (controller.num_gaits if controller.one_hot else 0) + int(controller.low_observes_command)
 
 
 def export_file(source: Path, out: Path, fmt: str = "onnx") -> Path:
