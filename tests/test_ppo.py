@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -344,6 +345,25 @@ def test_ppo_learns_a_continuous_bandit():
     assert mean_error() < 0.05 * err0
     assert np.mean(returns[-3:]) > 0.3 * np.mean(returns[:3])  # rewards are negative: cost down by 70% at least
     assert ppo.actor_critic.std.max().item() < 0.6
+
+
+@pytest.mark.skipif(
+    shutil.which("c++") is None and shutil.which("g++") is None, reason="torch.compile on the CPU needs a C++ compiler"
+)
+def test_the_compiled_loss_trains_as_the_eager_one():
+    # compile_loss: the forward pass, KL and loss as torch.compile'd functions; the same updates to float rounding
+    torch.manual_seed(0)
+    net = PolicyNet(hidden=[32, 32], activation="elu", init_std=1.0, min_std=0.05)
+    params, logged = [], []
+    for compiled in (False, True):
+        ppo = PPO.from_spec(net, None, Ppo(schedule="adaptive"), 32, 8, OBS, ACT, "cpu", seed=3, compile_loss=compiled)
+        ppo.actor_critic.load_state_dict(make_ppo(seed=3).actor_critic.state_dict())
+        gen = torch.Generator().manual_seed(1)
+        stats = [bandit_iteration(ppo, gen, 8)[1] for _ in range(3)]
+        params.append(torch.cat([p.detach().flatten() for p in ppo.actor_critic.parameters()]))
+        logged.append(torch.tensor([[float(s[k]) for k in ("loss", "kl", "grad_norm", "lr")] for s in stats]))
+    torch.testing.assert_close(params[1], params[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(logged[1], logged[0], rtol=1e-4, atol=1e-7)
 
 
 def test_nonfinite_rewards_and_obs_are_kept_out_of_the_batch():

@@ -5,8 +5,8 @@
 
 Prints one JSON line per learner: milliseconds per update op by op and graphed (the mean of ``repeats``
 updates after two warm-up ones, the second of which captures the graph), and the graph's speedup.
-``--minibatches`` and ``--matmul-precision high`` (TF32 matmuls on a GPU: other numbers than float32's)
-time what the issue-21 levers would give, without changing the spec.
+``--minibatches``, ``--matmul-precision high`` (TF32 matmuls on a GPU: other numbers than float32's) and
+``--compile`` (the loss torch.compile'd) time what the issue-21 levers would give, without changing the spec.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from hgait_warp.ppo import PPO
 from hgait_warp.training.learners import make_learners
 
 
-def learners(spec, num_envs: int, device: str, cuda_graph: bool) -> dict[str, PPO]:
+def learners(spec, num_envs: int, device: str, cuda_graph: bool, compile_loss: bool = False) -> dict[str, PPO]:
     """The runner's learners, without an env."""
     torch.manual_seed(spec.seed)
-    low, high = make_learners(spec, num_envs, device, cuda_graph=cuda_graph)
+    low, high = make_learners(spec, num_envs, device, cuda_graph=cuda_graph, compile_loss=compile_loss)
     return {"low": low} | ({"high": high} if high is not None else {})
 
 
@@ -65,14 +65,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--minibatches", type=int, default=None, help="default: the spec's ppo.minibatches")
     parser.add_argument("--matmul-precision", choices=("highest", "high", "medium"), default="highest")
+    parser.add_argument("--compile", action="store_true", help="the loss as torch.compile'd functions (compile_loss)")
     args = parser.parse_args()
     spec = load_spec(args.spec)
     if args.minibatches:
         spec = spec.model_copy(update={"ppo": spec.ppo.model_copy(update={"minibatches": args.minibatches})})
     torch.set_float32_matmul_precision(args.matmul_precision)
     n = args.num_envs or spec.train.num_envs
-    eager = learners(spec, n, args.device, cuda_graph=False)
-    graphed = learners(spec, n, args.device, cuda_graph=True)
+    eager = learners(spec, n, args.device, cuda_graph=False, compile_loss=args.compile)
+    graphed = learners(spec, n, args.device, cuda_graph=True, compile_loss=args.compile)
     for level in eager:
         t_eager, t_graph = time_updates(eager[level], args.repeats), time_updates(graphed[level], args.repeats)
         print(
@@ -86,6 +87,7 @@ def main() -> None:
                     "speedup": round(t_eager / t_graph, 2),
                     "minibatches": spec.ppo.minibatches,
                     "matmul_precision": args.matmul_precision,
+                    "compiled": args.compile,
                     "device": str(torch.cuda.get_device_name()) if args.device.startswith("cuda") else "cpu",
                 }
             ),

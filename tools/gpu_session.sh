@@ -122,6 +122,8 @@ case "$phase" in
       tee -a "$OUT/bench-update.jsonl"
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
       tee -a "$OUT/bench-update.jsonl"
+    timeout 300 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
+      tee -a "$OUT/bench-update.jsonl"
     # issue 21: the normaliser's update as two Warp kernels against its ≈ 40 torch ops (BENCHMARKS.md)
     python3 tools/bench_normalizer.py specs/multigait.yaml --device "$DEVICE" --num-envs 4096,16384,65536 --candidate warp |
       tee "$OUT/bench-normalizer.jsonl"

@@ -132,6 +132,8 @@ class PPO:
     out before the return can tell which way was better. ``action_bounds`` (low, high): the range the
     env clamps the actions to; with ``cfg.bounds_loss_coef`` > 0 the loss keeps the means inside it.
     ``cuda_graph`` (one GPU): the update's steps run as one CUDA graph from the second update on.
+    ``compile_loss``: the minibatch's forward pass, KL and PPO loss run as ``torch.compile``d functions
+    (fused kernels; the same math to float rounding).
     """
 
     def __init__(
@@ -149,6 +151,7 @@ class PPO:
         noise_hold: int = 1,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
         cuda_graph: bool = False,
+        compile_loss: bool = False,
     ):
         if noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1, got {noise_hold}")
@@ -186,6 +189,8 @@ class PPO:
         # The update's steps as one CUDA graph (one GPU only: the multi-GPU update all-reduces).
         self.cuda_graph = cuda_graph and self.device.type == "cuda" and grad_reducer is None
         self._optimise_graph = Graphed("the update", self._optimise, [self.generator], self._capture_optimise)
+        fuse = (lambda fn: torch.compile(fn, dynamic=False)) if compile_loss else (lambda fn: fn)
+        self._evaluate, self._kl, self._ppo_loss = fuse(self.actor_critic.evaluate), fuse(gaussian_kl), fuse(ppo_loss)
 
     @classmethod
     def from_spec(
@@ -205,6 +210,7 @@ class PPO:
         seed: int = 0,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
         cuda_graph: bool = False,
+        compile_loss: bool = False,
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias, init_std=init_std)
         normalizer = EmpiricalNormalization(obs_dim, clip=cfg.obs_clip) if normalize_obs else None
@@ -222,6 +228,7 @@ class PPO:
             noise_hold=net.noise_hold,
             action_bounds=action_bounds,
             cuda_graph=cuda_graph,
+            compile_loss=compile_loss,
         )
 
     # ------------------------------------------------------------------ rollout
@@ -348,16 +355,16 @@ class PPO:
             cfg.minibatches, cfg.epochs, self.generator, reshuffle=cfg.shuffle == "epoch"
         )
         for batch in batches:
-            log_prob, entropy, value, mu, sigma = ac.evaluate(batch.obs, batch.actions)
+            log_prob, entropy, value, mu, sigma = self._evaluate(batch.obs, batch.actions)
             advantage_stats, weight = rollout_stats, None
             with torch.no_grad():
-                kl = gaussian_kl(batch.mus, batch.sigmas, mu, sigma)
+                kl = self._kl(batch.mus, batch.sigmas, mu, sigma)
                 if distributed:  # the union minibatch's KL and advantage statistics (see union_batch_stats)
                     kl, adv_mean, adv_std, weight = union_batch_stats(kl, batch.advantages, batch.valid)
                     advantage_stats = rollout_stats or (adv_mean, adv_std)
                 else:
                     kl = masked_mean(kl, batch.valid)
-            losses = ppo_loss(
+            losses = self._ppo_loss(
                 log_prob,
                 batch.log_probs,
                 batch.advantages,

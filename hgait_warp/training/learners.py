@@ -30,6 +30,7 @@ def make_learners(
     rank: int = 0,
     grad_reducer: GradReducer | None = None,
     cuda_graph: bool = False,
+    compile_loss: bool = False,
 ) -> tuple[PPO, PPO | None]:
     """(low, high) for ``num_envs`` envs and a rollout of ``spec.train.rollout_steps`` low-level steps."""
     k, steps, critic = gait_constants(spec), spec.train.rollout_steps, spec.policy.critic_hidden
@@ -53,6 +54,7 @@ def make_learners(
         grad_reducer=grad_reducer,
         seed=learner_seed(spec, rank, 0),
         cuda_graph=cuda_graph,
+        compile_loss=compile_loss,
     )
     if not k.hierarchical:
         return low, None
@@ -71,5 +73,6 @@ def make_learners(
         seed=learner_seed(spec, rank, 1),
         action_bounds=period_bounds(spec),
         cuda_graph=cuda_graph,
+        compile_loss=compile_loss,
     )
     return low, high
