@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -197,6 +198,20 @@ def test_compare_rsl_rl_quarter_means_by_hand():
     runs = [{"learner": "a", "seed": s, "reward": [v * s for v in values], "tracking": values} for s in (1, 2, 3)]
     stats = summarise(runs)["a"]
     assert stats["seeds"] == [1, 2, 3] and stats["reward"][0] == (6.0, 3.0, 9.0)  # median, min, max
+
+
+@pytest.mark.skipif(not any(map(shutil.which, ("c++", "g++"))), reason="torch.compile on the CPU needs a C++ compiler")
+def test_bench_act_times_the_act_path_the_learners_would_take():
+    # The compiled variant must store what the learners' own act stores, or its time says nothing.
+    bench_act = load_tool("bench_act")
+    spec = load_spec(ROOT / "specs" / "multigait.yaml")
+    stored = []
+    for compiled in (False, True):
+        run, _, low = bench_act.rollout_fn(spec, 8, "cpu", compiled)
+        run()
+        stored.append([low.storage.obs, low.storage.actions, low.storage.log_probs, low.storage.returns])
+    for a, b in zip(*stored):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("tool", sorted(p.name for p in (ROOT / "tools").glob("*.py")))

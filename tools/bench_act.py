@@ -56,7 +56,7 @@ def rollout_fn(spec, num_envs: int, device: str, compiled: bool):
         return low.storage.returns
 
     generators = [low.generator] + ([high.generator] if high is not None else [])
-    return run, generators
+    return run, generators, low
 
 
 def compiled_act(ppo):
@@ -110,7 +110,7 @@ def main() -> None:
     if args.compile:
         variants += [("compiled", True, False)] + ([("compiled, graph", True, True)] if cuda else [])
     for name, compiled, graphed in variants:
-        run, generators = rollout_fn(spec, n, args.device, compiled)
+        run, generators, _ = rollout_fn(spec, n, args.device, compiled)
         fn = Graphed(f"the {name} act path", run, generators) if graphed else run
         start = time.perf_counter()
         fn()  # warm-up (and the compile)
