@@ -8,6 +8,7 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
+#   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch only
 #   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache;
 #                                              # packs the cache as $OUT/warp-cache.tar.gz.NN (carry them back
 #                                              # in .gpu/ and later machines skip the compiles)
@@ -136,6 +137,14 @@ case "$phase" in
       > "$OUT/profile.txt" 2>&1
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile-graph.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile.txt" "$OUT/profile-graph.txt"
+    ;;
+  levers)
+    # issue 21's fusion levers alone, torch only (no Warp wheels needed: it runs on a bare machine in a minute or two)
+    nvidia-smi --query-gpu=name --format=csv,noheader
+    timeout 200 python3 tools/bench_act.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
+      tee "$OUT/bench-act.jsonl"
+    timeout 200 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
+      tee "$OUT/bench-update-compile.jsonl"
     ;;
   train)
     for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done > /tmp/controllers.txt
