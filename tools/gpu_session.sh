@@ -8,7 +8,11 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
-#   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch only
+#   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch and
+#                                              # pydantic only: on a bare machine, carry a pydantic-only part
+#                                              # (PKGS="pydantic==2.14.4 pydantic-core==2.50.5 typing-inspection
+#                                              # annotated-types" bash ../shared/device/stage-wheels) and run its
+#                                              # gather-install.sh first, before the full parts' copies
 #   bash tools/gpu_session.sh startup          # issue 21: launch to first iteration, cold then warm kernel cache;
 #                                              # packs the cache as $OUT/warp-cache.tar.gz.NN (carry them back
 #                                              # in .gpu/ and later machines skip the compiles)
