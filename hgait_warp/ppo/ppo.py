@@ -189,8 +189,8 @@ class PPO:
         # The update's steps as one CUDA graph (one GPU only: the multi-GPU update all-reduces).
         self.cuda_graph = cuda_graph and self.device.type == "cuda" and grad_reducer is None
         self._optimise_graph = Graphed("the update", self._optimise, [self.generator], self._capture_optimise)
-        fuse = (lambda fn: torch.compile(fn, dynamic=False)) if compile_loss else (lambda fn: fn)
-        self._evaluate, self._kl, self._ppo_loss = fuse(self.actor_critic.evaluate), fuse(gaussian_kl), fuse(ppo_loss)
+        fns = (self.actor_critic.evaluate, gaussian_kl, ppo_loss)
+        self._compiled = tuple(torch.compile(fn, dynamic=False) for fn in fns) if compile_loss else None
 
     @classmethod
     def from_spec(
@@ -341,6 +341,7 @@ class PPO:
         """The PPO steps of one update, without a host sync (so that they can be one CUDA graph). Returns
         the sums of the logged terms over the steps taken, and how many were taken."""
         cfg, ac = self.cfg, self.actor_critic
+        evaluate, kl_of, loss_of = self._compiled or (ac.evaluate, gaussian_kl, ppo_loss)
         params = [p for p in ac.parameters() if p.requires_grad]
         distributed = is_distributed()
         loss_keys = ("loss", "surrogate", "value", "entropy", "clip_fraction", "bounds")
@@ -355,16 +356,16 @@ class PPO:
             cfg.minibatches, cfg.epochs, self.generator, reshuffle=cfg.shuffle == "epoch"
         )
         for batch in batches:
-            log_prob, entropy, value, mu, sigma = self._evaluate(batch.obs, batch.actions)
+            log_prob, entropy, value, mu, sigma = evaluate(batch.obs, batch.actions)
             advantage_stats, weight = rollout_stats, None
             with torch.no_grad():
-                kl = self._kl(batch.mus, batch.sigmas, mu, sigma)
+                kl = kl_of(batch.mus, batch.sigmas, mu, sigma)
                 if distributed:  # the union minibatch's KL and advantage statistics (see union_batch_stats)
                     kl, adv_mean, adv_std, weight = union_batch_stats(kl, batch.advantages, batch.valid)
                     advantage_stats = rollout_stats or (adv_mean, adv_std)
                 else:
                     kl = masked_mean(kl, batch.valid)
-            losses = self._ppo_loss(
+            losses = loss_of(
                 log_prob,
                 batch.log_probs,
                 batch.advantages,
