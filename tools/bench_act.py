@@ -1,6 +1,7 @@
 """The rollout's work outside the env step, alone: both learners' act (normaliser, MLPs, noise, log-prob) and
 storage writes for one rollout of the spec's length, on fixed observations, op by op and as one CUDA graph, and
-optionally with ``torch.compile`` on each learner's act (issue 21: what fusing the act path can save).
+optionally with each learner's act core ``torch.compile``d (PPO's ``compile_act``; issue 21: what fusing the act
+path can save).
 
     python tools/bench_act.py specs/multigait.yaml --device cuda --num-envs 16384 --compile
 
@@ -24,7 +25,7 @@ from hgait_warp.training.learners import make_learners
 def rollout_fn(spec, num_envs: int, device: str, compiled: bool):
     """One rollout's learner-side ops (what ``Runner._collect`` does around the env steps), as a closure."""
     torch.manual_seed(spec.seed)
-    low, high = make_learners(spec, num_envs, device)
+    low, high = make_learners(spec, num_envs, device, compile_act=compiled)
     k = gait_constants(spec)
     cpg = spec.timing.cpg_decimation
     steps = spec.train.rollout_steps // cpg * cpg
@@ -33,10 +34,6 @@ def rollout_fn(spec, num_envs: int, device: str, compiled: bool):
     obs_high = torch.rand(num_envs, 1, generator=gen, device=device) + 0.1
     reward = torch.randn(num_envs, generator=gen, device=device)
     zero, one = torch.zeros(num_envs, device=device), torch.ones(num_envs, device=device)
-    act_low, act_high = low.act, high.act if high is not None else None
-    if compiled:
-        act_low = compiled_act(low)
-        act_high = compiled_act(high) if high is not None else None
 
     def run() -> torch.Tensor:
         low.storage.clear()
@@ -45,8 +42,8 @@ def rollout_fn(spec, num_envs: int, device: str, compiled: bool):
         with torch.inference_mode():
             for step in range(steps):
                 if high is not None and step % cpg == 0:
-                    act_high(obs_high)
-                act_low(obs)
+                    high.act(obs_high)
+                low.act(obs)
                 low.process_env_step(reward, zero, zero, one)
                 if high is not None and (step + 1) % cpg == 0:
                     high.process_env_step(reward, zero, zero, one)
@@ -57,29 +54,6 @@ def rollout_fn(spec, num_envs: int, device: str, compiled: bool):
 
     generators = [low.generator] + ([high.generator] if high is not None else [])
     return run, generators, low
-
-
-def compiled_act(ppo):
-    """PPO.act with the noise drawn first (torch.compile cannot trace a draw from a torch.Generator) and the
-    normaliser updated op by op (compiled, torch 2.13 dropped the write of its 0-d count), the rest (normalisation,
-    actor, critic, sample, log-prob) compiled as one function."""
-    if ppo.noise_hold > 1 or ppo.obs_normalizer is None:
-        return ppo.act  # held noise or no normaliser: not covered, op by op
-    ac, norm, refresh = ppo.actor_critic, ppo.obs_normalizer, ppo.cfg.normalizer_update == "act"
-
-    def core(obs, noise):
-        obs = norm(obs)
-        return (obs, *ac.act(obs, noise=noise))
-
-    core = torch.compile(core)
-
-    def act(obs):
-        norm.update(obs, refresh=refresh)
-        noise = torch.randn((obs.shape[0], ac.num_actions), generator=ppo.generator, device=obs.device)
-        ppo._pending = core(obs, noise)
-        return ppo._pending[1].clone()
-
-    return act
 
 
 def time_ms(fn, device: str, repeats: int, warmup: int) -> float:

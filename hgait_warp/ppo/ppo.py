@@ -132,8 +132,8 @@ class PPO:
     out before the return can tell which way was better. ``action_bounds`` (low, high): the range the
     env clamps the actions to; with ``cfg.bounds_loss_coef`` > 0 the loss keeps the means inside it.
     ``cuda_graph`` (one GPU): the update's steps run as one CUDA graph from the second update on.
-    ``compile_loss``: the minibatch's forward pass, KL and PPO loss run as ``torch.compile``d functions
-    (fused kernels; the same math to float rounding).
+    ``compile_act`` / ``compile_loss``: act's normalisation, MLPs and sample, or the minibatch's forward pass,
+    KL and PPO loss, run as ``torch.compile``d functions (fused kernels; the same math to float rounding).
     """
 
     def __init__(
@@ -151,6 +151,7 @@ class PPO:
         noise_hold: int = 1,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
         cuda_graph: bool = False,
+        compile_act: bool = False,
         compile_loss: bool = False,
     ):
         if noise_hold < 1:
@@ -191,6 +192,8 @@ class PPO:
         self._optimise_graph = Graphed("the update", self._optimise, [self.generator], self._capture_optimise)
         fns = (self.actor_critic.evaluate, gaussian_kl, ppo_loss)
         self._compiled = tuple(torch.compile(fn, dynamic=False) for fn in fns) if compile_loss else None
+        # the normaliser's update stays outside: torch 2.13's inductor drops writes to its 0-d float64 count
+        self._compiled_act = torch.compile(self._act_core, dynamic=False) if compile_act else None
 
     @classmethod
     def from_spec(
@@ -210,6 +213,7 @@ class PPO:
         seed: int = 0,
         action_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
         cuda_graph: bool = False,
+        compile_act: bool = False,
         compile_loss: bool = False,
     ) -> PPO:
         ac = ActorCritic.from_spec(net, critic_hidden, obs_dim, action_dim, output_bias=output_bias, init_std=init_std)
@@ -228,6 +232,7 @@ class PPO:
             noise_hold=net.noise_hold,
             action_bounds=action_bounds,
             cuda_graph=cuda_graph,
+            compile_act=compile_act,
             compile_loss=compile_loss,
         )
 
@@ -242,18 +247,22 @@ class PPO:
             raise RuntimeError("act() called twice without process_env_step()")
         if self.obs_normalizer is not None:
             self.obs_normalizer.update(obs, refresh=self.cfg.normalizer_update == "act")
-            obs = self.obs_normalizer(obs)
         else:
             obs = obs.clone()  # the env may overwrite its observation buffer in place
-        noise = None
+        # the noise is drawn here, outside the core (torch.compile cannot trace a draw from a torch.Generator)
+        fresh = torch.randn((obs.shape[0], self._noise.shape[1]), generator=self.generator, device=self.device)
+        noise = fresh
         if self.noise_hold > 1:
-            fresh = torch.randn(self._noise.shape, generator=self.generator, device=self.device)
             self._noise.copy_(torch.where(self._acts % self.noise_hold == 0, fresh, self._noise))
             self._acts += 1
             noise = self._noise
-        actions, log_prob, value, mean, std = self.actor_critic.act(obs, generator=self.generator, noise=noise)
-        self._pending = (obs, actions, log_prob, value, mean, std)
-        return actions.clone()  # the caller may clamp/modify it in place; the stored copy stays exact
+        self._pending = (self._compiled_act or self._act_core)(obs, noise)
+        return self._pending[1].clone()  # the caller may clamp/modify it in place; the stored copy stays exact
+
+    def _act_core(self, obs: Tensor, noise: Tensor) -> tuple[Tensor, ...]:
+        """(normalised obs, actions, log_prob, value, mean, std) for obs and standard-normal noise."""
+        obs = self.normalize(obs)
+        return (obs, *self.actor_critic.act(obs, noise=noise))
 
     @torch.no_grad()
     def act_inference(self, obs: Tensor) -> Tensor:

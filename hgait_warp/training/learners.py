@@ -30,6 +30,7 @@ def make_learners(
     rank: int = 0,
     grad_reducer: GradReducer | None = None,
     cuda_graph: bool = False,
+    compile_act: bool = False,
     compile_loss: bool = False,
 ) -> tuple[PPO, PPO | None]:
     """(low, high) for ``num_envs`` envs and a rollout of ``spec.train.rollout_steps`` low-level steps."""
@@ -54,6 +55,7 @@ def make_learners(
         grad_reducer=grad_reducer,
         seed=learner_seed(spec, rank, 0),
         cuda_graph=cuda_graph,
+        compile_act=compile_act,
         compile_loss=compile_loss,
     )
     if not k.hierarchical:
@@ -73,6 +75,7 @@ def make_learners(
         seed=learner_seed(spec, rank, 1),
         action_bounds=period_bounds(spec),
         cuda_graph=cuda_graph,
+        compile_act=compile_act,
         compile_loss=compile_loss,
     )
     return low, high
