@@ -20,6 +20,7 @@ from hgait_warp.training.export import Controller, Normalizer
 from hgait_warp.training.onnx_export import (
     STATE,
     OnnxController,
+    _cpg_obs,
     controller_from_file,
     export_onnx,
 )
@@ -88,11 +89,7 @@ def exported(request, tmp_path_factory):
 def _inputs(controller: Controller, n: int, seed: int):
     """Robot observations spread around the normaliser's mean (what a walking robot feeds it)."""
     g = torch.Generator().manual_seed(seed)
-    num = controller.low_norm.mean.shape[0] - (
-        1
-        if not controller.hierarchical
-        else 5 + (controller.num_gaits if controller.one_hot else 0) + int(controller.low_observes_command)
-    )
+    num = controller.low_norm.mean.shape[0] - _cpg_obs(controller)
     mean, std = controller.low_norm.mean[:num], controller.low_norm.std[:num]
     return [mean + std * torch.randn(n, num, generator=g) for _ in range(STEPS)]
 
