@@ -127,15 +127,11 @@ case "$phase" in
       tee -a "$OUT/bench-update.jsonl"
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
       tee -a "$OUT/bench-update.jsonl"
-    timeout 300 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
-      tee -a "$OUT/bench-update.jsonl"
     # issue 21: the normaliser's update as two Warp kernels against its ≈ 40 torch ops (BENCHMARKS.md)
     python3 tools/bench_normalizer.py specs/multigait.yaml --device "$DEVICE" --num-envs 4096,16384,65536 --candidate warp |
       tee "$OUT/bench-normalizer.jsonl"
-    # issue 21: the rollout's learner-side work alone (acts and storage writes), op by op, graphed, and with the act
-    # core torch.compile'd (what fusing the act path can save)
-    timeout 300 python3 tools/bench_act.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
-      tee "$OUT/bench-act.jsonl"
+    # issue 21: the act and the loss torch.compile'd (the levers phase below)
+    bash "$0" levers
     # where a training iteration's time goes at 16 384 envs (BENCHMARKS.md, "Where the training time goes")
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --no-cuda-graph \
       > "$OUT/profile.txt" 2>&1
