@@ -50,6 +50,9 @@ def bench(
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON result instead of a table")] = False,
     out: Annotated[Optional[Path], typer.Option(help="also write the JSON result here")] = None,
     plot: Annotated[Optional[Path], typer.Option(help="write a throughput-vs-envs PNG here")] = None,
+    compile_updates: Annotated[
+        bool, typer.Option("--compile-updates", help="train with each learner's loss torch.compile'd (hgait train's)")
+    ] = False,
     overrides: SpecOverrides = None,
 ) -> None:
     """Measure speed, cost and scale: one process, one run, ratios within the run."""
@@ -116,7 +119,15 @@ def bench(
         )
 
     try:
-        result = lib.run_bench(spec, counts, dev, repeats=repeats, train_iterations=train_iterations, on_row=show)
+        result = lib.run_bench(
+            spec,
+            counts,
+            dev,
+            repeats=repeats,
+            train_iterations=train_iterations,
+            on_row=show,
+            compile_updates=compile_updates,
+        )
     except (RuntimeError, ValueError, MemoryError) as exc:
         fail(f"benchmark failed: {exc}", FAILURE)
     text = json.dumps(result, indent=2)

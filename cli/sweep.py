@@ -38,6 +38,9 @@ def sweep(
     cuda_graph: Annotated[
         bool, typer.Option("--cuda-graph/--no-cuda-graph", help="GPU: train with CUDA graphs (see hgait train)")
     ] = True,
+    compile_updates: Annotated[
+        bool, typer.Option("--compile-updates", help="torch.compile each learner's loss (see hgait train)")
+    ] = False,
     eval_envs: Annotated[Optional[int], typer.Option(min=1, help="eval envs per command (GPU 256, CPU 8)")] = None,
     eval_seconds: Annotated[float, typer.Option(min=0.5, help="seconds simulated per eval env")] = 8.0,
     sweep_seconds: Annotated[
@@ -81,6 +84,7 @@ def sweep(
     if existing and not (force or resume or eval_only):
         fail(f"{', '.join(existing)} already exist; pass --resume to continue them or --force to overwrite")
     common = [f"--device={dev}", "--no-tensorboard"] + ["--no-cuda-graph"] * (not cuda_graph)
+    common += ["--compile-updates"] * compile_updates
     budget = [f"--{k}={v}" for k, v in (("iterations", iterations), ("max-time", max_time)) if v is not None]
     fresh = common + budget + ["--force"] * force + [f"--num-envs={num_envs}"] * (num_envs is not None)
     commands = {}

@@ -80,6 +80,13 @@ def train(
             help="also write controller.onnx beside controller.pt (about 10 s on a CPU; hgait export RUN makes it later)",
         ),
     ] = True,
+    compile_updates: Annotated[
+        bool,
+        typer.Option(
+            "--compile-updates",
+            help="torch.compile each learner's loss: faster updates on a GPU (BENCHMARKS.md), equal to float rounding",
+        ),
+    ] = False,
     overrides: SpecOverrides = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
@@ -101,6 +108,7 @@ def train(
             overrides,
             loggers,
             onnx,
+            compile_updates,
         )
     except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
         err.print("[yellow]interrupted while starting; nothing was written[/]")
@@ -124,6 +132,7 @@ def _train(
     overrides,
     loggers=None,
     onnx=True,
+    compile_updates=False,
 ) -> None:
     load_heavy_modules()
     from hgait_warp.training import distributed
@@ -169,6 +178,7 @@ def _train(
             overrides or [],
             loggers,
             onnx,
+            compile_updates,
         )
     budget = {}
     # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
@@ -229,6 +239,7 @@ def _train(
             cuda_graph=cuda_graph,
             wandb=_wandb_options(spec) if "wandb" in loggers else None,
             onnx=onnx,
+            compile_updates=compile_updates,
         )
     except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
@@ -283,6 +294,7 @@ def _launch(
     overrides,
     loggers=(),
     onnx=True,
+    compile_updates=False,
 ) -> None:
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
@@ -308,7 +320,7 @@ def _launch(
         if value is not None:
             args += [flag, str(value)]
     args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)
-    args += ["--no-onnx"] * (not onnx)
+    args += ["--no-onnx"] * (not onnx) + ["--compile-updates"] * compile_updates
     for override in overrides:
         args += ["--set", override]
     for name in loggers:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -133,6 +134,26 @@ def test_resume_through_the_library_is_bit_identical(tmp_path):
 
     assert [m["iteration"] for m in metrics("split")] == [1, 2, 3, 4]
     assert metrics("full") == metrics("split")
+
+
+@pytest.mark.skipif(
+    shutil.which("c++") is None and shutil.which("g++") is None, reason="torch.compile on the CPU needs a C++ compiler"
+)
+def test_compiled_updates_train_as_the_eager_ones(tmp_path):
+    # --compile-updates (issue 21): both learners' losses compiled; the same run to float rounding, and it says so
+    spec = small_spec("multigait")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"iterations": 2})})
+    quiet = dict(device="cpu", tensorboard=False, export=False)
+    for name, compiled in (("eager", False), ("compiled", True)):
+        train(spec, tmp_path / name, compile_updates=compiled, **quiet)
+        assert json.loads((tmp_path / name / "provenance.json").read_text())["compiled_updates"] is compiled
+    a = load_checkpoint(tmp_path / "eager" / "checkpoints" / "latest.pt")
+    b = load_checkpoint(tmp_path / "compiled" / "checkpoints" / "latest.pt")
+    for level in ("low", "high"):
+        pa, pb = a[level]["model"], b[level]["model"]
+        assert pa.keys() == pb.keys()
+        for key in pa:
+            torch.testing.assert_close(pb[key], pa[key], rtol=1e-4, atol=1e-5, msg=f"{level} {key}")
 
 
 def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess.CompletedProcess]:

@@ -4,7 +4,8 @@
     python tools/bench_update.py specs/multigait.yaml --device cuda --num-envs 16384 --repeats 5
 
 Prints one JSON line per learner: milliseconds per update op by op and graphed (the mean of ``repeats``
-updates after two warm-up ones, the second of which captures the graph), and the graph's speedup.
+updates after two warm-up ones, the second of which captures the graph), the graph's speedup, and the first
+update's seconds (with ``--compile``, the compile's).
 ``--minibatches``, ``--matmul-precision high`` (TF32 matmuls on a GPU: other numbers than float32's) and
 ``--compile`` (the loss torch.compile'd) time what the issue-21 levers would give, without changing the spec.
 """
@@ -42,9 +43,10 @@ def fill(ppo: PPO, gen: torch.Generator) -> None:
         ppo.compute_returns(obs)
 
 
-def time_updates(ppo: PPO, repeats: int) -> float:
+def time_updates(ppo: PPO, repeats: int) -> tuple[float, float]:
+    """(mean s per update after two warm-up ones, the first update's s: with --compile, the compile too)."""
     gen = torch.Generator(device=ppo.device).manual_seed(0)
-    total = 0.0
+    total, first = 0.0, 0.0
     for i in range(2 + repeats):  # op by op, then (graphed) the capture
         fill(ppo, gen)
         if ppo.device.type == "cuda":
@@ -53,8 +55,10 @@ def time_updates(ppo: PPO, repeats: int) -> float:
         ppo.update()
         if ppo.device.type == "cuda":
             torch.cuda.synchronize()
-        total += (time.perf_counter() - start) * (i >= 2)
-    return total / repeats
+        elapsed = time.perf_counter() - start
+        first = elapsed if i == 0 else first
+        total += elapsed * (i >= 2)
+    return total / repeats, first
 
 
 def main() -> None:
@@ -75,7 +79,10 @@ def main() -> None:
     eager = learners(spec, n, args.device, cuda_graph=False, compile_loss=args.compile)
     graphed = learners(spec, n, args.device, cuda_graph=True, compile_loss=args.compile)
     for level in eager:
-        t_eager, t_graph = time_updates(eager[level], args.repeats), time_updates(graphed[level], args.repeats)
+        (t_eager, first), (t_graph, _) = (
+            time_updates(eager[level], args.repeats),
+            time_updates(graphed[level], args.repeats),
+        )
         print(
             json.dumps(
                 {
@@ -85,6 +92,7 @@ def main() -> None:
                     "update_ms": round(t_eager * 1e3, 2),
                     "update_graph_ms": round(t_graph * 1e3, 2),
                     "speedup": round(t_eager / t_graph, 2),
+                    "first_update_s": round(first, 2),
                     "minibatches": spec.ppo.minibatches,
                     "matmul_precision": args.matmul_precision,
                     "compiled": args.compile,

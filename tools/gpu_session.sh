@@ -120,6 +120,9 @@ case "$phase" in
     # were about 13 ms of a 364 ms iteration; issue 23 found no learning difference)
     hg bench --device "$DEVICE" --num-envs 16384 --repeats 20 --train-iterations 2 --set ppo.normalizer_update=update \
       --out "$OUT/bench-normalizer-update.json"
+    # issue 21: the same with each learner's loss torch.compile'd (hgait train --compile-updates), same call
+    hg bench --device "$DEVICE" --num-envs 16384 --repeats 20 --train-iterations 2 --compile-updates \
+      --out "$OUT/bench-compiled-updates.json"
     # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
     # issue 21's update levers: TF32 matmuls, fewer and larger minibatches
@@ -143,8 +146,11 @@ case "$phase" in
     nvidia-smi --query-gpu=name --format=csv,noheader
     timeout 200 python3 tools/bench_act.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
       tee "$OUT/bench-act.jsonl"
-    timeout 200 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
+    # the eager loss first: the baseline in the same call
+    timeout 100 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 |
       tee "$OUT/bench-update-compile.jsonl"
+    timeout 200 python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --compile |
+      tee -a "$OUT/bench-update-compile.jsonl"
     ;;
   train)
     for s in $CONTROLLERS; do echo "$s specs/$s.yaml"; done > /tmp/controllers.txt

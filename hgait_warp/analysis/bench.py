@@ -277,7 +277,9 @@ def randomization_rates(spec: GaitSpec, num_envs: int, device: str, repeats: int
     return num_envs / t_on, num_envs / t_off
 
 
-def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int) -> BenchRow:
+def bench_one(
+    spec: GaitSpec, num_envs: int, device: str, repeats: int, train_iterations: int, compile_updates: bool = False
+) -> BenchRow:
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
@@ -292,7 +294,8 @@ def bench_one(spec: GaitSpec, num_envs: int, device: str, repeats: int, train_it
     torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
     env = GaitEnv(spec, num_envs, device=device)
-    runner = Runner(spec, env, cuda_graph=True)  # op by op timed beside it (rollout_eager_ms, update_eager_ms)
+    # op by op timed beside it (rollout_eager_ms, update_eager_ms)
+    runner = Runner(spec, env, cuda_graph=True, compile_updates=compile_updates)
     dec = spec.timing.decimation
 
     t_env = timed(env.step, device, repeats)
@@ -372,12 +375,13 @@ def run_bench(
     repeats: int = 50,
     train_iterations: int = 3,
     on_row: Callable[[BenchRow], None] | None = None,
+    compile_updates: bool = False,
 ) -> dict:
     from hgait_warp.provenance import device_name, git_commit
 
     rows = []
     for n in env_counts:
-        row = bench_one(spec, n, device, repeats, train_iterations)
+        row = bench_one(spec, n, device, repeats, train_iterations, compile_updates)
         rows.append(row)
         if on_row is not None:
             on_row(row)
@@ -390,6 +394,7 @@ def run_bench(
         "spec_hash": spec.hash(),
         "decimation": spec.timing.decimation,
         "rollout_steps": spec.train.rollout_steps,
+        "compiled_updates": compile_updates,  # Runner(compile_updates): the learners' losses torch.compile'd
         "rows": [asdict(r) for r in rows],
     }
 

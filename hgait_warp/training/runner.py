@@ -50,7 +50,9 @@ class Runner:
     ``low`` takes the low-level learner's place (anything with PPO's act / process_env_step /
     compute_returns / update, e.g. a trained controller's frozen low level; op by op only),
     ``fixed_period`` (s) the CPG policy's (every world walks on it and the CPG policy learns nothing), and
-    ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum)."""
+    ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum).
+    ``compile_updates``: each learner's minibatch loss as ``torch.compile``d functions (PPO's ``compile_loss``;
+    the same updates to float rounding, faster on a GPU, compiled at the first update)."""
 
     WARP_MODULES = ("hgait_warp.training.rollout_stats",)  # its own kernels: GaitEnv(preload=) compiles them early
 
@@ -63,6 +65,7 @@ class Runner:
         low=None,
         fixed_period: float | None = None,
         curriculum: Callable[[float], float] | None = None,
+        compile_updates: bool = False,
     ):
         self.spec = spec
         self.env = env
@@ -71,7 +74,9 @@ class Runner:
         n = env.num_envs
         self.rank, self.world_size = hd.rank(), hd.world_size()
         reducer = all_reduce_grads if self.world_size > 1 else None
-        self.low, self.high = make_learners(spec, n, env.device, self.rank, reducer, self.cuda_graph)
+        self.low, self.high = make_learners(
+            spec, n, env.device, self.rank, reducer, self.cuda_graph, compile_loss=compile_updates
+        )
         hd.broadcast_modules(ppo.actor_critic for ppo in self.learners())  # every rank starts from rank 0's
         self.curriculum = curriculum or (
             lambda k_c: self.spec.curriculum.advance(k_c, self.iteration, self.spec.train.iterations)

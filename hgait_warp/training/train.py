@@ -208,6 +208,7 @@ def train(
     checkpoint_every: int | None = None,
     wandb: dict | None = None,
     onnx: bool = True,
+    compile_updates: bool = False,
 ) -> TrainResult:
     """Train ``spec`` into ``run_dir`` until ``spec.train.iterations`` (or ``max_time`` seconds of
     training, whichever comes first); a checkpoint and the exported controller end every run.
@@ -217,7 +218,8 @@ def train(
     spec's ``train`` fields (checked as the spec checks them). ``cuda_graph``: replay the rollout and the
     updates as CUDA graphs on a GPU (see ``Runner``). ``wandb``: ``wandb.init`` arguments to log to
     Weights & Biases too (``TrainLogger``). ``onnx``: write ``controller.onnx`` beside the exported
-    ``controller.pt`` (``export`` on). One process writes a run folder at a time
+    ``controller.pt`` (``export`` on). ``compile_updates``: ``torch.compile`` each learner's loss (``Runner``; recorded in
+    ``provenance.json``). One process writes a run folder at a time
     (``RunDirLocked`` for a second); a new run stopped before its first checkpoint leaves no folder.
 
     Example::
@@ -251,7 +253,19 @@ def train(
     progress = _Progress()
     try:
         return _train(
-            spec, run_dir, device, resume, console, tensorboard, export, max_time, cuda_graph, progress, wandb, onnx
+            spec,
+            run_dir,
+            device,
+            resume,
+            console,
+            tensorboard,
+            export,
+            max_time,
+            cuda_graph,
+            progress,
+            wandb,
+            onnx,
+            compile_updates,
         )
     except BaseException:
         if main and not resume and not progress.saved and not progress.trained:
@@ -284,6 +298,7 @@ def _train(
     progress: _Progress,
     wandb: dict | None = None,
     onnx: bool = True,
+    compile_updates: bool = False,
 ) -> TrainResult:
     entered = time.perf_counter()
     commit = git_commit()  # the code the run starts with, whatever is committed while it trains
@@ -297,7 +312,7 @@ def _train(
     main = hd.is_main()
     torch.manual_seed(spec.seed)  # the same initial policies on every rank
     env = GaitEnv(spec, spec.train.num_envs, device, spec.seed + hd.rank(), preload=Runner.WARP_MODULES)
-    runner = Runner(spec, env, cuda_graph=cuda_graph)
+    runner = Runner(spec, env, cuda_graph=cuda_graph, compile_updates=compile_updates)
     latest = run_dir / "checkpoints" / "latest.pt"
     if resume:
         runner.load(latest)
@@ -397,6 +412,7 @@ def _train(
                 "first_iteration": None if first_iteration_s is None else round(first_iteration_s, 1),
             },
             "torch": torch.__version__,
+            "compiled_updates": compile_updates,  # numerics equal to float rounding, not bit for bit
             "interrupted": interrupted is not None,
         }
         atomic_write_bytes(run_dir / "provenance.json", (json.dumps(provenance, indent=2) + "\n").encode())
