@@ -36,6 +36,7 @@ from gaitspec.io import load_spec
 from gaitspec.overrides import OverrideError, apply_overrides
 from hgait_warp.analysis.seeds import Spread
 from hgait_warp.provenance import device_name, git_commit
+from hgait_warp.sim.warp_log import configure
 
 QUARTERS = (0.25, 0.5, 0.75, 1.0)
 WINDOW = 5  # iterations averaged at each quarter
@@ -172,6 +173,7 @@ def read_runs(path: Path) -> list[dict]:
 
 
 def main() -> int:
+    configure()  # Warp's greeting and module loads off stdout, which carries the JSON
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("spec")
     parser.add_argument("--num-envs", type=int, default=128)

@@ -17,10 +17,13 @@ import json
 import sys
 from pathlib import Path
 
+from hgait_warp.sim.warp_log import configure
+
 KEYS = ("command", "tracking_error", "power", "period", "gait", "footfall_phase", "fidelity_error_max", "fall_rate")
 
 
 def main(argv: list[str] | None = None) -> int:
+    configure()  # Warp's greeting and module loads off stdout, which carries the JSON
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="run folder or controller.pt")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")

@@ -14,6 +14,7 @@ import json
 import torch
 
 from hgait_warp.analysis.evaluate import load
+from hgait_warp.sim.warp_log import configure
 from hgait_warp.training.random_period import command_period
 
 
@@ -24,6 +25,7 @@ def draws_line(spec, commands: list[float]) -> list[float]:
 
 
 def main() -> None:
+    configure()  # Warp's greeting and module loads off stdout, which carries the JSON
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("controllers", nargs="+", help="trained hierarchical controllers (run folders or .pt)")
     parser.add_argument("--commands", default="0.1,0.2,0.25,0.3,0.35,0.4,0.5,0.6,0.9,1.2,1.5", help="m/s")

@@ -19,9 +19,11 @@ import numpy as np
 from gaitspec.overrides import apply_overrides
 from hgait_warp.analysis.evaluate import load, rollout
 from hgait_warp.gait.costs import TERM_NAMES
+from hgait_warp.sim.warp_log import configure
 
 
 def main() -> None:
+    configure()  # Warp's greeting and module loads off stdout, which carries the JSON
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("controller", help="a trained hierarchical controller (run folder or controller.pt)")
     parser.add_argument("--command", type=float, default=1.2, help="m/s")

@@ -19,6 +19,7 @@ from gaitspec.overrides import OverrideError, apply_overrides
 from hgait_warp.analysis.evaluate import load
 from hgait_warp.analysis.metrics import PAPER_COMMANDS
 from hgait_warp.sim.env import GaitEnv
+from hgait_warp.sim.warp_log import configure
 from hgait_warp.training.runner import Runner
 
 PROBE = PAPER_COMMANDS
@@ -47,6 +48,7 @@ class FrozenLowLevel:
 
 
 def main() -> None:
+    configure()  # Warp's greeting and module loads off stdout, which carries the JSON
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("controller", help="a trained hierarchical controller (run folder or controller.pt)")
     parser.add_argument("--iterations", type=int, default=110)
