@@ -337,6 +337,25 @@ def test_a_folder_of_linked_seed_folders_gives_every_seed(tmp_path):
     assert [ev["seed"] for ev in load_eval_file(tmp_path / "seeds")] == [1, 2]
 
 
+def test_two_folders_of_seeds_of_one_spec_stay_two_groups(paper, tmp_path):
+    # two recipes of one spec (the same controller name), seeds 1-2 each: two spreads, each named by its folder
+    from hgait_warp.analysis.report import load_eval_file
+
+    for recipe, error in (("recipe-a", 0.01), ("recipe-b", 0.09)):
+        for seed in (1, 2):
+            run = tmp_path / recipe / f"seed-{seed}"
+            run.mkdir(parents=True)
+            ev = synthetic_eval("multigait", PHASES, seed=seed, error=error)
+            ev["seed"] = seed
+            (run / "eval.json").write_text(json.dumps(ev))
+    evals = [ev for recipe in ("recipe-a", "recipe-b") for ev in load_eval_file(tmp_path / recipe)]
+    make_report(evals, tmp_path / "report", paper)
+    text = (tmp_path / "report" / "summary.md").read_text()
+    for recipe in ("recipe-a", "recipe-b"):
+        assert f"## multigait over 2 seeds (1, 2) in `{tmp_path / recipe}`" in text
+    assert "over 4 seeds" not in text
+
+
 def test_a_controller_over_seeds_is_summarised_as_median_and_range(paper, tmp_path):
     # three seeds of one multigait, whose 0.3 m/s errors are set by hand: 0.02, 0.06, 0.04 (the paper: 0.054)
     evals = []

@@ -34,8 +34,8 @@ PAPER_DATA = "paper.json"  # package data of hgait_warp.analysis (results/paper.
 
 def load_eval_file(path: Path) -> list[dict[str, Any]]:
     """Eval results from one JSON file (an object, or a list of objects) or a folder holding
-    ``eval.json`` (else every ``**/eval.json`` under it). Raises ReportError for anything missing
-    or invalid."""
+    ``eval.json`` (else every ``**/eval.json`` under it, each tagged with the folder as its ``seed_group``, so that
+    two folders of seeds of one spec stay two groups). Raises ReportError for anything missing or invalid."""
     path = Path(path)
     if path.is_dir():
         if (path / "eval.json").is_file():
@@ -48,6 +48,7 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
         files = [path]
     else:
         raise ReportError(f"{path}: no such file or folder")
+    group = str(path) if path.is_dir() and files != [path / "eval.json"] else None
     out = []
     for f in files:
         try:
@@ -60,7 +61,10 @@ def load_eval_file(path: Path) -> list[dict[str, Any]]:
             raise ReportError(f"{f}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
         items = data if isinstance(data, list) else [data]
         for i, item in enumerate(items):
-            out.append(validate_eval(item, f"{f}" + (f"[{i}]" if isinstance(data, list) else "")))
+            ev = validate_eval(item, f"{f}" + (f"[{i}]" if isinstance(data, list) else ""))
+            if group is not None:
+                ev.setdefault("seed_group", group)
+            out.append(ev)
     return out
 
 

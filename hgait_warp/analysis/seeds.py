@@ -45,11 +45,12 @@ def spread(values: Sequence[float]) -> dict:
 
 
 def seed_groups(evals: Sequence[dict]) -> list[list[int]]:
-    """Indices of evals that are one controller trained from several seeds: same controller name, spec and
-    transition (a group needs two or more)."""
+    """Indices of evals that are one controller trained from several seeds: same folder of seeds (``seed_group``,
+    set by ``load_eval_file``), controller name, spec and transition (a group needs two or more)."""
     groups: dict[tuple, list[int]] = {}
     for i, ev in enumerate(evals):
-        groups.setdefault((ev.get("controller"), ev.get("spec"), ev.get("transition")), []).append(i)
+        key = (ev.get("seed_group"), ev.get("controller"), ev.get("spec"), ev.get("transition"))
+        groups.setdefault(key, []).append(i)
     return [members for members in groups.values() if len(members) > 1]
 
 
@@ -61,7 +62,8 @@ def seeds_markdown(evals: Sequence[dict], paper_rows: Sequence[dict[float, float
     for members in seed_groups(evals):
         first = evals[members[0]]
         seeds = [evals[i].get("seed") for i in members]
-        lines += [f"## {first.get('controller')} over {len(members)} seeds ({', '.join(map(str, seeds))})", ""]
+        where = f" in `{first['seed_group']}`" if first.get("seed_group") else ""
+        lines += [f"## {first.get('controller')} over {len(members)} seeds ({', '.join(map(str, seeds))}){where}", ""]
         by_command: dict[float, list[dict]] = {}
         for i in members:
             for row in evals[i]["per_command"]:
