@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -26,6 +27,29 @@ from cli.common import (
 CPU_NUM_ENVS = 16
 CPU_ITERATIONS = 3
 LOGGERS = ("tensorboard", "wandb")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """The command line of one ``hgait train``, as given (checked in ``_train``; ``--gpus`` relaunches it)."""
+
+    spec_path: Path
+    device: str = "auto"
+    num_envs: int | None = None
+    iterations: int | None = None
+    seed: int | None = None
+    out: Path | None = None
+    resume: Path | None = None
+    force: bool = False
+    checkpoint_every: int | None = None
+    no_tensorboard: bool = False
+    max_time: float | None = None
+    gpus: int = 1
+    cuda_graph: bool = True
+    overrides: list[str] = field(default_factory=list)
+    loggers: list[str] = field(default_factory=lambda: ["tensorboard"])
+    onnx: bool = True
+    compile_updates: bool = False
 
 
 def new_run_dir(name: str, root: Path = Path("runs")) -> Path:
@@ -90,131 +114,80 @@ def train(
     overrides: SpecOverrides = None,
 ) -> None:
     """Train a spec's controller with hierarchical PPO on batched MuJoCo Warp worlds."""
+    given = dict(locals())  # the parameters by name, one TrainOptions field each
+    options = TrainOptions(**{**given, "overrides": list(overrides or []), "loggers": list(loggers or ["tensorboard"])})
     try:
-        _train(
-            spec_path,
-            device,
-            num_envs,
-            iterations,
-            seed,
-            out,
-            resume,
-            force,
-            checkpoint_every,
-            no_tensorboard,
-            max_time,
-            gpus,
-            cuda_graph,
-            overrides,
-            loggers,
-            onnx,
-            compile_updates,
-        )
+        _train(options)
     except KeyboardInterrupt:  # Ctrl-C while starting (imports, spec checks): nothing was written yet
         err.print("[yellow]interrupted while starting; nothing was written[/]")
         raise typer.Exit(INTERRUPTED) from None
 
 
-def _train(
-    spec_path,
-    device,
-    num_envs,
-    iterations,
-    seed,
-    out,
-    resume,
-    force,
-    checkpoint_every,
-    no_tensorboard,
-    max_time,
-    gpus,
-    cuda_graph,
-    overrides,
-    loggers=None,
-    onnx=True,
-    compile_updates=False,
-) -> None:
+def _train(o: TrainOptions) -> None:
     load_heavy_modules()
     from hgait_warp.training import distributed
 
     distributed.quiet_unless_main(err)  # under torchrun, ranks > 0 print nothing
-    spec = load_spec_or_exit(spec_path)
-    if overrides and resume is not None:
+    spec = load_spec_or_exit(o.spec_path)
+    if o.overrides and o.resume is not None:
         fail("--set cannot be combined with --resume: a resumed run keeps its own spec.yaml")
-    if resume is not None and out is not None and out.resolve() != resume.resolve():
-        fail(f"--out {out} with --resume {resume}: a resumed run stays in its own folder; give one of them")
-    check_number("--max-time", max_time, lo=1.0)
-    spec = apply_overrides_or_exit(spec, overrides)
-    loggers = loggers or ["tensorboard"]
-    unknown = [name for name in loggers if name not in LOGGERS]
+    if o.resume is not None and o.out is not None and o.out.resolve() != o.resume.resolve():
+        fail(f"--out {o.out} with --resume {o.resume}: a resumed run stays in its own folder; give one of them")
+    check_number("--max-time", o.max_time, lo=1.0)
+    spec = apply_overrides_or_exit(spec, o.overrides)
+    unknown = [name for name in o.loggers if name not in LOGGERS]
     if unknown:
         fail(f"--logger {unknown[0]}: use one of {', '.join(LOGGERS)}")
-    if "wandb" in loggers:
+    if "wandb" in o.loggers:
         import importlib.util
 
         if importlib.util.find_spec("wandb") is None:
             fail("--logger wandb needs the wandb package: pip install 'hgait[wandb]'")
-    no_tensorboard = no_tensorboard or "tensorboard" not in loggers
-    dev = resolve_device_or_exit(device)
-    if distributed.launched() and gpus not in (1, distributed.env_world_size()):
-        fail(f"--gpus {gpus}: torchrun started {distributed.env_world_size()} processes")
-    if gpus > 1 and not distributed.launched():
-        _launch(
-            gpus,
-            dev,
-            spec_path,
-            spec.name,
-            device,
-            num_envs,
-            iterations,
-            seed,
-            out,
-            resume,
-            force,
-            checkpoint_every,
-            no_tensorboard,
-            max_time,
-            cuda_graph,
-            overrides or [],
-            loggers,
-            onnx,
-            compile_updates,
-        )
+    no_tensorboard = o.no_tensorboard or "tensorboard" not in o.loggers
+    dev = resolve_device_or_exit(o.device)
+    if distributed.launched() and o.gpus not in (1, distributed.env_world_size()):
+        fail(f"--gpus {o.gpus}: torchrun started {distributed.env_world_size()} processes")
+    if o.gpus > 1 and not distributed.launched():
+        _launch(o, dev, spec.name)
     budget = {}
     # With --max-time alone the clock is the budget: the spec's iterations, not the demo's 3.
-    demo_iterations = iterations is None and max_time is None
-    if dev == "cpu" and resume is None and (num_envs is None or demo_iterations):
-        budget = {"num_envs": num_envs or CPU_NUM_ENVS}
+    demo_iterations = o.iterations is None and o.max_time is None
+    if dev == "cpu" and o.resume is None and (o.num_envs is None or demo_iterations):
+        budget = {"num_envs": o.num_envs or CPU_NUM_ENVS}
         if demo_iterations:
             budget["iterations"] = CPU_ITERATIONS
         length = (
             f"{budget['iterations']} iterations"
             if "iterations" in budget
-            else f"up to {max_time:g} s"
-            if iterations is None
-            else f"{iterations} iterations"
+            else f"up to {o.max_time:g} s"
+            if o.iterations is None
+            else f"{o.iterations} iterations"
         )
         err.print(
             f"[yellow]notice:[/] no GPU in use: training on the CPU with {budget['num_envs']} envs for "
             f"{length} to show that it works. Pass --num-envs and --iterations (or --max-time) to choose; "
             "a real run wants a GPU (--device cuda)."
         )
-    for name, value in (("num_envs", num_envs), ("iterations", iterations), ("checkpoint_every", checkpoint_every)):
+    for name, value in (
+        ("num_envs", o.num_envs),
+        ("iterations", o.iterations),
+        ("checkpoint_every", o.checkpoint_every),
+    ):
         if value is not None:
             budget[name] = value
     # A resumed run keeps its own budget (its spec.yaml) except for the flags given now: the spec
     # file's defaults (4096 envs) would otherwise replace the run's env count and break the resume.
-    budget_from_run = resume is not None and (resume / "spec.yaml").is_file()
-    base_train = load_spec_or_exit(resume / "spec.yaml").train if budget_from_run else spec.train
+    budget_from_run = o.resume is not None and (o.resume / "spec.yaml").is_file()
+    base_train = load_spec_or_exit(o.resume / "spec.yaml").train if budget_from_run else spec.train
     from hgait_warp.training.train import with_budget
 
     try:
-        spec = with_budget(spec, base_train, seed, **budget)
+        spec = with_budget(spec, base_train, o.seed, **budget)
     except ValueError as exc:  # one line naming the field, as --set's errors
         if budget_from_run:  # the run's train section, under another spec
             fail(
-                f"{resume}: the run's training settings do not fit the spec given ({exc}); was it trained with "
-                f"another spec? Resume with {resume / 'spec.yaml'}"
+                f"{o.resume}: the run's training settings do not fit the spec given ({exc}); was it trained with "
+                f"another spec? Resume with {o.resume / 'spec.yaml'}"
             )
         fail(f"options do not fit the spec: {exc}")
     from hgait_warp.training.checkpoint import CheckpointError
@@ -222,32 +195,32 @@ def _train(
     from hgait_warp.training.train import train as run_training
 
     # A folder made here for a run that never starts is removed again.
-    made = resume is None and (out is None or not out.exists())
-    if out is not None and resume is None:
-        check_output_dir("--out", out)  # a file, or a folder this process cannot write in: before any work
-    run_dir = resume or out or new_run_dir(spec.name)
+    made = o.resume is None and (o.out is None or not o.out.exists())
+    if o.out is not None and o.resume is None:
+        check_output_dir("--out", o.out)  # a file, or a folder this process cannot write in: before any work
+    run_dir = o.resume or o.out or new_run_dir(spec.name)
     try:
         dev = distributed.setup(dev)  # joins torchrun's process group (a no-op without torchrun)
         result = run_training(
             spec,
             run_dir,
             device=dev,
-            resume=resume is not None,
-            force=force,
+            resume=o.resume is not None,
+            force=o.force,
             tensorboard=not no_tensorboard,
-            max_time=max_time,
-            cuda_graph=cuda_graph,
-            wandb=_wandb_options(spec) if "wandb" in loggers else None,
-            onnx=onnx,
-            compile_updates=compile_updates,
+            max_time=o.max_time,
+            cuda_graph=o.cuda_graph,
+            wandb=_wandb_options(spec) if "wandb" in o.loggers else None,
+            onnx=o.onnx,
+            compile_updates=o.compile_updates,
         )
     except (RunDirExists, CheckpointError, ValueError) as exc:
         fail(str(exc))
     except Interrupted as exc:
-        err.print(f"[yellow]{exc}[/]; continue with: hgait train {spec_path} --resume {run_dir}")
+        err.print(f"[yellow]{exc}[/]; continue with: hgait train {o.spec_path} --resume {run_dir}")
         raise typer.Exit(128 + exc.signum) from None
     except KeyboardInterrupt:  # Ctrl-C before the first iteration (while building the env)
-        if resume is not None:
+        if o.resume is not None:
             err.print(f"[yellow]interrupted before training resumed; {run_dir} is as it was[/]")
         else:
             err.print("[yellow]interrupted before training started; nothing was saved[/]")
@@ -275,27 +248,7 @@ def _wandb_options(spec) -> dict:
     }
 
 
-def _launch(
-    gpus,
-    dev,
-    spec_path,
-    name,
-    device,
-    num_envs,
-    iterations,
-    seed,
-    out,
-    resume,
-    force,
-    checkpoint_every,
-    no_tensorboard,
-    max_time,
-    cuda_graph,
-    overrides,
-    loggers=(),
-    onnx=True,
-    compile_updates=False,
-) -> None:
+def _launch(o: TrainOptions, dev: str, name: str) -> None:
     """``--gpus N``: this process becomes torchrun over N copies of this command (without --gpus). The run
     folder is fixed here, so that every rank names the same one."""
     from hgait_warp.training import distributed
@@ -303,27 +256,27 @@ def _launch(
     if dev.startswith("cuda"):
         import torch
 
-        if torch.cuda.device_count() < gpus:
-            fail(f"--gpus {gpus}: this host has {torch.cuda.device_count()} CUDA device(s)")
-    args = ["train", str(spec_path), "--device", device]
-    if resume is not None:
-        args += ["--resume", str(resume)]
+        if torch.cuda.device_count() < o.gpus:
+            fail(f"--gpus {o.gpus}: this host has {torch.cuda.device_count()} CUDA device(s)")
+    args = ["train", str(o.spec_path), "--device", o.device]
+    if o.resume is not None:
+        args += ["--resume", str(o.resume)]
     else:
-        args += ["--out", str(out or new_run_dir(name))]
+        args += ["--out", str(o.out or new_run_dir(name))]
     for flag, value in (
-        ("--num-envs", num_envs),
-        ("--iterations", iterations),
-        ("--seed", seed),
-        ("--checkpoint-every", checkpoint_every),
-        ("--max-time", max_time),
+        ("--num-envs", o.num_envs),
+        ("--iterations", o.iterations),
+        ("--seed", o.seed),
+        ("--checkpoint-every", o.checkpoint_every),
+        ("--max-time", o.max_time),
     ):
         if value is not None:
             args += [flag, str(value)]
-    args += ["--force"] * force + ["--no-tensorboard"] * no_tensorboard + ["--no-cuda-graph"] * (not cuda_graph)
-    args += ["--no-onnx"] * (not onnx) + ["--compile-updates"] * compile_updates
-    for override in overrides:
+    args += ["--force"] * o.force + ["--no-tensorboard"] * o.no_tensorboard + ["--no-cuda-graph"] * (not o.cuda_graph)
+    args += ["--no-onnx"] * (not o.onnx) + ["--compile-updates"] * o.compile_updates
+    for override in o.overrides:
         args += ["--set", override]
-    for name in loggers:
-        args += ["--logger", name]
-    err.print(f"starting {gpus} processes: torchrun --standalone --nproc-per-node {gpus} -m cli {' '.join(args)}")
-    distributed.launch(gpus, args)
+    for logger in o.loggers:
+        args += ["--logger", logger]
+    err.print(f"starting {o.gpus} processes: torchrun --standalone --nproc-per-node {o.gpus} -m cli {' '.join(args)}")
+    distributed.launch(o.gpus, args)
