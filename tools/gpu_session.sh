@@ -123,11 +123,10 @@ case "$phase" in
     # issue 21: the same with each learner's loss torch.compile'd (hgait train --compile-updates), same call
     hg bench --device "$DEVICE" --num-envs 16384 --repeats 20 --train-iterations 2 --compile-updates \
       --out "$OUT/bench-compiled-updates.json"
-    # the learners' updates alone, op by op and as CUDA graphs (BENCHMARKS.md, "the update as one CUDA graph")
-    python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 | tee "$OUT/bench-update.jsonl"
-    # issue 21's update levers: TF32 matmuls, fewer and larger minibatches
+    # issue 21's update levers: TF32 matmuls, fewer and larger minibatches (the updates as they are, op by op and as
+    # CUDA graphs, are the first lines of the levers phase's bench-update-compile.jsonl below)
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --matmul-precision high |
-      tee -a "$OUT/bench-update.jsonl"
+      tee "$OUT/bench-update.jsonl"
     python3 tools/bench_update.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 --minibatches 2 |
       tee -a "$OUT/bench-update.jsonl"
     # issue 21: the normaliser's update as two Warp kernels against its ≈ 40 torch ops (BENCHMARKS.md)
