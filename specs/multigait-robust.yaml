@@ -1,6 +1,7 @@
 # Paper experiment 2 (multigait, jump) trained for robustness: each world draws its own floor friction,
 # trunk payload and CoM, motor strength, PD gains and action latency at every reset, is kicked every 3 s
-# and senses with noise. Everything else is specs/multigait.yaml's.
+# and senses with noise. Everything else is specs/multigait.yaml's of commit bd36e62, which trained
+# results/multigait-robust (tools/sweeps/robust-b.txt trains it on the multigait recipe since).
 name: multigait-robust
 description: multigait (trot / pace / bound by speed, phase jump) under domain randomisation and pushes.
 gaits:

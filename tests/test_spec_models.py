@@ -50,7 +50,8 @@ def test_shipped_spec_has_the_papers_values(path):
     assert spec.timing.sim_dt == 0.0025
     assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
     assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
-    if path.stem in ("trot", "pace"):  # their CPG may reach 1.2 s (their specs say why); the draws keep the paper's
+    # their CPG may reach 1.2 s (trot.yaml says why); the draws keep the paper's range
+    if path.stem in ("trot", "pace", "multigait"):
         assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)
@@ -314,7 +315,7 @@ def test_the_budget_schedule_reaches_k_c_final_at_the_end_of_the_budget():
 def test_the_budget_schedule_is_validated_and_hashed():
     with pytest.raises(ValueError, match="k_c_final .* must exceed k_c0"):
         gaitspec.Curriculum(schedule="budget", k_c0=0.5, k_c_final=0.4)
-    spec = load_spec(ROOT / "specs" / "multigait.yaml")
+    spec = load_spec(ROOT / "specs" / "multigait-smooth.yaml")
     budget = spec.model_copy(update={"curriculum": gaitspec.Curriculum(schedule="budget")})
     assert budget.hash() != spec.hash() and budget.compat_hash() != spec.compat_hash()
     # the paper's schedule stays out of the hash at its defaults: shipped provenance keeps matching

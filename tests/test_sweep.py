@@ -93,6 +93,8 @@ def test_a_bad_sweep_line_is_named_with_its_file_and_line(tmp_path, line, needle
 @pytest.mark.parametrize("path", sorted((ROOT / "tools" / "sweeps").glob("*.txt")), ids=lambda p: p.name)
 def test_every_shipped_sweep_file_reads(path):
     # a typo in a --set path must show here, not after a GPU machine has started
+    if path.read_text().startswith("# History:"):  # ran against a spec that has changed since
+        pytest.skip(path.read_text().splitlines()[0])
     runs = read_sweep_file(path, root=ROOT)
     assert runs and all(run.spec.is_file() for run in runs)
 

@@ -41,7 +41,7 @@ costs:
   foot_slip: {weight: 200.0}
   orientation: {weight: 100.0}
   smoothness: {weight: 0.5}
-  leg_phase: {weight: 300.0}
+  leg_phase: {weight: 300.0, initial_weight: null}
   contact_height: 0.03
   angular_kernel_sharpness: 10.0
   linear_kernel_sharpness: [1.0, 10.0]
@@ -73,6 +73,7 @@ policy:
     init: orthogonal
     monotone: none
   critic_hidden: null
+  low_observes_command: true
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
   clipped_value_loss: true, obs_clip: 5.0, bounds_loss_coef: 0.0, normalizer_update: act,
