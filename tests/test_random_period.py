@@ -125,6 +125,7 @@ def test_a_resumed_run_draws_what_the_uninterrupted_run_draws(tmp_path):
             "checkpoint_every": 100,
             "random_period": {"fraction": 0.5, "hold": 0.15},
         },
+        curriculum={"schedule": "iteration"},  # the half run's smaller budget would re-plan the budget schedule
     )
     quiet = dict(device="cpu", tensorboard=False, export=False)
     train(spec, tmp_path / "full", **quiet)
@@ -138,7 +139,7 @@ def test_a_resumed_run_draws_what_the_uninterrupted_run_draws(tmp_path):
 
 
 def test_off_by_default_and_out_of_the_hash():
-    spec = load_spec(SPECS / "multigait.yaml")
+    spec = load_spec(SPECS / "multigait-smooth.yaml")  # no period draws in it
     assert spec.train.random_period.fraction == 0.0
     assert "random_period" not in spec.model_dump(mode="json", exclude=spec._unset_since_v1())["train"]
     assert (
@@ -158,7 +159,7 @@ def test_off_by_default_and_out_of_the_hash():
         (
             "multigait",
             {"fraction": 0.5, "period": (0.05, 0.5)},
-            "train.random_period.period [0.05, 0.5] must lie within cpg.period [0.1, 1.0]",
+            "train.random_period.period [0.05, 0.5] must lie within cpg.period [0.1, 1.2]",
         ),
         (
             "multigait",

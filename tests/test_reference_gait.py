@@ -450,9 +450,10 @@ def test_observations(trot, multi):
     np.testing.assert_array_equal(o[:, 18:26], s["qd"])
     np.testing.assert_array_equal(o[:, 26], T)
     np.testing.assert_array_equal(o[:, 27:31], phi)
-    o = ref.observation_low(s, T, phi, np.array([2, 0, 1]), multi)
-    assert o.shape == (3, 34) == (3, ref.observation_dim(multi))
-    np.testing.assert_array_equal(o[:, 31:], [[0, 0, 1], [1, 0, 0], [0, 1, 0]])
+    o = ref.observation_low(s, T, phi, np.array([2, 0, 1]), multi, v)  # the gait code, then the command
+    assert o.shape == (3, 35) == (3, ref.observation_dim(multi))
+    np.testing.assert_array_equal(o[:, 31:34], [[0, 0, 1], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(o[:, 34], v)
     base = load("baseline")
     o = ref.observation_end_to_end(s, v)
     assert o.shape == (3, 27) == (3, ref.observation_dim(base))
@@ -460,7 +461,7 @@ def test_observations(trot, multi):
     np.testing.assert_array_equal(ref.observation_high(v), v[:, None])
     s12 = ref.random_state(rng, 3, 12)
     spec12 = load("multigait", robot={"dof": 12})
-    assert ref.observation_low(s12, T, phi, np.zeros(3, int), spec12).shape == (3, 34 + 1 + 4 + 3)
+    assert ref.observation_low(s12, T, phi, np.zeros(3, int), spec12, v).shape == (3, 35 + 1 + 4 + 3)
 
 
 def test_random_state_branches(trot):

@@ -257,7 +257,8 @@ def test_an_existing_run_is_never_overwritten_without_force(cli, files, tmp_path
 # --------------------------------------------------------------------------- simulation faults
 @pytest.fixture(scope="module")
 def runner():
-    spec = make_spec("multigait", train={"num_envs": 4, "rollout_steps": 10})
+    # no period draws: a drawn world's CPG samples are masked too, and these tests count the fault's mask alone
+    spec = make_spec("multigait", train={"num_envs": 4, "rollout_steps": 10, "random_period": {"fraction": 0.0}})
     r = Runner(spec, GaitEnv(spec, 4, "cpu"))
     r.step()  # a clean first iteration
     return r

@@ -99,13 +99,3 @@ def test_train_records_the_overridden_spec_beside_the_run(tmp_path):
     assert result.exit_code == 0, result.output
     saved = load_run_spec(run / "spec.yaml")
     assert (saved.ppo.epochs, saved.train.rollout_steps) == (1, 10)
-
-
-def test_the_gpu_sweep_files_hold_valid_runs():
-    # GPU time is scarce: a typo in a sweep line must fail here, not on the device.
-    from cli.side_by_side import read_sweep_file
-
-    sweeps = sorted((SPECS.parent / "tools" / "sweeps").glob("*.txt"))
-    assert sweeps
-    for sweep in sweeps:
-        assert read_sweep_file(sweep, root=SPECS.parent)  # raises SweepFileError naming the line

@@ -176,10 +176,11 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
 def test_compare_rsl_rl_trains_a_hierarchical_low_level_under_a_fixed_period(tmp_path):
     pytest.importorskip("rsl_rl")
     out = tmp_path / "compare.jsonl"
-    # multigait: the low level of `gpu_session.sh learning-low` (the single-gait specs' quiet amplitude noise
-    # has no rsl_rl counterpart)
+    # multigait: the low level of `gpu_session.sh learning-low`, without the quiet amplitude noise (rsl_rl has one
+    # init std for every action)
     common = (str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "multigait.yaml"))
     args = (*common, "--num-envs", "2", "--iterations", "2", "--seeds", "1", "--set", "train.rollout_steps=10")
+    args = (*args, "--set", "cpg.amplitude_std=null")
     proc = run_tool(*args, "--period", "0.4", "--out", str(out), "--learner", "rsl_rl", "--learner", "hgait")
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = [json.loads(line) for line in out.read_text().splitlines()]

@@ -107,7 +107,9 @@ def small_spec(name: str = "trot"):
 
 
 def test_resume_through_the_library_is_bit_identical(tmp_path):
+    # the iteration schedule: the half run's smaller budget would re-plan the budget schedule's k_c
     spec = small_spec("multigait")
+    spec = spec.model_copy(update={"curriculum": spec.curriculum.model_copy(update={"schedule": "iteration"})})
     quiet = dict(device="cpu", tensorboard=False, export=False)
     full = train(spec, tmp_path / "full", **quiet)
     half = spec.model_copy(update={"train": spec.train.model_copy(update={"iterations": 2})})
@@ -241,9 +243,9 @@ K_D = 0.9  # a fast curriculum, so that k_c visibly moves
 def runner():
     spec = make_spec(
         "multigait",
-        train={"num_envs": 8, "rollout_steps": 20},
+        train={"num_envs": 8, "rollout_steps": 20, "random_period": {"fraction": 0.0}},  # every CPG sample counts
         timing={"episode_length": EPISODE_STEPS * 0.01},
-        curriculum={"k_c0": 0.3, "k_d": K_D},
+        curriculum={"k_c0": 0.3, "k_d": K_D, "schedule": "iteration"},
     )
     return Runner(spec, GaitEnv(spec, 8, "cpu"))
 

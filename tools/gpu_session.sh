@@ -192,8 +192,10 @@ case "$phase" in
     compare_learners specs/baseline.yaml "$OUT/compare-gpu.jsonl" "${1:-1,2,3}"
     ;;
   learning-low)
-    # the same for multigait's low level alone, every world's CPG period held at PERIOD s
-    compare_learners specs/multigait.yaml "$OUT/compare-gpu-low.jsonl" "${1:-1,2,3}" --period "${2:-0.4}"
+    # the same for multigait's low level alone, every world's CPG period held at PERIOD s, without the quiet
+    # amplitude noise (rsl_rl has one init std for every action)
+    compare_learners specs/multigait.yaml "$OUT/compare-gpu-low.jsonl" "${1:-1,2,3}" --period "${2:-0.4}" \
+      --set cpg.amplitude_std=null
     ;;
   budget)
     budget_runs "${1:?CAP seconds}" "${2:?sweep FILE}" "${3:-}"
