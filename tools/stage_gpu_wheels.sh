@@ -6,8 +6,9 @@
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 tree_mib=$(( ($(git ls-files -z | xargs -0 stat -c %s | paste -sd+ | bc) >> 20) + 1 ))
-export PART_MB=${PART_MB:-$(( 63 - tree_mib ))} PY=${PY:-python3}
-echo "working tree ${tree_mib} MiB: parts of ${PART_MB} MiB"
+part_mb=${PART_MB:-$(( 63 - tree_mib ))}
+export PY=${PY:-python3}
+echo "working tree ${tree_mib} MiB: parts of ${part_mb} MiB"
 # Where the last two parts fit one run together (part N-1 and N plus the tree within 64 MiB), carry both in the
 # last run: copy part N-1's chunk to /tmp/stage, then run part N's gather-install.sh.
 export PKGS="warp-lang==1.19.0 mujoco-core==4.0.1 mujoco-warp==4.0.0 pydantic==2.14.4 pydantic-core==2.50.5
@@ -16,4 +17,19 @@ export PKGS="warp-lang==1.19.0 mujoco-core==4.0.1 mujoco-warp==4.0.0 pydantic==2
 if ls .gpu/warp-cache.tar.gz.* > /dev/null 2>&1; then  # packed by `gpu_session.sh startup` on an earlier machine
   echo "carry .gpu with the last part too: tools/gpu_session.sh unpacks its Warp kernel cache (no 1-2 min compile)"
 fi
-exec bash ../shared/device/stage-wheels
+# The shared script splits into at most 10 chunks (one-digit suffixes): let it cut chunks of twice part_mb, then cut each
+# into pieces of part_mb, one part each. gather-install.sh joins /tmp/stage/chunk.* in name order, so a piece
+# is named after its chunk (chunk.0.a, chunk.0.b, ...) and the join is the same bundle, checked by its sha256.
+PART_MB=$(( part_mb * 2 )) bash ../shared/device/stage-wheels > /dev/null
+mkdir -p .whl/pieces
+for part in $(ls -d .whl/part-* | sort -t- -k2 -n); do
+  for c in "$part"/chunk.*; do split -b "${part_mb}m" -a 1 "$c" ".whl/pieces/$(basename "$c")."; rm "$c"; done
+done
+gather=$(ls .whl/part-*/gather-install.sh)
+mv "$gather" .whl/pieces/ && rm -rf .whl/part-*
+n=0
+for piece in $(ls .whl/pieces/chunk.* | sort); do n=$((n+1)); mkdir -p ".whl/part-$n"; mv "$piece" ".whl/part-$n/"; done
+mv .whl/pieces/gather-install.sh ".whl/part-$n/" && rmdir .whl/pieces
+echo "staged $n parts:"; du -sh .whl/part-*
+for k in $(seq 1 $((n-1))); do echo "run $k: carry [\".whl/part-$k\"]  command: mkdir -p /tmp/stage && cp .whl/part-$k/chunk.* /tmp/stage/"; done
+echo "run $n: carry [\".whl/part-$n\"]  command: bash .whl/part-$n/gather-install.sh && export PYTHONPATH=/tmp/site:\$PWD && <your work>"
