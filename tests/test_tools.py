@@ -179,8 +179,8 @@ def test_compare_rsl_rl_trains_a_hierarchical_low_level_under_a_fixed_period(tmp
     # multigait: the low level of `gpu_session.sh learning-low`, without the quiet amplitude noise (rsl_rl has one
     # init std for every action)
     common = (str(ROOT / "tools" / "compare_rsl_rl.py"), str(ROOT / "specs" / "multigait.yaml"))
-    args = (*common, "--num-envs", "2", "--iterations", "2", "--seeds", "1", "--set", "train.rollout_steps=10")
-    args = (*args, "--set", "cpg.amplitude_std=null")
+    sets = ("--set", "train.rollout_steps=10", "--set", "cpg.amplitude_std=null")
+    args = (*common, "--num-envs", "2", "--iterations", "2", "--seeds", "1", *sets)
     proc = run_tool(*args, "--period", "0.4", "--out", str(out), "--learner", "rsl_rl", "--learner", "hgait")
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = [json.loads(line) for line in out.read_text().splitlines()]

@@ -22,13 +22,10 @@ fi
 # is named after its chunk (chunk.0.a, chunk.0.b, ...) and the join is the same bundle, checked by its sha256.
 PART_MB=$(( part_mb * 2 )) bash ../shared/device/stage-wheels > /dev/null
 mkdir -p .whl/pieces
-for part in $(ls -d .whl/part-* | sort -t- -k2 -n); do
-  for c in "$part"/chunk.*; do split -b "${part_mb}m" -a 1 "$c" ".whl/pieces/$(basename "$c")."; rm "$c"; done
-done
-gather=$(ls .whl/part-*/gather-install.sh)
-mv "$gather" .whl/pieces/ && rm -rf .whl/part-*
+for c in .whl/part-*/chunk.*; do split -b "${part_mb}m" -a 1 "$c" ".whl/pieces/$(basename "$c")."; done
+mv .whl/part-*/gather-install.sh .whl/pieces/ && rm -rf .whl/part-*
 n=0
-for piece in $(ls .whl/pieces/chunk.* | sort); do n=$((n+1)); mkdir -p ".whl/part-$n"; mv "$piece" ".whl/part-$n/"; done
+for piece in .whl/pieces/chunk.*; do n=$((n+1)); mkdir -p ".whl/part-$n"; mv "$piece" ".whl/part-$n/"; done
 mv .whl/pieces/gather-install.sh ".whl/part-$n/" && rmdir .whl/pieces
 echo "staged $n parts:"; du -sh .whl/part-*
 for k in $(seq 1 $((n-1))); do echo "run $k: carry [\".whl/part-$k\"]  command: mkdir -p /tmp/stage && cp .whl/part-$k/chunk.* /tmp/stage/"; done
