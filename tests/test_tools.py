@@ -366,6 +366,34 @@ def test_gpu_session_packs_runs_in_parts_that_come_back_whole(tmp_path):
     assert (back / "runs" / "sweep.json").read_text() == "{}"
 
 
+def test_gpu_lean_tree_moves_only_committed_sweeps_aside_and_back(tmp_path):
+    # the device calls carry the working tree: results/sweeps leaves it for them, and git can always restore it
+    def git(*args):
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True)
+
+    (tmp_path / "tools").mkdir()
+    shutil.copy(ROOT / "tools" / "gpu_lean_tree.sh", tmp_path / "tools")
+    run_file = tmp_path / "results" / "sweeps" / "s" / "eval.json"
+    run_file.parent.mkdir(parents=True)
+    run_file.write_text("{}")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "x")
+
+    def lean(step):
+        return subprocess.run(["bash", "tools/gpu_lean_tree.sh", step], cwd=tmp_path, capture_output=True, text=True)
+
+    assert lean("aside").returncode == 0 and not run_file.exists()
+    assert (tmp_path / ".gpu" / "sweeps-aside" / "s" / "eval.json").read_text() == "{}"
+    again = lean("aside")
+    assert again.returncode == 1 and "back" in again.stderr  # one folder aside at a time
+    assert lean("back").returncode == 0 and run_file.read_text() == "{}"
+    run_file.write_text('{"changed": 1}')
+    dirty = lean("aside")
+    assert dirty.returncode == 1 and "uncommitted" in dirty.stderr and run_file.exists()
+    assert lean("back").returncode == 1 and lean("sideways").returncode == 2
+
+
 def test_period_line_draws_line_is_the_command_draws_centre():
     # trot: periods 0.1-1.0 s over commands 0.1-1.5 m/s; by hand at 0.3 m/s: 1.0 - 0.9 * 0.2 / 1.4
     tool = load_tool("period_line")

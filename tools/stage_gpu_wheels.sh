@@ -3,6 +3,7 @@
 # and pydantic, plus rsl_rl (pure Python, with its imports) for `tools/gpu_session.sh learning`.
 # A run carries the working tree and its part together, at most 64 MiB: the parts get what the tree (results/
 # grows) leaves, less 1 MiB.
+# With results/sweeps aside (tools/gpu_lean_tree.sh aside) the tree is about 15 MiB and one run carries four parts.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 tree_mib=$(( ($(git ls-files -z | xargs -0 stat -c %s | paste -sd+ | bc) >> 20) + 1 ))
