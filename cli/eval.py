@@ -162,9 +162,30 @@ def evaluate(
         console.print(
             f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s"
         )
+    if note := _period_limit_note(result):
+        console.print(note)
     if "robustness" in result:
         _robustness_table(console, result["robustness"])
     console.print(f"written to {target}")
+
+
+def _period_limit_note(result: dict) -> str | None:
+    """A line when the high level parks the CPG period at an end of its range (None when it does not, for
+    an end-to-end controller and for a period held by --period)."""
+    from hgait_warp.analysis.metrics import commands_at_period_limit
+
+    evaluation = result.get("evaluation") or {}
+    limits = evaluation.get("cpg_period_range")
+    if limits is None or evaluation.get("fixed_period") is not None:
+        return None
+    at = commands_at_period_limit(result["per_command"], limits)
+    if not at:
+        return None
+    where = ", ".join(f"{c:g}" for c in at)
+    return (
+        f"the CPG period sits at an end of its range ({limits[0]:g}-{limits[1]:g} s) at {where} m/s: there the high "
+        "level no longer chooses it, and the low level sets the speed alone"
+    )
 
 
 # --------------------------------------------------------------------------- robustness

@@ -23,6 +23,7 @@ from cli.side_by_side import (
     read_sweep_file,
     run_side_by_side,
 )
+from hgait_warp.analysis.metrics import commands_at_period_limit
 from hgait_warp.analysis.seeds import Spread, spread
 
 
@@ -183,15 +184,25 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "fidelity_error": {f"{c['command']:g}": c.get("fidelity_error_max") for c in ev["per_command"]},
             "power": {f"{c['command']:g}": c.get("power") for c in ev["per_command"]},  # W, sum |tau qd|
             "period": {f"{c['command']:g}": c.get("period") for c in ev["per_command"]},  # s, the CPG's mean
+            "period_at_limit": _period_at_limit(ev),  # commands whose CPG period sits at an end of its range
             "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
         }
     return summary
 
 
+def _period_at_limit(ev: dict) -> list[float] | None:
+    limits = (ev.get("evaluation") or {}).get("cpg_period_range")  # absent from evals before it was recorded
+    return None if limits is None else commands_at_period_limit(ev["per_command"], limits)
+
+
 def _table(summary: dict[str, dict]) -> Table:
     commands = list(next(iter(summary.values()))["tracking_error"])
-    table = Table(title="hgait sweep · mean |v − v_cmd| (m/s) per command; footfall fidelity error (cycles)")
-    for column in ("run", *(f"{c} m/s" for c in commands), "sweep", "falls", "worst fidelity", "power (W)"):
+    table = Table(
+        title="hgait sweep · mean |v − v_cmd| (m/s) per command; footfall fidelity error (cycles); "
+        "T at clamp: the commands whose CPG period sits at an end of its range"
+    )
+    columns = ("run", *(f"{c} m/s" for c in commands), "sweep", "falls", "worst fidelity", "T at clamp", "power (W)")
+    for column in columns:
         table.add_column(column, justify="left" if column == "run" else "right")
     for name, row in summary.items():
         errors = [f"{row['tracking_error'].get(c, float('nan')):.3f}" for c in commands]
@@ -204,6 +215,7 @@ def _table(summary: dict[str, dict]) -> Table:
             "–" if sweep is None else f"{sweep:.3f}",
             f"{row['fall_rate']:.0%}",
             f"{max(fidelity):.2f}" if fidelity else "–",
+            "–" if row.get("period_at_limit") is None else "/".join(f"{c:g}" for c in row["period_at_limit"]) or "none",
             "/".join(power) or "–",
         )
     return table

@@ -146,6 +146,7 @@ def test_eval_cli_writes_a_result_the_report_draws(multigait, tmp_path):
         "warmup": 0.2,
         "sweep_seconds": 1.0,
         "fixed_period": None,
+        "cpg_period_range": list(load_spec(SPECS / "multigait.yaml").cpg.period),  # what the note below reads
         "randomization": None,
         "trained_with_randomization": False,
     }
@@ -181,3 +182,25 @@ def test_eval_of_an_end_to_end_controller(tmp_path):
     (row,) = ev["per_command"]
     assert ev["controller_kind"] == "end_to_end"
     assert row["period"] is None and row["gait"] is None  # no CPG, no gait code
+    assert ev["evaluation"]["cpg_period_range"] is None
+
+
+def test_eval_notes_a_cpg_period_parked_at_an_end_of_its_range():
+    # quiet-s's bound seed 2 by hand: 0.116 s at 0.3 m/s, then 0.100 / 0.100 / 0.100 / 0.104 in a 0.1-1.2 s range
+    from cli.eval import _period_limit_note
+
+    periods = {0.3: 0.116, 0.6: 0.1, 0.9: 0.1, 1.2: 0.1, 1.5: 0.104}
+    result = {
+        "per_command": [{"command": c, "period": t} for c, t in periods.items()],
+        "evaluation": {"cpg_period_range": [0.1, 1.2], "fixed_period": None},
+    }
+    note = _period_limit_note(result)
+    assert "0.6, 0.9, 1.2, 1.5 m/s" in note and "0.1-1.2 s" in note
+    assert _period_limit_note({**result, "evaluation": {"cpg_period_range": [0.1, 1.2], "fixed_period": 0.1}}) is None
+    assert _period_limit_note({**result, "evaluation": {"cpg_period_range": None}}) is None  # end-to-end
+    assert _period_limit_note({**result, "evaluation": {}}) is None  # an eval from before the range was recorded
+    following = {0.3: 0.68, 0.6: 0.5, 0.9: 0.4, 1.2: 0.3, 1.5: 0.2}
+    assert (
+        _period_limit_note({**result, "per_command": [{"command": c, "period": t} for c, t in following.items()]})
+        is None
+    )

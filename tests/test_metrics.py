@@ -272,3 +272,17 @@ def test_sweep_profile_holds_then_rises_for_any_length(seconds):
     assert all(b >= a for a, b in zip(values, values[1:]))
     if seconds > 2.0:
         assert f(1.0 + (seconds - 2.0) / 2) == pytest.approx(0.9)  # halfway up the ramp
+
+
+def test_commands_at_period_limit_are_those_within_the_tolerance_of_either_end():
+    rows = [
+        {"command": 0.3, "period": 0.68},
+        {"command": 0.6, "period": 0.1},  # at the floor
+        {"command": 0.9, "period": 0.1049},  # 0.0049 s above it
+        {"command": 1.2, "period": 0.1051},  # 0.0051 s above it: choosing
+        {"command": 1.5, "period": 1.196},  # 0.004 s below the ceiling
+        {"command": 1.8, "period": None},  # end-to-end rows hold no period
+        {"command": 2.0, "period": float("nan")},
+    ]
+    assert m.commands_at_period_limit(rows, (0.1, 1.2)) == [0.6, 0.9, 1.5]
+    assert m.commands_at_period_limit(rows, (0.1, 1.2), tol=0.0) == [0.6]

@@ -58,6 +58,31 @@ def test_a_sweep_trains_its_runs_with_their_own_options_and_compares_them(tmp_pa
         == {"0.3", "0.6", "0.9", "1.2", "1.5"}
     )
     assert "one-epoch" in result.output and "1.5 m/s" in result.output  # the comparison table
+    commands = {0.3, 0.6, 0.9, 1.2, 1.5}
+    assert all(set(row["period_at_limit"]) <= commands for row in summary.values())  # trot: hierarchical
+
+
+def test_the_sweep_table_names_the_commands_whose_period_is_at_a_clamp():
+    from rich.console import Console
+
+    from cli.sweep import _table
+
+    def row(at):
+        errors = {"0.3": 0.04, "0.6": 0.03}
+        return {
+            "tracking_error": errors,
+            "sweep_tracking_error": None,
+            "fall_rate": 0.0,
+            "fidelity_error": {},
+            "power": {},
+            "period_at_limit": at,
+        }
+
+    console = Console(width=250, record=True)
+    console.print(_table({"parked": row([0.6, 1.5]), "following": row([]), "old-eval": row(None)}))
+    lines = {line.split()[1]: line for line in console.export_text().splitlines() if line.startswith("│")}
+    assert "0.6/1.5" in lines["parked"] and "none" in lines["following"]
+    assert "0.6/1.5" not in lines["old-eval"] and "none" not in lines["old-eval"]
 
 
 def test_a_sweep_keeps_existing_runs_unless_forced(tmp_path):

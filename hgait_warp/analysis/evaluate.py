@@ -281,6 +281,7 @@ def evaluate(
         "warmup": warmup,
         "sweep_seconds": sweep_seconds,
         "fixed_period": period,
+        "cpg_period_range": list(spec.cpg.period) if spec.controller == "hierarchical" else None,
         "randomization": spec.randomization.model_dump(mode="json") if spec.randomization.active else None,
         "trained_with_randomization": trained_randomization.active,
     }

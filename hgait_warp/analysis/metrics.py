@@ -129,6 +129,23 @@ def mean_period(traj: Mapping[str, Any], warmup_steps: int = 0) -> np.ndarray:
     return _masked_mean(period, mask)
 
 
+PERIOD_LIMIT_TOL = 0.005  # s: a mean CPG period this close to an end of the CPG's range sits at its clamp
+
+
+def commands_at_period_limit(
+    per_command: Sequence[Mapping[str, Any]], period_range: Sequence[float], tol: float = PERIOD_LIMIT_TOL
+) -> list[float]:
+    """The commands at which the mean CPG period sits at an end of the CPG's range: there the high level no
+    longer chooses a period, and the low level sets the speed alone (results/README.md, item quiet-s)."""
+    lo, hi = (float(x) for x in period_range)
+    out = []
+    for row in per_command:
+        period = row.get("period")
+        if period is not None and np.isfinite(period) and min(period - lo, hi - period) <= tol:
+            out.append(float(row["command"]))
+    return out
+
+
 def cost_of_transport(power: Any, speed: Any, mass: float, gravity: float = GRAVITY) -> Any:
     """Dimensionless cost of transport COT = P / (m·g·v), with v the measured speed.
 
