@@ -172,15 +172,12 @@ def evaluate(
 def _period_limit_note(result: dict) -> str | None:
     """A line when the high level parks the CPG period at an end of its range (None when it does not, for
     an end-to-end controller and for a period held by --period)."""
-    from hgait_warp.analysis.metrics import commands_at_period_limit
+    from hgait_warp.analysis.eval_result import commands_with_period_parked
 
-    evaluation = result.get("evaluation") or {}
-    limits = evaluation.get("cpg_period_range")
-    if limits is None or evaluation.get("fixed_period") is not None:
-        return None
-    at = commands_at_period_limit(result["per_command"], limits)
+    at = commands_with_period_parked(result)
     if not at:
         return None
+    limits = result["evaluation"]["cpg_period_range"]
     where = ", ".join(f"{c:g}" for c in at)
     return (
         f"the CPG period sits at an end of its range ({limits[0]:g}-{limits[1]:g} s) at {where} m/s: there the high "

@@ -23,7 +23,7 @@ from cli.side_by_side import (
     read_sweep_file,
     run_side_by_side,
 )
-from hgait_warp.analysis.metrics import commands_at_period_limit
+from hgait_warp.analysis.eval_result import commands_with_period_parked
 from hgait_warp.analysis.seeds import Spread, spread
 
 
@@ -184,15 +184,10 @@ def _summary(out: Path, runs) -> dict[str, dict]:
             "fidelity_error": {f"{c['command']:g}": c.get("fidelity_error_max") for c in ev["per_command"]},
             "power": {f"{c['command']:g}": c.get("power") for c in ev["per_command"]},  # W, sum |tau qd|
             "period": {f"{c['command']:g}": c.get("period") for c in ev["per_command"]},  # s, the CPG's mean
-            "period_at_limit": _period_at_limit(ev),  # commands whose CPG period sits at an end of its range
+            "period_at_limit": commands_with_period_parked(ev),  # where the CPG period sits at an end of its range
             "sweep_tracking_error": ev.get("sweep", {}).get("tracking_error"),
         }
     return summary
-
-
-def _period_at_limit(ev: dict) -> list[float] | None:
-    limits = (ev.get("evaluation") or {}).get("cpg_period_range")  # absent from evals before it was recorded
-    return None if limits is None else commands_at_period_limit(ev["per_command"], limits)
 
 
 def _table(summary: dict[str, dict]) -> Table:

@@ -220,6 +220,19 @@ def test_summary_reports_our_numbers(evals, paper, tmp_path):
     assert f"{ours['fall_rate']:.2f}" in row and ours["fall_rate"] == pytest.approx(1 / 3)
 
 
+def test_summary_marks_a_cpg_period_at_an_end_of_its_range(evals, paper, tmp_path):
+    # the synthetic trot's period is 0.6 - 0.25 v: 0.225 s at 1.5 m/s, the floor of a 0.225-1.2 s range
+    parked = {**evals[0], "evaluation": {"cpg_period_range": [0.225, 1.2], "fixed_period": None}}
+    make_report([parked], tmp_path, paper)
+    rows = {
+        line.split("|")[1].strip(): line for line in (tmp_path / "summary.md").read_text().splitlines() if "±" in line
+    }
+    assert "0.225 (at clamp)" in rows["1.5"] and "(at clamp)" not in rows["1.2"]
+    held = {**parked, "evaluation": {**parked["evaluation"], "fixed_period": 0.225}}  # asked for, not parked
+    make_report([held], tmp_path / "held", paper)
+    assert "(at clamp)" not in (tmp_path / "held" / "summary.md").read_text()
+
+
 def test_report_without_optional_parts_or_paper(evals, tmp_path):
     bare = {
         "controller": "trot",

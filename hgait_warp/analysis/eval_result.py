@@ -15,6 +15,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
+from hgait_warp.analysis.metrics import commands_at_period_limit
+
 MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
 
 Number = Optional[float]  # JSON null is NaN
@@ -223,6 +225,17 @@ def numbers(x: Any) -> np.ndarray:
 
 def rows_by_command(ev: Mapping[str, Any]) -> list[Mapping[str, Any]]:
     return sorted(ev["per_command"], key=lambda r: number(r["command"]))
+
+
+def commands_with_period_parked(ev: Mapping[str, Any]) -> list[float] | None:
+    """The commands at which the high level parks the CPG period at an end of its range
+    (``metrics.commands_at_period_limit``); None where the eval cannot tell: an end-to-end controller, a period held
+    by ``--period``, or an eval from before ``evaluation.cpg_period_range`` was recorded."""
+    evaluation = ev.get("evaluation") or {}
+    limits = evaluation.get("cpg_period_range")
+    if limits is None or evaluation.get("fixed_period") is not None:
+        return None
+    return commands_at_period_limit(rows_by_command(ev), limits)
 
 
 def column(ev: Mapping[str, Any], key: str) -> np.ndarray:

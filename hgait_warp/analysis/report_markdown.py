@@ -12,6 +12,7 @@ import numpy as np
 
 from hgait_warp.analysis.eval_result import (
     column,
+    commands_with_period_parked,
     fmt,
     number,
     numbers,
@@ -146,6 +147,7 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
         if paper_mode and ev.get("transition") and ev.get("transition") != paper_mode:
             lines += [f"The paper column is the paper's {key}, which used the `{paper_mode}` transition.", ""]
         rows = []
+        parked = {round(c, 6) for c in commands_with_period_parked(ev) or ()}
         for r in rows_by_command(ev):
             c = round(number(r["command"]), 6)
             te = f"{fmt(r.get('tracking_error'))} ± {fmt(r.get('tracking_error_std'))}"
@@ -163,7 +165,7 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
                     fmt(r.get("speed")),
                     fmt(r.get("power"), 1),
                     fmt(r.get("cot")),
-                    fmt(r.get("period")),
+                    fmt(r.get("period")) + (" (at clamp)" if c in parked else ""),
                     fmt(r.get("stride_period")),
                     fmt(r.get("fall_rate"), 2),
                     "—" if ev.get("controller_kind") == "end_to_end" or r.get("gait") is None else str(r["gait"]),
