@@ -4,6 +4,7 @@ smooth transition keep the CPG signal continuous; compilation is cached per dist
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 from pathlib import Path
 
@@ -614,7 +615,8 @@ def test_the_preloaded_modules_are_those_an_env_step_launches(monkeypatch, name,
         env.step_high()
     env.step()
     module_level = {m for m in launched if m in sys.modules}
-    assert module_level == set(step_modules(spec))
+    mjw = importlib.metadata.version("mujoco-warp")  # STEP_MODULES names the pinned release's modules
+    assert module_level == set(step_modules(spec)), f"mujoco-warp {mjw} installed; pyproject.toml pins the release"
     assert {m.name for m in env.kernels.modules()} <= launched
 
 
