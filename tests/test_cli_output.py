@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hgait_warp.sim.warp_log import COMPILE_NOTICE, WarpLogger
+from hgait_warp.sim.warp_log import COMPILE_NOTICE, NO_DRIVER_LINE, WarpLogger, without_native_line
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,6 +35,24 @@ def test_verbose_logger_passes_everything():
     log.debug("d")
     log.error("boom")
     assert out.getvalue().splitlines() == ["Module a load (cached)", "d", "Warp Error: boom"]
+
+
+def test_the_native_no_driver_line_alone_is_dropped(capfd):
+    """What native code writes to descriptor 2 during Warp's start passes on, less the no-driver line; the
+    function's result and exceptions pass through."""
+
+    def native_start(fail: bool):
+        os.write(2, f"Warp CUDA warning: {NO_DRIVER_LINE}. GPU execution will not be available.\n".encode())
+        os.write(2, b"Warp CUDA error: something else\n")
+        if fail:
+            raise RuntimeError("start failed")
+        return 7
+
+    assert without_native_line(native_start, NO_DRIVER_LINE)(False) == 7
+    assert capfd.readouterr().err == "Warp CUDA error: something else\n"
+    with pytest.raises(RuntimeError, match="start failed"):
+        without_native_line(native_start, NO_DRIVER_LINE)(True)
+    assert capfd.readouterr().err == "Warp CUDA error: something else\n"
 
 
 def _eval(tmp_path, out: str, *flags):
@@ -70,6 +88,7 @@ def test_eval_json_stdout_parses_and_verbose_goes_to_stderr(tmp_path):
     assert quiet.returncode == 0, quiet.stderr[-2000:]
     assert json.loads(quiet.stdout)["controller"] == "baseline"  # the whole of stdout is the JSON
     assert "Module " not in quiet.stderr and "initialized" not in quiet.stderr
+    assert NO_DRIVER_LINE not in quiet.stderr  # on a CPU-only machine; a GPU machine prints no such line
     loud = _eval(tmp_path, "loud.json", "--verbose")
     assert loud.returncode == 0, loud.stderr[-2000:]
     assert json.loads(loud.stdout)["controller"] == "baseline"

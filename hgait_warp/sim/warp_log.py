@@ -1,6 +1,7 @@
 """What Warp prints: by default nothing of its greeting and per-module load lines, one line on stderr
-when kernels are being compiled, and its warnings and errors on stderr as always; ``verbose`` brings
-every message back, on stderr, so stdout carries only a command's own (machine) output.
+when kernels are being compiled, and its warnings and errors on stderr as always (less its native
+"no CUDA driver" line on a CPU-only machine, which the commands say in their own words); ``verbose``
+brings every message back, on stderr, so stdout carries only a command's own (machine) output.
 
 ``configure`` takes effect before Warp initialises, without importing it: a command that never
 touches Warp (``hgait validate``) does not pay for its import.
@@ -8,12 +9,17 @@ touches Warp (``hgait validate``) does not pay for its import.
 
 from __future__ import annotations
 
+import functools
 import importlib.abc
 import importlib.machinery
+import os
 import sys
+import tempfile
 from typing import TextIO
 
 COMPILE_NOTICE = "compiling Warp kernels (first run ≈ 40 s; cached in the kernel cache afterwards)"
+# printed by Warp's native library (fprintf, so no logger sees it) whenever a machine has no GPU driver
+NO_DRIVER_LINE = "Could not find or load the NVIDIA CUDA driver"
 
 
 class WarpLogger:
@@ -50,6 +56,29 @@ class WarpLogger:
         self._write("Warp Error: " + message)
 
 
+def without_native_line(fn, line: str):
+    """``fn`` with what it writes to file descriptor 2 passed on to stderr, less the lines holding ``line``."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        sys.stderr.flush()
+        saved = os.dup(2)
+        with tempfile.TemporaryFile() as caught:
+            os.dup2(caught.fileno(), 2)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                sys.stderr.flush()
+                os.dup2(saved, 2)
+                os.close(saved)
+                caught.seek(0)
+                kept = [t for t in caught.read().decode(errors="replace").splitlines(True) if line not in t]
+                sys.stderr.write("".join(kept))
+                sys.stderr.flush()
+
+    return wrapped
+
+
 def apply(warp_module, verbose: bool) -> None:
     """Route an imported (not yet initialised) Warp's messages through ``WarpLogger``."""
     wp = warp_module
@@ -58,6 +87,9 @@ def apply(warp_module, verbose: bool) -> None:
         wp.set_logger(WarpLogger(verbose))
     else:  # older Warp: no logger to route through
         wp.config.quiet = not verbose
+    runtime = getattr(getattr(getattr(wp, "_src", None), "context", None), "Runtime", None)
+    if not verbose and runtime is not None and not hasattr(runtime.__init__, "__wrapped__"):
+        runtime.__init__ = without_native_line(runtime.__init__, NO_DRIVER_LINE)  # the driver probe runs here
 
 
 class _AfterImport(importlib.abc.MetaPathFinder):
