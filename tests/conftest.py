@@ -19,3 +19,28 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def cli():
+    """``cli(command, *args)``: the hgait app in-process (typer's runner); ``cli.commands`` names its commands."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    def invoke(*args):
+        return CliRunner().invoke(app, [str(a) for a in args])
+
+    invoke.commands = {c.name for c in app.registered_commands}
+    return invoke
+
+
+@pytest.fixture(scope="session")
+def finished_run(tmp_path_factory):
+    """A finished tiny trot run (4 envs, 1 iteration); tests that change it work on a copy."""
+    from hgait_warp.training.train import train
+    from tests.tiny_runs import tiny
+
+    run = tmp_path_factory.mktemp("finished") / "run"
+    train(tiny("trot"), run, device="cpu", tensorboard=False)
+    return run
