@@ -15,7 +15,7 @@ import torch
 
 from hgait_warp.sim.env import GaitEnv
 from hgait_warp.training.runner import Runner
-from tests.tiny_runs import make_spec, tiny, write_spec
+from tests.tiny_runs import make_spec, tiny, tiny_train, write_spec
 
 
 @pytest.fixture(scope="module")
@@ -145,17 +145,7 @@ def test_a_contact_buffer_overflow_names_the_size_to_set(cli, monkeypatch, tmp_p
     sizes = sim.default_sizes
     monkeypatch.setattr(sim, "default_sizes", lambda mjm: (1, sizes(mjm)[1]))  # one contact per world
     result = cli(
-        "train",
-        write_spec(tmp_path),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "2",
-        "--no-tensorboard",
-        "--out",
-        tmp_path / "run",
+        *tiny_train(write_spec(tmp_path), tmp_path / "run", iterations=2),
     )
     assert "Traceback" not in result.output
     assert result.exit_code == 1, result.output
@@ -212,17 +202,7 @@ def test_training_with_diverging_worlds_resets_and_counts_them(cli, tmp_path):
     spec_file = write_spec(tmp_path, tiny("trot"))
     run = tmp_path / "run"
     result = cli(
-        "train",
-        spec_file,
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "2",
-        "--no-tensorboard",
-        "--out",
-        run,
+        *tiny_train(spec_file, run, iterations=2),
         "--set",
         "robot.kp=1e5",
         *[f"--set=robot.torque_limit.{j}=1e5" for j in ("hip", "thigh", "calf")],

@@ -21,7 +21,7 @@ import torch
 from gaitspec.io import load_spec
 from hgait_warp.training.checkpoint import CheckpointError, load_checkpoint
 from hgait_warp.training.train import RunDirExists, train
-from tests.tiny_runs import PROC_ENV, RESULTS, ROOT, make_spec, snapshot, tiny, write_spec
+from tests.tiny_runs import PROC_ENV, RESULTS, ROOT, make_spec, snapshot, tiny, tiny_train, write_spec
 
 
 def test_an_existing_run_is_never_overwritten_without_force(cli, finished_run, tmp_path):
@@ -34,22 +34,12 @@ def test_an_existing_run_is_never_overwritten_without_force(cli, finished_run, t
     (run / "checkpoints" / "model_000099.pt").write_bytes((run / "checkpoints" / "latest.pt").read_bytes())
     (run / "notes.txt").write_text("mine\n")
     before = snapshot(run)
-    result = cli("train", write_spec(tmp_path), "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run)
+    result = cli(*tiny_train(write_spec(tmp_path), run))
     assert result.exit_code == 2 and "--force" in result.output
     assert snapshot(run) == before
     result = cli(
-        "train",
-        write_spec(tmp_path),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "1",
-        "--out",
-        run,
+        *tiny_train(write_spec(tmp_path), run),
         "--force",
-        "--no-tensorboard",
     )
     assert result.exit_code == 0, result.output
     assert len((run / "metrics.jsonl").read_text().splitlines()) == 1
@@ -115,7 +105,7 @@ def test_a_run_stopped_before_its_first_iteration_leaves_no_folder(cli, monkeypa
 
     monkeypatch.setattr(env, "GaitEnv", ctrl_c)
     run = tmp_path / "run"
-    result = cli("train", write_spec(tmp_path), "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run)
+    result = cli(*tiny_train(write_spec(tmp_path), run))
     assert result.exit_code == 130, result.output
     assert "nothing was saved" in result.output
     assert not run.exists()
@@ -123,16 +113,7 @@ def test_a_run_stopped_before_its_first_iteration_leaves_no_folder(cli, monkeypa
     mine.mkdir()
     (mine / "notes.txt").write_text("mine\n")
     result = cli(
-        "train",
-        write_spec(tmp_path),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "1",
-        "--out",
-        mine,
+        *tiny_train(write_spec(tmp_path), mine),
         "--force",
     )
     assert result.exit_code == 130, result.output
@@ -161,9 +142,7 @@ def test_a_second_writer_of_a_run_folder_is_refused_and_changes_nothing(cli, tmp
     before = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     held = RunLock(run)  # the first writer (flock: another open file description conflicts, in-process too)
     try:
-        result = cli(
-            "train", spec_file, "--device", "cpu", "--num-envs", "4", "--iterations", "1", "--out", run, "--force"
-        )
+        result = cli(*tiny_train(spec_file, run), "--force")
         assert result.exit_code == 2, result.output
         assert "another hgait process" in " ".join(result.output.split()) and f"pid {os.getpid()}" in result.output
         after = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from hgait_warp.training.checkpoint import load_checkpoint
-from tests.tiny_runs import PROC_ENV, ROOT, write_spec
+from tests.tiny_runs import PROC_ENV, ROOT, tiny_train, write_spec
 
 
 def start_training(spec_file: Path, run: Path) -> subprocess.Popen:
@@ -173,17 +173,7 @@ def test_ctrl_c_during_the_export_waits_for_the_controller_and_provenance(cli, m
     _signal_during_export(monkeypatch, 2)
     run = tmp_path / "run"
     result = cli(
-        "train",
-        write_spec(tmp_path),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "1",
-        "--no-tensorboard",
-        "--out",
-        run,
+        *tiny_train(write_spec(tmp_path), run),
     )
     out = " ".join(result.output.split())
     assert "nothing was saved" not in out and "Traceback" not in out

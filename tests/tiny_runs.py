@@ -31,5 +31,11 @@ def write_spec(tmp_path: Path, spec=None) -> Path:
     return path
 
 
+def tiny_train(spec_file: Path, out: Path, iterations: int = 1) -> list:
+    """``hgait train``'s arguments for a tiny CPU run of ``spec_file`` into ``out``."""
+    args = ["--device", "cpu", "--num-envs", "4", "--iterations", iterations, "--no-tensorboard", "--out", out]
+    return ["train", spec_file, *args]
+
+
 def snapshot(run: Path) -> dict[str, bytes]:
     return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
