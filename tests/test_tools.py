@@ -423,12 +423,13 @@ def test_eval_overrides_changes_only_what_it_sets_and_names_a_bad_field(tmp_path
     run = untrained_pace_controller(tmp_path)
     tool = load_tool("eval_overrides")
     opts = "--commands 0.6 --envs 2 --seconds 1 --warmup 0.5".split() + ["--out", str(tmp_path / "lines.jsonl")]
-    assert tool.main([str(run), *opts]) == 0
+    assert tool.main([str(run), *opts, "--sweep", "1"]) == 0
     assert tool.main([str(run), *opts, "--set", "cpg.amplitude_min=0.5"]) == 0
     plain, floored = (json.loads(line) for line in (tmp_path / "lines.jsonl").read_text().splitlines())
-    direct = evaluate(run, "cpu", commands=(0.6,), envs_per_command=2, seconds=1.0, warmup=0.5, sweep_seconds=0.0)
+    direct = evaluate(run, "cpu", commands=(0.6,), envs_per_command=2, seconds=1.0, warmup=0.5, sweep_seconds=1.0)
     assert plain["overrides"] == [] and floored["overrides"] == ["cpg.amplitude_min=0.5"]
     assert plain["per_command"][0]["tracking_error"] == direct["per_command"][0]["tracking_error"]
+    assert plain["sweep_tracking_error"] == direct["sweep"]["tracking_error"] and "sweep_tracking_error" not in floored
     # an untrained policy's A sits near the transform's middle; a floor of 0.5 rad swings the thighs harder
     assert floored["per_command"][0]["power"] != plain["per_command"][0]["power"]
     capsys.readouterr()

@@ -3,11 +3,12 @@ trained policy bound when its thigh amplitude is floored (cpg.amplitude_min), wa
 period range, cope with other PD gains? Only fields that leave the networks' inputs and outputs alone make sense.
 
     python tools/eval_overrides.py RUN --set cpg.amplitude_min=0.1 [--set ...] [--commands 0.9,1.2,1.5]
-        [--envs 8] [--seconds 6] [--device cpu] [--out FILE.jsonl]
+        [--envs 8] [--seconds 6] [--sweep 12] [--device cpu] [--out FILE.jsonl]
 
 Prints (and with --out appends) one JSON line: the run, the overrides, and per command the tracking error,
-power, CPG period, gait, footfall phases relative to FR and the largest fidelity error. Without --set it is
-the run's own spec, the line to compare with.
+power, CPG period, gait, footfall phases relative to FR and the largest fidelity error; with ``--sweep`` also
+the 0.3 -> 1.5 m/s sweep's tracking error (e.g. a jump-trained controller under ``transition.mode=smooth``).
+Without --set it is the run's own spec, the line to compare with.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--envs", type=int, default=8, help="envs per command")
     parser.add_argument("--seconds", type=float, default=6.0, help="seconds simulated per env")
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds left out at the start")
+    parser.add_argument("--sweep", type=float, default=0.0, help="seconds of the 0.3 -> 1.5 m/s sweep (0: none)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", type=Path, help="append the line to this JSONL file")
     args = parser.parse_args(argv)
@@ -42,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = evaluate(
             args.run, args.device, commands=commands, envs_per_command=args.envs, seconds=args.seconds,
-            warmup=args.warmup, sweep_seconds=0.0, spec_overrides=args.overrides,
+            warmup=args.warmup, sweep_seconds=args.sweep, spec_overrides=args.overrides,
         )  # fmt: skip
     except OverrideError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -55,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         "warmup": args.warmup,
         "per_command": [{k: row.get(k) for k in KEYS} for row in result["per_command"]],
     }
+    if "sweep" in result:
+        line["sweep_tracking_error"] = result["sweep"]["tracking_error"]
     text = json.dumps(line)
     print(text)
     if args.out is not None:
