@@ -159,8 +159,17 @@ def evaluate(
     console = Console(width=max(Console().width, 140))
     console.print(table)
     if "sweep" in result:
+        from hgait_warp.analysis import metrics
+
+        split = metrics.sweep_at_changes(result["sweep"])
+        at = (
+            f" ({fmt(split['at_changes'], '.3f')} within {metrics.CHANGE_WINDOW:g} s of its {split['changes']} gait "
+            f"changes, {fmt(split['between_changes'], '.3f')} between)"
+            if split["changes"]
+            else ""
+        )
         console.print(
-            f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s"
+            f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s{at}"
         )
     if note := _period_limit_note(result):
         console.print(note)

@@ -21,7 +21,7 @@ from hgait_warp.analysis.eval_result import (
     paper_tracking,
     rows_by_command,
 )
-from hgait_warp.analysis.metrics import ENERGY_BIN_WIDTH, FIDELITY_TARGET
+from hgait_warp.analysis.metrics import CHANGE_WINDOW, ENERGY_BIN_WIDTH, FIDELITY_TARGET, sweep_at_changes
 from hgait_warp.analysis.report_figures import energy_bins, gait_names, sweep_error
 from hgait_warp.analysis.seeds import seeds_markdown
 
@@ -231,19 +231,34 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
         rows = []
         for ev, label in order:
             fixed = column(ev, "tracking_error")
+            split = sweep_at_changes(ev["sweep"])
             rows.append(
                 [
                     label,
                     str(ev.get("transition", "—")),
                     fmt(sweep_error(ev)),
+                    fmt(split["at_changes"]) if split["changes"] else "—",
+                    fmt(split["between_changes"]),
                     fmt(np.nanmean(fixed) if np.isfinite(fixed).any() else math.nan),
                 ]
             )
         lines += _md_table(
-            ["controller", "transition", "tracking error through the sweep (m/s)", "mean over fixed commands (m/s)"],
+            [
+                "controller",
+                "transition",
+                "tracking error through the sweep (m/s)",
+                f"within {CHANGE_WINDOW:g} s of a gait change",
+                "between gait changes",
+                "mean over fixed commands (m/s)",
+            ],
             rows,
         )
-        lines.append("")
+        lines += [
+            "",
+            f"The sweep's error within {CHANGE_WINDOW:g} s of a gait change against the rest (over the trace's mean "
+            "velocity) is what the transitions cost beyond walking the ramp.",
+            "",
+        ]
     return "\n".join(lines)
 
 
