@@ -4,8 +4,8 @@ smooth transition keep the CPG signal continuous; compilation is cached per dist
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -579,51 +579,92 @@ def test_env_launches_pass_each_buffer_under_its_own_name(monkeypatch):
                 assert held & aliases.get(stem, {stem}), f"{key}.{param} gets {held or type(value).__name__}"
 
 
-def record_launched_modules(monkeypatch) -> set[str]:
-    """The names of the Warp modules launched from now on (filled in as ``wp.launch`` is called)."""
-    launched: set[str] = set()
-    real_launch = wp.launch
+def record_launches(monkeypatch) -> dict:
+    """(module, block size) of every Warp kernel launched from now on (``wp.launch``, ``wp.launch_tiled``), each
+    mapped to whether the module was already loaded for that block size at its first launch."""
+    from warp._src.context import _resolve_launch_block_dim
 
-    def recording_launch(kernel, *args, **kwargs):
-        dim = kwargs.get("dim", args[0] if args else 0)
-        if math.prod(dim if isinstance(dim, (tuple, list)) else (dim,)) > 0:  # Warp loads nothing for an
-            launched.add(kernel.module.name)  # empty launch (MuJoCo Warp's sensors, of which we have none)
-        return real_launch(kernel, *args, **kwargs)
+    launched: dict = {}
+    real_launch, real_tiled = wp.launch, wp.launch_tiled
 
-    monkeypatch.setattr(wp, "launch", recording_launch)
+    def note(kernel, dim, block_dim, device):
+        if math.prod(dim if isinstance(dim, (tuple, list)) else (dim,)) > 0:  # Warp loads nothing for an empty
+            dev = wp.get_device(device)  # launch (MuJoCo Warp's sensors, of which we have none)
+            size = _resolve_launch_block_dim(dev, block_dim)
+            launched.setdefault((kernel.module, size), (dev.context, size) in kernel.module.execs)
+
+    def launch(kernel, dim, *args, **kwargs):
+        note(kernel, dim, kwargs.get("block_dim"), kwargs.get("device"))
+        return real_launch(kernel, dim, *args, **kwargs)
+
+    def launch_tiled(kernel, *args, **kwargs):
+        note(kernel, kwargs["dim"], kwargs["block_dim"], kwargs.get("device"))
+        return real_tiled(kernel, *args, **kwargs)
+
+    monkeypatch.setattr(wp, "launch", launch)
+    monkeypatch.setattr(wp, "launch_tiled", launch_tiled)
     return launched
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("randomized", [False, True])
-@pytest.mark.parametrize("name", ["multigait", "baseline"])
-def test_the_preloaded_modules_are_those_an_env_step_launches(monkeypatch, name, randomized):
-    """The modules that ``GaitEnv`` compiles in parallel before the first step are exactly the module-level
-    ones whose kernels a reset, a high- and a low-level step launch (none missed, none compiled for
-    nothing), and the spec's own kernels' modules are among them."""
-    import sys
+FIRST_STEP = """
+import json, sys
+import pytest
+from gaitspec.io import load_spec
+from hgait_warp.sim.env import GaitEnv
+from tests.test_gait_kernels import record_launches
 
-    from hgait_warp.sim.env import GaitEnv, step_modules
-
-    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / f"{name}.yaml")
-    if randomized:
-        spec = spec.model_copy(update={"randomization": spec.randomization.model_validate({"friction": [0.6, 1.0]})})
-    env = GaitEnv(spec, 2)
-    launched = record_launched_modules(monkeypatch)
+spec = load_spec(sys.argv[1])
+if sys.argv[2] == "randomized":
+    spec = spec.model_copy(update={"randomization": spec.randomization.model_validate({"friction": [0.6, 1.0]})})
+env = GaitEnv(spec, 2)
+with pytest.MonkeyPatch.context() as monkeypatch:
+    launched = record_launches(monkeypatch)
     env.reset()
     if env.hierarchical:
         env.step_high()
     env.step()
-    module_level = {m for m in launched if m in sys.modules}
-    mjw = importlib.metadata.version("mujoco-warp")  # STEP_MODULES names the pinned release's modules
-    assert module_level == set(step_modules(spec)), f"mujoco-warp {mjw} installed; pyproject.toml pins the release"
-    assert {m.name for m in env.kernels.modules()} <= launched
+physics = set(env.world._physics_launches())
+print(json.dumps({
+    "not_preloaded": sorted(m.name for (m, _), loaded in launched.items() if not loaded),
+    "preloaded_for_nothing": sorted(m.name for m, _ in physics - set(launched)),
+    "spec_kernels_launched": {m.name for m in env.kernels.modules()} <= {m.name for m, _ in launched},
+    "launches": len(launched),
+}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, randomized", [("multigait", "randomized"), ("baseline", "nominal")])
+def test_the_first_env_step_compiles_nothing(name, randomized):
+    """Every kernel that a reset, a high- and a low-level step launch is in a module ``GaitEnv`` loaded before
+    them (on a cold cache: compiled in parallel), MuJoCo Warp's found by a dry run of its step; and every module
+    that dry run found is one the step launches (none compiled for nothing). In a fresh process: in this one,
+    other tests have loaded the modules already."""
+    import json
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    spec = root / "specs" / f"{name}.yaml"
+    out = subprocess.run(
+        [sys.executable, "-c", FIRST_STEP, str(spec), randomized],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "PYTHONPATH": str(root)},
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["not_preloaded"] == [] and result["preloaded_for_nothing"] == [], result
+    assert result["spec_kernels_launched"] and result["launches"] > 30, result
 
 
 @pytest.mark.slow
 def test_the_runner_preloads_the_modules_its_rollout_adds(monkeypatch):
-    """Beyond the env step's modules a training rollout launches exactly ``Runner.WARP_MODULES``, which
-    ``hgait train`` hands to ``GaitEnv(preload=)`` so that a cold cache compiles them with the rest."""
+    """Beyond the env step's modules (ours and MuJoCo Warp's) a training rollout launches exactly
+    ``Runner.WARP_MODULES``, which ``hgait train`` hands to ``GaitEnv(preload=)`` so that a cold cache compiles
+    them with the rest."""
     import sys
 
     from hgait_warp.sim.env import GaitEnv, step_modules
@@ -633,7 +674,10 @@ def test_the_runner_preloads_the_modules_its_rollout_adds(monkeypatch):
     data = spec.model_dump()
     data["train"] = {**data["train"], "num_envs": 2, "rollout_steps": 10}
     spec = type(spec).model_validate(data)
-    runner = Runner(spec, GaitEnv(spec, 2, preload=Runner.WARP_MODULES), cuda_graph=False)
-    launched = record_launched_modules(monkeypatch)
+    env = GaitEnv(spec, 2, preload=Runner.WARP_MODULES)
+    runner = Runner(spec, env, cuda_graph=False)
+    launched = record_launches(monkeypatch)
     runner.rollout()
-    assert {m for m in launched if m in sys.modules} - set(step_modules(spec)) == set(Runner.WARP_MODULES)
+    physics = {m.name for m, _ in env.world._physics_launches()}
+    module_level = {m.name for m, _ in launched if m.name in sys.modules}
+    assert module_level - set(step_modules(spec)) - physics == set(Runner.WARP_MODULES)

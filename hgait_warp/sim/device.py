@@ -3,6 +3,7 @@ CUDA graph can hold both."""
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -30,16 +31,73 @@ def use_shared_stream(device: str) -> None:
 
 
 def preload_modules(device: str, modules: Sequence[object]) -> None:
-    """Load Warp ``modules`` (``wp.Module`` objects or module names) on ``device``, compiling on a cold
-    kernel cache in parallel (one thread per module up to the core count) rather than one by one at each
-    module's first launch; from a warm cache this only loads what the first launch would have loaded."""
+    """Load Warp ``modules`` on ``device``, compiling on a cold kernel cache in parallel (one thread per module
+    up to the core count) rather than one by one at each module's first launch; from a warm cache this only
+    loads what the first launch would have loaded. Each is a ``wp.Module``, a module name, or a
+    ``(wp.Module, block_dim)`` pair from ``dry_launches`` (a tiled kernel's module loads for its block size)."""
     wp.init()
-    # a name not imported (another MuJoCo Warp's layout) is left to load, or not, at its first launch
-    resolved = [
-        wp.get_module(m) if isinstance(m, str) else m for m in modules if not isinstance(m, str) or m in sys.modules
-    ]
-    workers = min(len(resolved), os.cpu_count() or 1)
-    wp.force_load(device=device, modules=resolved, max_workers=workers if workers > 1 else 0)
+    dev = wp.get_device(device)
+    by_block: dict[int | None, dict[wp.Module, None]] = {}
+    for m in modules:
+        module, block_dim = m if isinstance(m, tuple) else (m, None)
+        if isinstance(module, str):
+            if module not in sys.modules:  # a name not imported is left to load, or not, at its first launch
+                continue
+            module = wp.get_module(module)
+        if block_dim is not None and (dev.context, block_dim) in module.execs:
+            continue
+        by_block.setdefault(block_dim, {})[module] = None
+    workers = os.cpu_count() or 1
+    for block_dim, group in by_block.items():  # one block size at a time, its modules in parallel
+        # the largest first (kernels and functions as their size), so that no long compile starts last
+        ordered = sorted(group, key=lambda m: -(len(m.kernels) + len(m.functions)))
+        n = min(len(ordered), workers)
+        wp.force_load(device=device, modules=ordered, block_dim=block_dim, max_workers=n if n > 1 else 0)
+
+
+def dry_launches(device: str, fn: Callable[[], object]) -> list[tuple[wp.Module, int]]:
+    """The (module, block size) of every kernel ``fn()`` launches on ``device``, found without launching any:
+    ``fn`` runs with ``wp.launch`` and ``wp.launch_tiled`` recording instead, and ``wp.capture_while`` and
+    ``wp.capture_if`` running each body once. For graph-capturable code (no host read steers its launches) on
+    data it may leave wrong, a throwaway copy: on a cold cache its modules then compile in parallel
+    (``preload_modules``) instead of one by one at their first launch."""
+    from warp._src.context import _resolve_launch_block_dim
+
+    found: dict[tuple[wp.Module, int], None] = {}
+
+    def record(kernel, dim, *args, block_dim=None, device=None, **kwargs):
+        sizes = dim if isinstance(dim, (tuple, list)) else (dim,)
+        if math.prod(sizes) > 0:  # Warp loads nothing for an empty launch
+            found[(kernel.module, _resolve_launch_block_dim(wp.get_device(device), block_dim))] = None
+
+    def record_tiled(kernel, *args, dim, block_dim, device=None, **kwargs):
+        record(kernel, dim, block_dim=block_dim, device=device)
+
+    def body_once(condition, while_body, stream=None, **kwargs):
+        if callable(while_body):
+            while_body(**kwargs)
+
+    def both_branches(condition, on_true=None, on_false=None, stream=None, **kwargs):
+        for branch in (on_true, on_false):
+            if callable(branch):
+                branch(**kwargs)
+
+    stand_ins = {
+        "launch": record,
+        "launch_tiled": record_tiled,
+        "capture_while": body_once,
+        "capture_if": both_branches,
+    }
+    real = {name: getattr(wp, name) for name in stand_ins}
+    try:
+        for name, stand_in in stand_ins.items():
+            setattr(wp, name, stand_in)
+        with wp.ScopedDevice(device):
+            fn()
+    finally:
+        for name, fn_real in real.items():
+            setattr(wp, name, fn_real)
+    return list(found)
 
 
 def resolve_device(name: str) -> str:

@@ -20,22 +20,12 @@ from gaitspec import GaitSpec
 from hgait_warp.gait.compiler import compile_gait
 from hgait_warp.gait.constants import NUM_LEGS, NUM_TERMS
 from hgait_warp.gait.episode import begin_cpg_window
-from hgait_warp.sim.device import capture_launches, preload_modules, use_shared_stream
+from hgait_warp.sim.device import capture_launches, use_shared_stream
 from hgait_warp.sim.randomization import NOISE_SALT, salted_seed
 from hgait_warp.sim.world import LaikagoWorld
 
-# The modules of the kernels that every env step launches and that are defined at module level (MuJoCo Warp
-# builds its other kernels in factories during the first step, so those still compile one by one).
-STEP_MODULES = (
-    "mujoco_warp._src.forward",
-    "mujoco_warp._src.smooth",
-    "mujoco_warp._src.passive",
-    "mujoco_warp._src.solver",
-    "mujoco_warp._src.support",
-    "mujoco_warp._src.constraint",
-    "hgait_warp.sim.state_kernels",
-    "hgait_warp.gait.episode",
-)
+# Our modules whose kernels every env step launches (the world finds MuJoCo Warp's by a dry run of its step).
+STEP_MODULES = ("hgait_warp.sim.state_kernels", "hgait_warp.gait.episode")
 
 
 def step_modules(spec: GaitSpec) -> tuple[str, ...]:
@@ -55,8 +45,9 @@ class GaitEnv:
         use_shared_stream(device)
         self.kernels = compile_gait(spec)
         # cold cache: the step's modules and the caller's (``preload``, e.g. the runner's) compiled in parallel
-        preload_modules(device, [*step_modules(spec), *self.kernels.modules(), *preload])
-        self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed)
+        # with the physics' as the world is built
+        modules = [*step_modules(spec), *self.kernels.modules(), *preload]
+        self.world = LaikagoWorld(spec, num_envs, device=device, seed=self.seed, preload=modules)
         k = self.kernels.constants
         self.constants = k
         self.hierarchical = k.hierarchical

@@ -28,6 +28,7 @@ State semantics (see ``docs/equations.md``):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from types import SimpleNamespace
 
 import mujoco
@@ -37,6 +38,7 @@ import warp as wp
 
 from gaitspec.models import GaitSpec
 from hgait_warp.sim import robot as laikago
+from hgait_warp.sim.device import dry_launches, preload_modules
 from hgait_warp.sim.randomization import DomainRandomization
 from hgait_warp.sim.sizing import default_sizes, standing_rows
 from hgait_warp.sim.state_kernels import (
@@ -93,8 +95,11 @@ class LaikagoWorld:
         *,
         nconmax: int | None = None,
         njmax: int | None = None,
+        preload: Sequence[object] = (),
         **solver_options,
     ):
+        """``preload``: the caller's Warp modules (``device.preload_modules``), compiled in parallel with the
+        physics' before the world's first launch."""
         wp.init()
         self.spec = spec
         self.num_envs = int(num_envs)
@@ -141,6 +146,8 @@ class LaikagoWorld:
             role[laikago.fall_geom_ids(mjm)] = ROLE_FALL
             self._geom_role = ints(role)
             self._kp, self._kd = float(robot.kp), float(robot.kd)
+            # cold cache: every module of the first launches below and of the first step compiled in parallel
+            preload_modules(self.device, [*preload, *self._physics_launches()])
             self.domain = DomainRandomization(
                 spec.randomization,
                 self.m,
@@ -325,6 +332,19 @@ class LaikagoWorld:
             )
 
     # ------------------------------------------------------------------ internals
+    def _physics_launches(self) -> list:
+        """MuJoCo Warp's (module, block size) pairs of a physics step and the kinematics refresh, from a dry run
+        on a one-world copy: whichever kernels this release's factories build for this model."""
+
+        def step(d) -> None:
+            mjw.step(self.m, d)
+            mjw.kinematics(self.m, d)
+            mjw.com_pos(self.m, d)
+            mjw.com_vel(self.m, d)
+
+        copy = mjw.put_data(self.mjm, mujoco.MjData(self.mjm), nworld=1, nconmax=self.nconmax, njmax=self.njmax)
+        return dry_launches(self.device, lambda: step(copy))
+
     def _refresh_kinematics(self) -> None:
         # Poses, subtree COMs and spatial velocities of the current qpos/qvel (step leaves those of
         # the pre-integration state); the next step recomputes them anyway, so this changes nothing.
