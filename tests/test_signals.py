@@ -20,26 +20,17 @@ from hgait_warp.training.checkpoint import load_checkpoint
 from tests.tiny_runs import PROC_ENV, ROOT, tiny_train, write_spec
 
 
+def hgait_process(*args, **popen) -> subprocess.Popen:
+    """``python -m cli ARGS`` in its own process, stdout and stderr together as text."""
+    command = [sys.executable, "-m", "cli", *map(str, args)]
+    return subprocess.Popen(
+        command, cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen
+    )
+
+
 def start_training(spec_file: Path, run: Path) -> subprocess.Popen:
-    args = [
-        sys.executable,
-        "-m",
-        "cli",
-        "train",
-        str(spec_file),
-        "--device",
-        "cpu",
-        "--num-envs",
-        "4",
-        "--iterations",
-        "100000",
-        "--checkpoint-every",
-        "100000",
-        "--no-tensorboard",
-        "--out",
-        str(run),
-    ]
-    return subprocess.Popen(args, cwd=ROOT, env=PROC_ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    options = ["--device", "cpu", "--num-envs", 4, "--iterations", 100000, "--checkpoint-every", 100000]
+    return hgait_process("train", spec_file, *options, "--no-tensorboard", "--out", run)
 
 
 def read_until_first_iteration(proc: subprocess.Popen, deadline: float) -> str:
@@ -78,26 +69,8 @@ def test_sigint_and_sigterm_save_a_checkpoint_exit_cleanly_and_resume(tmp_path):
         stopped[sig] = load_checkpoint(run / "checkpoints" / "latest.pt")["iteration"]
         assert stopped[sig] >= 1
         assert len((run / "metrics.jsonl").read_text().splitlines()) == stopped[sig]
-        resumed[sig] = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "cli",
-                "train",
-                str(spec),
-                "--device",
-                "cpu",
-                "--no-tensorboard",
-                "--resume",
-                str(run),
-                "--iterations",
-                str(stopped[sig] + 1),
-            ],
-            cwd=ROOT,
-            env=PROC_ENV,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+        resumed[sig] = hgait_process(
+            "train", spec, "--device", "cpu", "--no-tensorboard", "--resume", run, "--iterations", stopped[sig] + 1
         )
     for sig, proc in resumed.items():
         out, _ = proc.communicate(timeout=180)
@@ -122,23 +95,13 @@ def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
     # around its start-up. Before: a KeyboardInterrupt traceback from the middle of an import.
     spec_file = write_spec(tmp_path)
     for delay in (0.15, 0.3, 0.5, 0.7, 0.9, 1.2, 2.0, 3.0):
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "cli",
-                "train",
-                str(spec_file),
-                "--device",
-                "cpu",
-                "--out",
-                str(tmp_path / f"run-{delay}"),
-            ],
-            cwd=ROOT,
-            env=PROC_ENV,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
+        proc = hgait_process(
+            "train",
+            spec_file,
+            "--device",
+            "cpu",
+            "--out",
+            tmp_path / f"run-{delay}",
             # as from a terminal: a shell's background job (`cmd &`, how CI may be launched) inherits SIGINT
             # ignored, and Python then keeps ignoring it until train installs its own handler
             preexec_fn=_default_sigint,
