@@ -168,9 +168,11 @@ case "$phase" in
     for cache in cold warm; do
       rm -rf "/tmp/startup-$cache"
       t0=$(date +%s.%N)
-      python3 -m cli train specs/multigait.yaml --device "$DEVICE" \
+      # --verbose: each module's load line; a cold first_iteration near the warm one means the preload left nothing
+      python3 -m cli --verbose train specs/multigait.yaml --device "$DEVICE" \
         --iterations 1 --out "/tmp/startup-$cache" --no-tensorboard < /dev/null > "$OUT/startup-$cache.log" 2>&1
       echo "$cache: $(python3 -c "print(round($(date +%s.%N) - $t0, 1))") s launch to exit" | tee -a "$OUT/startup.txt"
+      echo "$cache: $(grep -c '(compiled)' "$OUT/startup-$cache.log") modules compiled" | tee -a "$OUT/startup.txt"
       python3 -c "import json,sys; p=json.load(open(sys.argv[1])); print(sys.argv[2], p['device'], p['startup_s'])" \
         "/tmp/startup-$cache/provenance.json" "$cache" | tee -a "$OUT/startup.txt"
     done
