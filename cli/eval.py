@@ -163,11 +163,12 @@ def evaluate(
 
         split = metrics.sweep_at_changes(result["sweep"])
         at = (
-            f" ({fmt(split['at_changes'], '.3f')} within {metrics.CHANGE_WINDOW:g} s of its {split['changes']} gait "
-            f"changes, {fmt(split['between_changes'], '.3f')} between)"
+            f"{fmt(split['at_changes'], '.3f')} within {metrics.CHANGE_WINDOW:g} s of its {split['changes']} gait "
+            f"changes, {fmt(split['between_changes'], '.3f')} between them"
             if split["changes"]
-            else ""
+            else f"{fmt(split['between_changes'], '.3f')} after it"
         )
+        at = f" ({fmt(split['from_rest'], '.3f')} in its first {metrics.SWEEP_START:g} s from rest, {at})"
         console.print(
             f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s{at}"
         )

@@ -288,17 +288,17 @@ def test_commands_at_period_limit_are_those_within_the_tolerance_of_either_end()
     assert m.commands_at_period_limit(rows, (0.1, 1.2), tol=0.0) == [0.6]
 
 
-def test_the_sweep_error_at_gait_changes_against_between_them():
-    # hand-computed: one change at t = 3.0 s; within 0.75 s of it (t = 2.5, 3.0, 3.5) the error is 0.3, elsewhere
-    # 0.1; a dead step (alive False) and a missing velocity (None) count nowhere
+def test_the_sweep_error_from_rest_at_gait_changes_and_between_them():
+    # hand-computed: the first second (t = 0, 0.5) errs 0.5; one change at t = 3.0 s, within 0.75 s of it (t = 2.5,
+    # 3.0, 3.5) the error is 0.3, elsewhere 0.1; a dead step (alive False) and a missing velocity (None) count nowhere
     time = [0.5 * i for i in range(12)]
     gait = [0] * 6 + [1] * 6
-    velocity = [0.9, 0.9, 0.9, 0.9, 0.9, 0.7, 0.7, 0.7, 0.9, None, 0.9, 5.0]
+    velocity = [0.5, 0.5, 0.9, 0.9, 0.9, 0.7, 0.7, 0.7, 0.9, None, 0.9, 5.0]
     alive = [True] * 11 + [False]
     sweep = {"time": time, "command": [1.0] * 12, "velocity": velocity, "gait": gait, "alive": alive}
     split = m.sweep_at_changes(sweep)
-    assert split["changes"] == 1
+    assert split["changes"] == 1 and split["from_rest"] == pytest.approx(0.5)
     assert split["at_changes"] == pytest.approx(0.3) and split["between_changes"] == pytest.approx(0.1)
     one_gait = m.sweep_at_changes({**sweep, "gait": [0] * 12})
     assert one_gait["changes"] == 0 and math.isnan(one_gait["at_changes"])
-    assert one_gait["between_changes"] == pytest.approx((7 * 0.1 + 3 * 0.3) / 10)  # every counted step
+    assert one_gait["between_changes"] == pytest.approx((5 * 0.1 + 3 * 0.3) / 8)  # every counted step after 1 s

@@ -190,24 +190,31 @@ def sweep_tracking_error(command: Any, velocity: Any, alive: Any = None, warmup_
 
 
 CHANGE_WINDOW = 0.75  # s either side of a gait change: the part of a sweep that a transition can disturb
+SWEEP_START = 1.0  # s: the sweep's first hold, which starts from rest
 
 
 def sweep_at_changes(sweep: Mapping[str, Any], window: float = CHANGE_WINDOW) -> dict[str, float]:
-    """A sweep trace's tracking error at its gait changes (steps within ``window`` s of one) and between them,
-    over the trace's mean velocity and alive steps: what the transitions cost beyond walking the ramp.
-    ``at_changes`` is NaN where the gait never changes (one gait, an end-to-end controller)."""
+    """A sweep trace's tracking error in three parts, over the trace's mean velocity and alive steps: its first
+    ``SWEEP_START`` s (``from_rest``: the start from standing), the steps within ``window`` s of a gait change
+    after that (``at_changes``, NaN where the gait never changes) and the rest (``between_changes``): what the
+    transitions cost beyond walking the ramp."""
     time = np.asarray(sweep["time"], float)
     command = np.asarray(sweep["command"], float)
     velocity = np.asarray([math.nan if v is None else v for v in sweep["velocity"]], float)
     gait = np.asarray([-1 if g is None else g for g in sweep.get("gait") or [-1] * len(time)], int)
     alive = np.asarray(sweep.get("alive") or [True] * len(time), bool) & np.isfinite(velocity)
+    start = time < SWEEP_START
     near = np.zeros(len(time), bool)
     changes = np.flatnonzero(np.diff(gait) != 0) + 1
     for i in changes:
         near |= np.abs(time - time[i]) <= window
-    at = sweep_tracking_error(command[near], velocity[near], alive[near]) if near.any() else math.nan
-    between = sweep_tracking_error(command[~near], velocity[~near], alive[~near])
-    return {"at_changes": at, "between_changes": between, "changes": len(changes)}
+    near &= ~start
+    rest = ~near & ~start
+
+    def part(mask: np.ndarray) -> float:
+        return sweep_tracking_error(command[mask], velocity[mask], alive[mask]) if mask.any() else math.nan
+
+    return {"from_rest": part(start), "at_changes": part(near), "between_changes": part(rest), "changes": len(changes)}
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,7 +21,13 @@ from hgait_warp.analysis.eval_result import (
     paper_tracking,
     rows_by_command,
 )
-from hgait_warp.analysis.metrics import CHANGE_WINDOW, ENERGY_BIN_WIDTH, FIDELITY_TARGET, sweep_at_changes
+from hgait_warp.analysis.metrics import (
+    CHANGE_WINDOW,
+    ENERGY_BIN_WIDTH,
+    FIDELITY_TARGET,
+    SWEEP_START,
+    sweep_at_changes,
+)
 from hgait_warp.analysis.report_figures import energy_bins, gait_names, sweep_error
 from hgait_warp.analysis.seeds import seeds_markdown
 
@@ -237,6 +243,7 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
                     label,
                     str(ev.get("transition", "—")),
                     fmt(sweep_error(ev)),
+                    fmt(split["from_rest"]),
                     fmt(split["at_changes"]) if split["changes"] else "—",
                     fmt(split["between_changes"]),
                     fmt(np.nanmean(fixed) if np.isfinite(fixed).any() else math.nan),
@@ -247,16 +254,18 @@ def summary_markdown(evals, labels, paper, figures: Sequence[Path]) -> str:
                 "controller",
                 "transition",
                 "tracking error through the sweep (m/s)",
+                f"its first {SWEEP_START:g} s, from rest",
                 f"within {CHANGE_WINDOW:g} s of a gait change",
-                "between gait changes",
+                "the rest",
                 "mean over fixed commands (m/s)",
             ],
             rows,
         )
         lines += [
             "",
-            f"The sweep's error within {CHANGE_WINDOW:g} s of a gait change against the rest (over the trace's mean "
-            "velocity) is what the transitions cost beyond walking the ramp.",
+            f"The sweep's error in its first {SWEEP_START:g} s (the start from standing), within {CHANGE_WINDOW:g} s "
+            "of a gait change after that, and in the rest (over the trace's mean velocity): the second against the "
+            "third is what the transitions cost beyond walking the ramp.",
             "",
         ]
     return "\n".join(lines)
