@@ -159,16 +159,16 @@ def evaluate(
     console = Console(width=max(Console().width, 140))
     console.print(table)
     if "sweep" in result:
-        from hgait_warp.analysis import metrics
+        from hgait_warp.analysis import velocity_sweep as vs
 
-        split = metrics.sweep_at_changes(result["sweep"])
+        split = vs.sweep_at_changes(result["sweep"])
         at = (
-            f"{fmt(split['at_changes'], '.3f')} within {metrics.CHANGE_WINDOW:g} s of its {split['changes']} gait "
+            f"{fmt(split['at_changes'], '.3f')} within {vs.CHANGE_WINDOW:g} s of its {split['changes']} gait "
             f"changes, {fmt(split['between_changes'], '.3f')} between them"
             if split["changes"]
             else f"{fmt(split['between_changes'], '.3f')} after it"
         )
-        at = f" ({fmt(split['from_rest'], '.3f')} in its first {metrics.SWEEP_START:g} s from rest, {at})"
+        at = f" ({fmt(split['from_rest'], '.3f')} in its first {vs.SWEEP_START:g} s from rest, {at})"
         console.print(
             f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s{at}"
         )

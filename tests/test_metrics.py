@@ -10,6 +10,7 @@ import pytest
 
 from hgait_warp.analysis import footfalls as ff
 from hgait_warp.analysis import metrics as m
+from hgait_warp.analysis import velocity_sweep as vs
 
 PI = math.pi
 TROT = [PI, 0.0, 0.0, PI]
@@ -79,11 +80,11 @@ def test_tracking_error_with_constant_offset_warmup_and_fall():
 def test_sweep_tracking_error():
     cmd = np.linspace(0.3, 1.5, 200)
     vel = cmd + np.where(np.arange(200) % 2 == 0, 0.2, -0.2)
-    assert m.sweep_tracking_error(cmd, vel) == pytest.approx(0.2)
+    assert vs.sweep_tracking_error(cmd, vel) == pytest.approx(0.2)
     alive = np.arange(200) < 100
     vel2 = vel.copy()
     vel2[100:] = 0
-    assert m.sweep_tracking_error(cmd, vel2, alive) == pytest.approx(0.2)
+    assert vs.sweep_tracking_error(cmd, vel2, alive) == pytest.approx(0.2)
 
 
 # ---------------------------------------------------------------------------------- power, COT
@@ -254,7 +255,7 @@ def test_sweep_and_contact_traces_are_jsonable():
     traj = make_traj([0.3], steps=120, envs_per_command=2)
     traj["command"] = np.tile(np.linspace(0.3, 1.5, 120)[:, None], (1, 2))
     traj["velocity"] = traj["command"] + 0.1
-    sw = m.sweep_trace(traj, gait_names=["trot"])
+    sw = vs.sweep_trace(traj, gait_names=["trot"])
     assert sw["tracking_error"] == pytest.approx(0.1)
     ct = m.contact_trace(traj, env=1, start=10, steps=50)
     assert len(ct["contact"]) == 50 and ct["dt"] == DT
@@ -265,7 +266,7 @@ def test_sweep_and_contact_traces_are_jsonable():
 def test_sweep_profile_holds_then_rises_for_any_length(seconds):
     # hgait eval and hgait play share this schedule; a sweep of 2 s or less used to divide by zero
     # (2 s) or ramp downwards (under 2 s) in the eval's own copy
-    f = m.sweep_profile(seconds)
+    f = vs.sweep_profile(seconds)
     times = np.linspace(0.0, seconds, 101)
     values = [f(t) for t in times]
     assert values[0] == 0.3 and f(seconds + 1.0) == 1.5
@@ -296,9 +297,9 @@ def test_the_sweep_error_from_rest_at_gait_changes_and_between_them():
     velocity = [0.5, 0.5, 0.9, 0.9, 0.9, 0.7, 0.7, 0.7, 0.9, None, 0.9, 5.0]
     alive = [True] * 11 + [False]
     sweep = {"time": time, "command": [1.0] * 12, "velocity": velocity, "gait": gait, "alive": alive}
-    split = m.sweep_at_changes(sweep)
+    split = vs.sweep_at_changes(sweep)
     assert split["changes"] == 1 and split["from_rest"] == pytest.approx(0.5)
     assert split["at_changes"] == pytest.approx(0.3) and split["between_changes"] == pytest.approx(0.1)
-    one_gait = m.sweep_at_changes({**sweep, "gait": [0] * 12})
+    one_gait = vs.sweep_at_changes({**sweep, "gait": [0] * 12})
     assert one_gait["changes"] == 0 and math.isnan(one_gait["at_changes"])
     assert one_gait["between_changes"] == pytest.approx((5 * 0.1 + 3 * 0.3) / 8)  # every counted step after 1 s

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from cli.report import report
 from hgait_warp.analysis import metrics as m
+from hgait_warp.analysis import velocity_sweep as vs
 from hgait_warp.analysis.eval_result import Paper, check_paper
 from hgait_warp.analysis.report import ReportError, controller_labels, load_paper, make_report, validate_eval
 
@@ -71,7 +72,7 @@ def synthetic_eval(controller, gaits, transition="jump", kind="hierarchical", er
         "gaits": gaits,
         "per_command": m.summarize_by_command(traj, warmup_steps=50, phase_vectors=gaits or None),
         "speed_power": m.speed_power_pairs(traj, warmup_steps=50),
-        "sweep": m.sweep_trace(sweep_traj, gait_names=names or None),
+        "sweep": vs.sweep_trace(sweep_traj, gait_names=names or None),
         "contacts": {
             f"{c} m/s": m.contact_trace(traj, env=i * per, start=50, steps=150)
             for i, c in enumerate(m.PAPER_COMMANDS[:2])

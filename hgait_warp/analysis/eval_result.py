@@ -43,7 +43,7 @@ class CommandResult(_Open):
 
 
 class Sweep(_Open):
-    """A 0.3 -> 1.5 m/s ramp (``metrics.sweep_trace``): also ``period`` [T] s (nulls for end-to-end),
+    """A 0.3 -> 1.5 m/s ramp (``velocity_sweep.sweep_trace``): also ``period`` [T] s (nulls for end-to-end),
     ``gait`` [T] codes, ``gait_names``, ``alive`` [T] and ``tracking_error`` (else computed: mean
     |v - v_cmd| over the alive steps)."""
 

@@ -189,7 +189,7 @@ def evaluate(
     ``on_progress(part, done, steps)`` of each control step of the commands' and the sweep's rollouts.
     ``spec_overrides``: ``--set`` strings applied to the run's spec at inference (fields that leave the
     networks' inputs and outputs alone, e.g. ``cpg.amplitude_min=0.1``; tools/eval_overrides.py)."""
-    from hgait_warp.analysis import metrics
+    from hgait_warp.analysis import metrics, velocity_sweep
     from hgait_warp.analysis import robustness as robust
     from hgait_warp.provenance import device_name, git_commit
 
@@ -230,7 +230,7 @@ def evaluate(
     }
     if sweep_seconds > 0:
         sweep_envs = max(4, min(envs_per_command, 32))
-        profile = metrics.sweep_profile(sweep_seconds)
+        profile = velocity_sweep.sweep_profile(sweep_seconds)
 
         def ramp(step: int) -> float:
             return profile(step * spec.timing.control_dt)
@@ -238,14 +238,14 @@ def evaluate(
         sweep = rollout(
             controller,
             spec,
-            np.full(sweep_envs, metrics.SWEEP[0]),
+            np.full(sweep_envs, velocity_sweep.SWEEP[0]),
             sweep_seconds,
             device,
             command_schedule=ramp,
             period=period,
             on_step=heard("sweep"),
         )
-        result["sweep"] = metrics.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
+        result["sweep"] = velocity_sweep.sweep_trace(sweep.as_trajectory(), gait_names=spec.gait_names or None)
     if robustness:
 
         def measure(covering: GaitSpec, conds: list) -> list[list[dict]]:

@@ -20,7 +20,7 @@ import torch
 
 from gaitspec import GaitSpec
 from hgait_warp.analysis import metrics
-from hgait_warp.analysis.metrics import sweep_profile
+from hgait_warp.analysis.velocity_sweep import sweep_profile, sweep_tracking_error
 from hgait_warp.sim.mujoco_loop import MujocoLaikago
 
 KEY_STEP = 0.1  # m/s per key press
@@ -242,7 +242,7 @@ def sim_to_sim(
     if sweep_seconds > 0:
         sweep = rollout(player, sweep_profile(sweep_seconds), sweep_seconds)
         result["sweep"] = {
-            "tracking_error": metrics.sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),
+            "tracking_error": sweep_tracking_error(sweep["command"], sweep["velocity"], sweep["alive"]),
             "falls": int(metrics.fell(sweep["alive"]).sum()),
         }
     return metrics.summary_to_jsonable(result)

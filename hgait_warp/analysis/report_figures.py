@@ -19,8 +19,8 @@ from hgait_warp.analysis.metrics import (
     ENERGY_BIN_WIDTH,
     LEGS,
     energy_by_speed_bins,
-    sweep_tracking_error,
 )
+from hgait_warp.analysis.velocity_sweep import sweep_tracking_error
 
 MAX_CONTACT_SECONDS = 3.0
 COLORS = [

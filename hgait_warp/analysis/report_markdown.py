@@ -21,15 +21,10 @@ from hgait_warp.analysis.eval_result import (
     paper_tracking,
     rows_by_command,
 )
-from hgait_warp.analysis.metrics import (
-    CHANGE_WINDOW,
-    ENERGY_BIN_WIDTH,
-    FIDELITY_TARGET,
-    SWEEP_START,
-    sweep_at_changes,
-)
+from hgait_warp.analysis.metrics import ENERGY_BIN_WIDTH, FIDELITY_TARGET
 from hgait_warp.analysis.report_figures import energy_bins, gait_names, sweep_error
 from hgait_warp.analysis.seeds import seeds_markdown
+from hgait_warp.analysis.velocity_sweep import CHANGE_WINDOW, SWEEP_START, sweep_at_changes
 
 
 def _fmt_vec(v: Any, digits: int = 2) -> str:
