@@ -93,9 +93,13 @@ def _default_sigint() -> None:
 def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
     # Protection: cli/main.py's guard around the command imports and train's KeyboardInterrupt handler
     # around its start-up. Before: a KeyboardInterrupt traceback from the middle of an import.
+    # All at once, each interrupted at its own delay after the common start: together they are slower than one
+    # alone, so the delays reach from the imports to the first iteration (5 and 8 s: the late phases under load).
     spec_file = write_spec(tmp_path)
-    for delay in (0.15, 0.3, 0.5, 0.7, 0.9, 1.2, 2.0, 3.0):
-        proc = hgait_process(
+    delays = (0.15, 0.3, 0.5, 0.7, 0.9, 1.2, 2.0, 3.0, 5.0, 8.0)
+    start = time.monotonic()
+    procs = {
+        delay: hgait_process(
             "train",
             spec_file,
             "--device",
@@ -106,8 +110,12 @@ def test_sigint_while_the_cli_starts_prints_no_traceback(tmp_path):
             # ignored, and Python then keeps ignoring it until train installs its own handler
             preexec_fn=_default_sigint,
         )
-        time.sleep(delay)
+        for delay in delays
+    }
+    for delay, proc in procs.items():
+        time.sleep(max(0.0, start + delay - time.monotonic()))
         proc.send_signal(signal.SIGINT)
+    for delay, proc in procs.items():
         out, _ = proc.communicate(timeout=120)
         assert "Traceback" not in out, f"after {delay} s:\n{out}"
         assert proc.returncode in (130, -signal.SIGINT), f"after {delay} s: exit {proc.returncode}\n{out}"

@@ -417,19 +417,34 @@ def test_period_line_prints_each_controllers_clamped_mean(capsys, monkeypatch):
     assert all(low <= p <= high for p in rows[0]["period"]) and rows[0]["period"][0] > rows[0]["period"][1]
 
 
+def test_eval_overrides_sweep_passes_its_seconds_and_reports_the_sweep(monkeypatch, tmp_path, capsys):
+    import hgait_warp.analysis.evaluate as evaluate_module
+
+    asked = {}
+
+    def fake_evaluate(run, device, **kwargs):  # the evaluation itself is the test above's
+        asked.update(kwargs)
+        return {"per_command": [{"command": 0.6}], "sweep": {"tracking_error": 0.123}}
+
+    monkeypatch.setattr(evaluate_module, "evaluate", fake_evaluate)
+    assert load_tool("eval_overrides").main([str(tmp_path), "--commands", "0.6", "--sweep", "7"]) == 0
+    line = json.loads(capsys.readouterr().out)
+    assert asked["sweep_seconds"] == 7.0 and line["sweep_tracking_error"] == 0.123
+
+
 def test_eval_overrides_changes_only_what_it_sets_and_names_a_bad_field(tmp_path, capsys):
     from hgait_warp.analysis.evaluate import evaluate
 
     run = untrained_pace_controller(tmp_path)
     tool = load_tool("eval_overrides")
     opts = "--commands 0.6 --envs 2 --seconds 1 --warmup 0.5".split() + ["--out", str(tmp_path / "lines.jsonl")]
-    assert tool.main([str(run), *opts, "--sweep", "1"]) == 0
+    assert tool.main([str(run), *opts]) == 0
     assert tool.main([str(run), *opts, "--set", "cpg.amplitude_min=0.5"]) == 0
     plain, floored = (json.loads(line) for line in (tmp_path / "lines.jsonl").read_text().splitlines())
-    direct = evaluate(run, "cpu", commands=(0.6,), envs_per_command=2, seconds=1.0, warmup=0.5, sweep_seconds=1.0)
+    direct = evaluate(run, "cpu", commands=(0.6,), envs_per_command=2, seconds=1.0, warmup=0.5, sweep_seconds=0.0)
     assert plain["overrides"] == [] and floored["overrides"] == ["cpg.amplitude_min=0.5"]
     assert plain["per_command"][0]["tracking_error"] == direct["per_command"][0]["tracking_error"]
-    assert plain["sweep_tracking_error"] == direct["sweep"]["tracking_error"] and "sweep_tracking_error" not in floored
+    assert "sweep_tracking_error" not in plain
     # an untrained policy's A sits near the transform's middle; a floor of 0.5 rad swings the thighs harder
     assert floored["per_command"][0]["power"] != plain["per_command"][0]["power"]
     capsys.readouterr()
