@@ -162,16 +162,16 @@ def evaluate(
         from hgait_warp.analysis import velocity_sweep as vs
 
         split = vs.sweep_at_changes(result["sweep"])
-        at = (
-            f"{fmt(split['at_changes'], '.3f')} within {vs.CHANGE_WINDOW:g} s of its {split['changes']} gait "
-            f"changes, {fmt(split['between_changes'], '.3f')} between them"
-            if split["changes"]
-            else f"{fmt(split['between_changes'], '.3f')} after it"
-        )
-        at = f" ({fmt(split['from_rest'], '.3f')} in its first {vs.SWEEP_START:g} s from rest, {at})"
-        console.print(
-            f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {fmt(result['sweep'].get('tracking_error'), '.3f')} m/s{at}"
-        )
+        parts = [f"{fmt(split['from_rest'], '.3f')} in its first {vs.SWEEP_START:g} s from rest"]
+        if split["changes"]:
+            parts += [
+                f"{fmt(split['at_changes'], '.3f')} within {vs.CHANGE_WINDOW:g} s of its {split['changes']} gait changes",
+                f"{fmt(split['between_changes'], '.3f')} between them",
+            ]
+        else:
+            parts.append(f"{fmt(split['between_changes'], '.3f')} after it")
+        error = fmt(result["sweep"].get("tracking_error"), ".3f")
+        console.print(f"sweep 0.3 → 1.5 m/s: mean |v − v_cmd| = {error} m/s ({', '.join(parts)})")
     if note := _period_limit_note(result):
         console.print(note)
     if "robustness" in result:

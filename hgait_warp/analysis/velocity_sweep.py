@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from hgait_warp.analysis.eval_result import numbers
 from hgait_warp.analysis.metrics import nanmean
 
 SWEEP = (0.3, 1.5)  # m/s: the eval's sweep holds 1 s at 0.3, ramps, and holds 1 s at 1.5
@@ -41,9 +42,7 @@ def sweep_at_changes(sweep: Mapping[str, Any], window: float = CHANGE_WINDOW) ->
     ``SWEEP_START`` s (``from_rest``: the start from standing), the steps within ``window`` s of a gait change
     after that (``at_changes``, NaN where the gait never changes) and the rest (``between_changes``): what the
     transitions cost beyond walking the ramp."""
-    time = np.asarray(sweep["time"], float)
-    command = np.asarray(sweep["command"], float)
-    velocity = np.asarray([math.nan if v is None else v for v in sweep["velocity"]], float)
+    time, command, velocity = (numbers(sweep[key]) for key in ("time", "command", "velocity"))
     gait = np.asarray([-1 if g is None else g for g in sweep.get("gait") or [-1] * len(time)], int)
     alive = np.asarray(sweep.get("alive") or [True] * len(time), bool) & np.isfinite(velocity)
     start = time < SWEEP_START

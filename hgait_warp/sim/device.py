@@ -44,7 +44,7 @@ def preload_modules(device: str, modules: Sequence[object]) -> None:
             if module not in sys.modules:  # a name not imported is left to load, or not, at its first launch
                 continue
             module = wp.get_module(module)
-        if block_dim is not None and (dev.context, block_dim) in module.execs:
+        if block_dim is not None and (dev.context, block_dim) in module.execs:  # loaded: no thread pool for it
             continue
         by_block.setdefault(block_dim, {})[module] = None
     workers = os.cpu_count() or 1
