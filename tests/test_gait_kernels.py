@@ -634,7 +634,8 @@ print(json.dumps({
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, randomized", [("multigait", "randomized"), ("baseline", "nominal")])
+@pytest.mark.parametrize("randomized", ["nominal", "randomized"])
+@pytest.mark.parametrize("name", ["multigait", "baseline"])
 def test_the_first_env_step_compiles_nothing(name, randomized):
     """Every kernel that a reset, a high- and a low-level step launch is in a module ``GaitEnv`` loaded before
     them (on a cold cache: compiled in parallel), MuJoCo Warp's found by a dry run of its step; and every module
