@@ -13,19 +13,16 @@ from gaitspec.strict import Strict
 
 class Term(Strict):
     weight: NonNegative
+    initial_weight: NonNegative | None = Field(
+        None,
+        description="the term's weight while k_c is at k_c0, moved to `weight` as the cost curriculum raises k_c: "
+        "w = weight + (initial_weight - weight) * max(0, (1 - k_c) / (1 - k_c0)) (our design: e.g. the footfall "
+        "pattern set early and eased, or a price raised once a gait is found); None: `weight` throughout (the paper)",
+    )
 
 
 class FootClearance(Term):
     target_height: Positive = Field(0.07, description="desired swing-foot height p̂_f,z, m")
-
-
-class LegPhase(Term):
-    initial_weight: NonNegative | None = Field(
-        None,
-        description="c10's weight while k_c is at k_c0, eased to `weight` as the cost curriculum raises k_c: "
-        "w10 = weight + (initial_weight - weight) * (1 - k_c) / (1 - k_c0) (our design: the footfall pattern is set "
-        "early, then tracking may weigh more); None: `weight` throughout (the paper)",
-    )
 
 
 class Costs(Strict):
@@ -40,7 +37,7 @@ class Costs(Strict):
     foot_slip: Term = Term(weight=200.0)  # c7
     orientation: Term = Term(weight=100.0)  # c8
     smoothness: Term = Term(weight=0.5)  # c9
-    leg_phase: LegPhase = LegPhase(weight=300.0)  # c10
+    leg_phase: Term = Term(weight=300.0)  # c10
     contact_height: Positive = Field(0.03, description="a foot counts as in contact only below this height, m")
     angular_kernel_sharpness: Positive = Field(10.0, description="K_angular(x) = -1/(e^{ax} + 2 + e^{-ax})")
     linear_kernel_sharpness: tuple[Positive, Positive] = Field(
@@ -78,8 +75,13 @@ class Costs(Strict):
     )
 
     def weights(self) -> tuple[float, ...]:
-        """w1..w10 in the paper's order."""
+        """w1..w10 in the paper's order: each term's weight once k_c reaches 1."""
         return tuple(getattr(self, name).weight for name in self.TERMS)
+
+    def weight_ease(self) -> tuple[float, ...]:
+        """initial_weight - weight per term (0 where unset): what the curriculum moves out as k_c rises."""
+        terms = [getattr(self, name) for name in self.TERMS]
+        return tuple(0.0 if t.initial_weight is None else t.initial_weight - t.weight for t in terms)
 
 
 class Curriculum(Strict):

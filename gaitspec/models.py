@@ -366,8 +366,9 @@ class GaitSpec(Strict):
             if getattr(self.costs, name) == old
         }
         costs: dict = {name: True for name in unset_costs}
-        if leg_phase := _at_v1(self.costs.leg_phase):
-            costs["leg_phase"] = leg_phase
+        for name in Costs.TERMS:
+            if held := _at_v1(getattr(self.costs, name)):
+                costs[name] = held
         if costs:
             exclude["costs"] = costs
         if self.curriculum.schedule == "iteration" and self.curriculum.k_c_final == 0.97:
@@ -391,7 +392,7 @@ V1_VALUES: dict[str, dict[str, object]] = {
     "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
     "Train": {"random_period": RandomPeriod()},
-    "LegPhase": {"initial_weight": None},
+    "Term": {"initial_weight": None},
     "Ppo": {
         "bounds_loss_coef": 0.0,
         "normalizer_update": "act",
@@ -403,8 +404,9 @@ V1_VALUES: dict[str, dict[str, object]] = {
 
 
 def _at_v1(model: BaseModel) -> set[str]:
-    """The fields of ``model`` added since v1 that hold their v1 value (``V1_VALUES``)."""
-    return {name for name, value in V1_VALUES[type(model).__name__].items() if getattr(model, name) == value}
+    """The fields of ``model`` added since v1 that hold their v1 value (``V1_VALUES``, by its class or a base)."""
+    added = next(V1_VALUES[c.__name__] for c in type(model).__mro__ if c.__name__ in V1_VALUES)
+    return {name for name, value in added.items() if getattr(model, name) == value}
 
 
 def error_summary(exc: ValidationError, prefix: str = "") -> str:

@@ -317,13 +317,15 @@ def cost_terms(state, action, prev_action, G, g, v, k_c, spec) -> np.ndarray:
 
 
 def weighted_terms(terms, spec, k_c: float = 1.0) -> np.ndarray:
-    """(N, 10) −time_scale·w_m·c_m: each term's contribution to r_low (for logging). With
-    costs.leg_phase.initial_weight, w10 goes linearly in k_c from it (at k_c0) to its weight (at k_c = 1)."""
-    w = np.asarray(spec.costs.weights(), dtype=np.float64)
-    lp = spec.costs.leg_phase
-    if lp.initial_weight is not None and spec.controller == "hierarchical":
-        k_c0 = spec.curriculum.k_c0
-        w[9] = lp.weight + (lp.initial_weight - lp.weight) * max(0.0, (1.0 - k_c) / (1.0 - k_c0))
+    """(N, 10) −time_scale·w_m·c_m: each term's contribution to r_low (for logging). A term with an
+    initial_weight goes linearly in k_c from it (at k_c0) to its weight (at k_c = 1)."""
+    k_c0 = spec.curriculum.k_c0
+    w = np.zeros(10)
+    for m, name in enumerate(spec.costs.TERMS):
+        term = getattr(spec.costs, name)
+        w[m] = term.weight
+        if term.initial_weight is not None and (name != "leg_phase" or spec.controller == "hierarchical"):
+            w[m] += (term.initial_weight - term.weight) * max(0.0, (1.0 - k_c) / (1.0 - k_c0))
     return -spec.costs.time_scale * w[None, :] * _f64(terms)
 
 

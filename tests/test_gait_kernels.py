@@ -439,6 +439,17 @@ def test_costs_with_the_power_torque_norm_match_reference():
     check_costs(spec, np.random.default_rng(13))
 
 
+def test_costs_with_c3_raised_by_the_curriculum_match_reference():
+    # costs.torque.initial_weight below its weight: c3's price rises with k_c (power from 0.3 at k_c0 to 0.9)
+    spec = apply_overrides(
+        load_spec(SPECS[0].parent / "multigait.yaml"),
+        ["costs.torque.initial_weight=0.3", "costs.torque.weight=0.9", "costs.leg_phase.initial_weight=600"],
+    )
+    assert compiler.compile_gait(spec).constants.weight_ease[2] == pytest.approx(-0.6)
+    for seed in (29, 31):
+        check_costs(spec, np.random.default_rng(seed))
+
+
 def test_costs_with_c10_eased_by_the_curriculum_match_reference():
     # costs.leg_phase.initial_weight: w10 from 900 at k_c0 to 300 at k_c = 1, linear in k_c
     spec = load_spec(SPECS[0].parent / "multigait.yaml")

@@ -332,7 +332,7 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
         }
     )
     dumped = base.model_dump_json(exclude=base._unset_since_v1())
-    for field in (*V1_VALUES["Policy"], *V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"], *V1_VALUES["LegPhase"]):
+    for field in (*V1_VALUES["Policy"], *V1_VALUES["PolicyNet"], *V1_VALUES["Ppo"], *V1_VALUES["Term"]):
         assert f'"{field}"' not in dumped, field
     hierarchical = base.model_copy(update={"controller": "hierarchical"})
     seeing = hierarchical.model_copy(
@@ -342,6 +342,8 @@ def test_new_options_stay_out_of_the_hash_at_their_v1_values():
     leg_phase = base.costs.leg_phase.model_copy(update={"initial_weight": 600.0})
     changed = base.model_copy(update={"costs": base.costs.model_copy(update={"leg_phase": leg_phase})})
     assert changed.hash() != base.hash()
+    torque = base.costs.torque.model_copy(update={"initial_weight": 0.1})
+    assert base.model_copy(update={"costs": base.costs.model_copy(update={"torque": torque})}).hash() != base.hash()
     for field, value in [
         ("normalizer_update", "update"),
         ("grad_clip", "per_network"),

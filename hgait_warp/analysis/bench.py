@@ -176,7 +176,7 @@ def eager_gait_step(env) -> Callable[[], None]:
         raise ValueError("the eager-torch comparison covers hierarchical specs without observation noise")
     dev = t.action.device
     q0 = torch.tensor(k.q0, device=dev)
-    weights = torch.tensor(k.weights, device=dev)
+    weights, ease = torch.tensor(k.weights, device=dev), torch.tensor(k.weight_ease, device=dev)
     e_z = torch.tensor([0.0, 0.0, 1.0], device=dev)
     per_leg = k.nj // 4
     thigh = per_leg - 2
@@ -215,7 +215,8 @@ def eager_gait_step(env) -> Callable[[], None]:
         c9 = kc * (a - t.prev_action).norm(dim=1)
         c10 = -0.25 * (g == stance).float().sum(1)
         terms = torch.stack([c1, c2, c3, c4, c5, c6, c7, c8, c9, c10], 1)
-        reward = -k.time_scale * (terms * weights).sum(1) - k.termination_penalty * w.fell.float()
+        w_kc = weights + ease * torch.clamp((1.0 - kc) / (1.0 - k.k_c0), min=0.0)
+        reward = -k.time_scale * (terms * w_kc).sum(1) - k.termination_penalty * w.fell.float()
         parts = [
             w.base_height.unsqueeze(1),
             w.up_b,

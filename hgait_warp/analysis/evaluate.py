@@ -125,7 +125,8 @@ def rollout(
         env.set_cost_scale(cost_scale)
     env.reset()
     t, w = env.torch, env.world.torch
-    term_scale = -env.constants.time_scale * torch.tensor(env.constants.weights, device=device)
+    k_c = float(env.torch.cost_scale[0])  # the weights of eased terms depend on it
+    term_scale = -env.constants.time_scale * torch.tensor(env.constants.weights_at(k_c), device=device)
     rec = {
         name: torch.zeros((steps, n), device=device)
         for name in ("command", "velocity", "velocity_yz", "power", "period")

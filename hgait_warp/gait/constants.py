@@ -50,7 +50,7 @@ class GaitConstants:
     action_scale: float
     # costs
     weights: tuple[float, ...]
-    leg_phase_ease: float  # costs.leg_phase: initial_weight - weight, eased out as k_c rises (0: none)
+    weight_ease: tuple[float, ...]  # per term initial_weight - weight, moved out as k_c rises (0: none)
     k_c0: float
     angular_sharpness: float
     linear_sharpness: tuple[float, float]
@@ -66,6 +66,11 @@ class GaitConstants:
     num_obs_low: int
     obs_noise_std: tuple[float, ...] = ()  # per robot observation entry (randomization.observation_noise)
     low_observes_command: bool = False  # the hierarchical low level's last observation is the command
+
+    def weights_at(self, k_c: float) -> tuple[float, ...]:
+        """w1..w10 at cost scale k_c (each eased term between its initial weight at k_c0 and its weight at 1)."""
+        f = max(0.0, (1.0 - k_c) / (1.0 - self.k_c0))
+        return tuple(w + e * f for w, e in zip(self.weights, self.weight_ease))
 
     def key(self) -> str:
         """Identity of the compiled kernels."""
@@ -136,9 +141,8 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         q0=q0,
         action_scale=float(spec.robot.action_scale),
         weights=tuple(float(w) for w in c.weights()),
-        leg_phase_ease=float(c.leg_phase.initial_weight - c.leg_phase.weight)
-        if c.leg_phase.initial_weight is not None and hierarchical
-        else 0.0,
+        # an end-to-end controller has no c10 to weigh
+        weight_ease=tuple(float(e) for e in c.weight_ease()[:-1]) + (c.weight_ease()[-1] if hierarchical else 0.0,),
         k_c0=float(spec.curriculum.k_c0),
         angular_sharpness=float(c.angular_kernel_sharpness),
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),

@@ -2,7 +2,7 @@
 
     r_low = −time_scale · Σ w_m c_m − termination_penalty · [fell]
 
-(w10 may ease from costs.leg_phase.initial_weight to its weight as the curriculum raises k_c.)
+(A term with an initial_weight moves from it to its weight as the curriculum raises k_c.)
 
 c1, c2 and c10 are ≤ 0 (rewards written as costs), the others ≥ 0; docs/equations.md states each.
 The kernel is specialised to one spec: weights, kernel sharpness and heights are constants.
@@ -37,7 +37,8 @@ def make_costs(k: GaitConstants):
     h_clear, h_contact = k.clearance_height, k.contact_height
     time_scale, penalty = k.time_scale, k.termination_penalty
     hierarchical = k.hierarchical
-    ease, k_c0 = k.leg_phase_ease, k.k_c0
+    ease = wp.constant(wp.types.vector(NUM_TERMS, wp.float32)(*k.weight_ease))
+    eased, k_c0 = any(e != 0.0 for e in k.weight_ease), k.k_c0
 
     @wp.kernel(enable_backward=False, module="unique")
     def costs(
@@ -141,8 +142,11 @@ def make_costs(k: GaitConstants):
         total = float(0.0)
         for m in range(NUM_TERMS):
             total += w[m] * terms_out[i, m]
-        if ease != 0.0:  # c10's extra weight, all of it at k_c0, none at k_c = 1
-            total += ease * wp.max(0.0, (1.0 - kc) / (1.0 - k_c0)) * c10
+        if eased:  # the eased terms' extra weight, all of it at k_c0, none at k_c = 1
+            f = wp.max(0.0, (1.0 - kc) / (1.0 - k_c0))
+            for m in range(NUM_TERMS):
+                if ease[m] != 0.0:
+                    total += ease[m] * f * terms_out[i, m]
         r = -time_scale * total
         if fell_in[i] != 0:
             r -= penalty
