@@ -141,8 +141,8 @@ def gait_constants(spec: GaitSpec) -> GaitConstants:
         q0=q0,
         action_scale=float(spec.robot.action_scale),
         weights=tuple(float(w) for w in c.weights()),
-        # an end-to-end controller has no c10 to weigh
-        weight_ease=tuple(float(e) for e in c.weight_ease()[:-1]) + (c.weight_ease()[-1] if hierarchical else 0.0,),
+        # an end-to-end controller has no c10 (the last term) to weigh
+        weight_ease=c.weight_ease() if hierarchical else c.weight_ease()[:-1] + (0.0,),
         k_c0=float(spec.curriculum.k_c0),
         angular_sharpness=float(c.angular_kernel_sharpness),
         linear_sharpness=tuple(float(a) for a in c.linear_kernel_sharpness),
