@@ -12,17 +12,22 @@ train:
   iterations: 400
   # Half the worlds walk CPG periods drawn around the command's (1 s each): the low level then learns
   # every speed, and the CPG policy's choice follows the command instead of parking at one period.
-  random_period: {fraction: 0.5, draw: command}
+  random_period: {fraction: 0.5, draw: command, period: [0.2, 1.0]}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advantage_norm: rollout}
+# trot's CPG bounds loss and command-observing low level; the range floored at 0.2 s, where bound's CPG policy
+# otherwise parks at the 0.1 s clamp from 0.6 m/s
+ppo_high: {bounds_loss_coef: 10}
 # The CPG policy as multigait's (results/README.md): exploration noise held 1 s so that a period's speed
 # shows in the return, its std learnt from 0.2 with a floor of 0.1. The low level's thigh amplitude
 # starts at 0.5 with its own quiet noise, so that the thighs keep striding instead of dying out.
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
-cpg: {amplitude_std: 0.25, initial_amplitude: 0.5}
+  low_observes_command: true
+cpg: {amplitude_std: 0.25, initial_amplitude: 0.5, period: [0.2, 1.2]}
 # c2 on the forward velocity, as the paper's code; c3 prices mechanical power (0.3 x sum |tau qdot|)
 # instead of the paper's torque norm, which let power grow to 600-1 000 W at 1.5 m/s. The cost
-# curriculum over the budget, so k_c ends near 1 as after the paper's 10 000 iterations.
-costs: {linear_velocity_error: forward, torque_norm: power, torque: {weight: 0.3}}
+# curriculum over the budget, so k_c ends near 1 as after the paper's 10 000 iterations. c2's second kernel
+# sharpened to 30: with 10 the CPG policy trades 0.3 m/s tracking for c10 at long periods.
+costs: {linear_velocity_error: forward, torque_norm: power, torque: {weight: 0.3}, linear_kernel_sharpness: [1, 30]}
 curriculum: {schedule: budget}

@@ -53,8 +53,11 @@ def test_shipped_spec_has_the_papers_values(path):
     # their CPG may reach 1.2 s (trot.yaml says why); the draws keep the paper's range
     if path.stem in ("trot", "pace", "multigait"):
         assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
+    elif path.stem == "bound":  # floored at 0.2 s, and c2's second kernel sharper (bound.yaml says why)
+        assert spec.cpg.period == (0.2, 1.2) and spec.train.random_period.period == (0.2, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)
+    assert spec.costs.linear_kernel_sharpness == ((1.0, 30.0) if path.stem == "bound" else (1.0, 10.0))
     assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
     assert spec.policy.high.activation == spec.policy.low.activation == "leaky_relu"
     if path.stem != "walk":  # our own gait, over the speeds a walk covers

@@ -17,11 +17,12 @@ sim: {njmax: null, nconmax: null}
 command:
   velocity: [0.1, 1.5]
 cpg:
-  period: [0.1, 1.0]
+  period: [0.2, 1.2]
   initial_period: 0.5
   amplitude: relu
   initial_amplitude: 0.5
   amplitude_std: 0.25
+  amplitude_min: 0.0
 gaits:
   bound:
     phase: [pi, pi, 0.0, 0.0]
@@ -31,19 +32,19 @@ bands:
   velocity: [0.1, 1.5]
 transition: {mode: jump, duration: 0.5}
 costs:
-  angular_velocity: {weight: 120.0}
-  linear_velocity: {weight: 500.0}
-  torque: {weight: 0.3}
-  joint_speed: {weight: 0.02}
-  foot_vertical_velocity: {weight: 1.0}
-  foot_clearance: {weight: 15000.0, target_height: 0.07}
-  foot_slip: {weight: 200.0}
-  orientation: {weight: 100.0}
-  smoothness: {weight: 0.5}
-  leg_phase: {weight: 300.0}
+  angular_velocity: {weight: 120.0, initial_weight: null}
+  linear_velocity: {weight: 500.0, initial_weight: null}
+  torque: {weight: 0.3, initial_weight: null}
+  joint_speed: {weight: 0.02, initial_weight: null}
+  foot_vertical_velocity: {weight: 1.0, initial_weight: null}
+  foot_clearance: {weight: 15000.0, initial_weight: null, target_height: 0.07}
+  foot_slip: {weight: 200.0, initial_weight: null}
+  orientation: {weight: 100.0, initial_weight: null}
+  smoothness: {weight: 0.5, initial_weight: null}
+  leg_phase: {weight: 300.0, initial_weight: null}
   contact_height: 0.03
   angular_kernel_sharpness: 10.0
-  linear_kernel_sharpness: [1.0, 10.0]
+  linear_kernel_sharpness: [1.0, 30.0]
   linear_velocity_error: forward
   joint_speed_norm: squared
   torque_norm: power
@@ -60,6 +61,7 @@ policy:
     noise_hold: 1
     std_type: scalar
     init: orthogonal
+    monotone: none
   high:
     hidden: [128]
     activation: leaky_relu
@@ -69,19 +71,26 @@ policy:
     noise_hold: 20
     std_type: softplus
     init: orthogonal
+    monotone: none
   critic_hidden: null
+  low_observes_command: true
 ppo: {learning_rate: 0.001, schedule: adaptive, desired_kl: 0.01, epochs: 4, minibatches: 4,
   gamma: 0.996, lam: 0.95, clip: 0.2, value_coef: 0.5, entropy_coef: 0.0, max_grad_norm: 0.5,
   clipped_value_loss: true, obs_clip: 5.0, bounds_loss_coef: 0.0, normalizer_update: act,
   grad_clip: per_network, shuffle: epoch, advantage_norm: rollout}
-ppo_high: {}
+ppo_high: {bounds_loss_coef: 10}
 train:
   num_envs: 8192
   iterations: 400
   rollout_steps: 50
   checkpoint_every: 100
-  random_period: {fraction: 0.5, until: 1.0, hold: 1.0, period: null, draw: command,
-    jitter: 0.1}
+  random_period:
+    fraction: 0.5
+    until: 1.0
+    hold: 1.0
+    period: [0.2, 1.0]
+    draw: command
+    jitter: 0.1
 seed: 1
 randomization:
   friction: null
