@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -92,6 +91,7 @@ def evaluate(
     condition, condition_name = _condition(friction, mass_scale, push, push_interval, latency, randomization)
     load_heavy_modules()
     dev = resolve_device_or_exit(device)
+    from hgait_warp.analysis.eval_result import dumps_eval
     from hgait_warp.analysis.evaluate import (
         ControllerNotFound,
         default_envs_per_command,
@@ -133,9 +133,10 @@ def evaluate(
         fail(str(exc))
     except RuntimeError as exc:
         fail(f"evaluation failed: {exc}", FAILURE)
-    atomic_write_bytes(target, (json.dumps(result, indent=1) + "\n").encode())
+    text = dumps_eval(result)
+    atomic_write_bytes(target, text.encode())
     if as_json:
-        print(json.dumps(result, indent=1))
+        print(text, end="")
         return
     table = Table(title=f"hgait eval · {result['controller']} ({result['controller_kind']}, {result['transition']})")
     for col in ("v*", "|v−v*| ± sd", "v", "P W", "COT", "T s", "falls", "gait", "footfall vs FR", "fid. err", "duty"):

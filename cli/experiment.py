@@ -9,7 +9,6 @@ end-to-end baseline. Each controller is trained, evaluated, and the report is wr
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -87,6 +86,7 @@ def experiment(
     else:
         controllers = [_train_one(name, specs[name], dev, out, budget, max_time, force, onnx) for name in names]
 
+    from hgait_warp.analysis.eval_result import dumps_eval
     from hgait_warp.analysis.evaluate import default_envs_per_command, evaluate
     from hgait_warp.analysis.report import make_report
 
@@ -96,7 +96,7 @@ def experiment(
         envs = eval_envs or default_envs_per_command(dev)
         warmup = min(2.0, eval_seconds / 2)  # as hgait eval: 2 s left out
         ev = evaluate(controller, dev, envs_per_command=envs, seconds=eval_seconds, warmup=warmup, sweep_seconds=sweep)
-        (out / name / "eval.json").write_text(json.dumps(ev, indent=1) + "\n")
+        (out / name / "eval.json").write_text(dumps_eval(ev))
         evals.append(ev)
     written = make_report(evals, out / "report")
     err.print("report: " + ", ".join(str(p) for p in written))

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from cli.report import report
 from hgait_warp.analysis import metrics as m
 from hgait_warp.analysis import velocity_sweep as vs
-from hgait_warp.analysis.eval_result import Paper, check_paper
+from hgait_warp.analysis.eval_result import Paper, check_paper, dumps_eval
 from hgait_warp.analysis.report import ReportError, controller_labels, load_paper, make_report, validate_eval
 
 PI = math.pi
@@ -241,6 +241,31 @@ def test_report_without_optional_parts_or_paper(evals, tmp_path):
     }
     written = make_report([bare], tmp_path, None)
     assert {p.name for p in written} == {"tracking_error.png", "summary.md"}
+
+
+def _close(a, b, rel):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k], rel) for k in a)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_close(x, y, rel) for x, y in zip(a, b))
+    if isinstance(a, float) and not isinstance(b, bool):
+        return b == pytest.approx(a, rel=rel, abs=0.0)
+    return a == b and type(a) is type(b)
+
+
+def test_eval_json_text_keeps_every_value_to_float32_precision_in_fewer_bytes():
+    # a shipped eval.json (traces, contacts, per-env points), and a hand-made one with the edge cases
+    shipped = json.loads((Path(__file__).resolve().parents[1] / "results" / "bound" / "eval.json").read_text())
+    edge = {"a": [-0.06, 1e-05, -2.5e-07, 3, None, True, False], "b": [[0, 1], [1, 0]], "c": ["trot", 0.5], "d": []}
+    edge["e"] = [{"v": 0.3, "w": "x"}, {}]
+    assert dumps_eval(edge) == (
+        '{\n "a": [-0.06, 1e-05, -2.5e-07, 3, null, true, false],\n "b": [\n  [0, 1],\n  [1, 0]\n ],\n'
+        ' "c": ["trot", 0.5],\n "d": [],\n "e": [\n  {"v": 0.3, "w": "x"},\n  {}\n ]\n}\n'
+    )
+    assert json.loads(dumps_eval({"x": 0.1234567890123, "n": 12345678901})) == {"x": 0.1234568, "n": 12345678901}
+    text = dumps_eval(shipped)
+    assert _close(shipped, json.loads(text), rel=5e-7)  # half a unit in the 7th digit; float32's eps is 1.2e-7
+    assert len(text) < 0.55 * len(json.dumps(shipped, indent=1))  # about half: the digits were most of it
 
 
 def test_labels_are_unique():

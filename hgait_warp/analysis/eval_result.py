@@ -7,6 +7,7 @@ are [FR, FL, RR, RL]. The models check the part the report relies on and keep ev
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal, Optional
@@ -20,6 +21,37 @@ from hgait_warp.analysis.metrics import commands_at_period_limit
 MAX_COMMAND = 100.0  # m/s: far above any command hgait eval runs
 
 Number = Optional[float]  # JSON null is NaN
+
+
+def _significant(obj: Any, digits: int) -> Any:
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}") if math.isfinite(obj) else obj
+    if isinstance(obj, Mapping):
+        return {k: _significant(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_significant(v, digits) for v in obj]
+    return obj
+
+
+def dumps_eval(result: Any, digits: int = 7) -> str:
+    """``eval.json``'s text: floats to ``digits`` significant digits (the simulation is float32, whose
+    ~7 digits float64's 17 only pad), indented, each list or object of scalars on one line (a 1 000-step
+    trace would otherwise take 1 000 lines)."""
+    return _dumps(_significant(result, digits), 0) + "\n"
+
+
+def _dumps(obj: Any, level: int) -> str:
+    # json.dumps(indent=1)'s layout, except that a list or object of scalars (a trace, a per-env point) is one line
+    if not isinstance(obj, (Mapping, list)):
+        return json.dumps(obj)
+    children = list(obj.values()) if isinstance(obj, Mapping) else obj
+    if not any(isinstance(v, (Mapping, list)) for v in children):
+        return json.dumps(obj)
+    pad = " " * (level + 1)
+    keys = [json.dumps(str(k)) + ": " for k in obj] if isinstance(obj, Mapping) else [""] * len(obj)
+    inner = ",\n".join(pad + k + _dumps(v, level + 1) for k, v in zip(keys, children))
+    opening, closing = "{}" if isinstance(obj, Mapping) else "[]"
+    return f"{opening}\n{inner}\n{' ' * level}{closing}"
 
 
 class ReportError(ValueError):
