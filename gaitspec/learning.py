@@ -15,6 +15,16 @@ class PolicyNet(Strict):
     activation: Literal["leaky_relu", "elu", "relu", "tanh"] = "leaky_relu"
     init_std: Positive = 1.0
     min_std: NonNegative = 0.0
+    initial_min_std: NonNegative | None = Field(
+        None,
+        description="the std's floor at the first iteration, moved linearly to `min_std` over the first "
+        "`min_std_until` of the training budget (our design: explore widely while the policy chooses, then narrow "
+        "the noise so that its mean settles where the reward is best, not where the noisy reward is); None: "
+        "`min_std` throughout",
+    )
+    min_std_until: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        1.0, description="share of the training budget's iterations over which the floor moves to `min_std`"
+    )
     learn_std: bool = True
     noise_hold: Annotated[int, Field(ge=1, le=100000)] = Field(
         1, description="policy steps one draw of exploration noise is kept (1: fresh every step, the paper's)"
@@ -41,7 +51,19 @@ class PolicyNet(Strict):
     def _std_bounds(self) -> PolicyNet:
         if self.min_std > self.init_std:
             raise ValueError(f"min_std {self.min_std} exceeds init_std {self.init_std}")
+        if self.initial_min_std is not None:
+            if not self.learn_std:
+                raise ValueError("initial_min_std: a fixed std (learn_std: false) has no floor to move")
+            if self.initial_min_std > self.init_std:
+                raise ValueError(f"initial_min_std {self.initial_min_std} exceeds init_std {self.init_std}")
         return self
+
+    def min_std_at(self, iteration: int, iterations: int) -> float:
+        """The std's floor during ``iteration`` (0-based) of a budget of ``iterations``."""
+        if self.initial_min_std is None:
+            return self.min_std
+        progress = min(1.0, iteration / max(1.0, self.min_std_until * iterations))
+        return self.initial_min_std + (self.min_std - self.initial_min_std) * progress
 
 
 class Policy(Strict):

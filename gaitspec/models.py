@@ -303,9 +303,11 @@ class GaitSpec(Strict):
                 raise ValueError(
                     "policy.low_observes_command: an end_to_end controller's one policy observes the command already"
                 )
-        amplitude_std, floor = self.cpg.amplitude_std, self.policy.low.min_std
-        if amplitude_std is not None and amplitude_std < floor:
-            raise ValueError(f"cpg.amplitude_std ({amplitude_std}) lies below policy.low.min_std ({floor})")
+        amplitude_std, low = self.cpg.amplitude_std, self.policy.low
+        for name in ("min_std", "initial_min_std"):
+            floor = getattr(low, name)
+            if amplitude_std is not None and floor is not None and amplitude_std < floor:
+                raise ValueError(f"cpg.amplitude_std ({amplitude_std}) lies below policy.low.{name} ({floor})")
         if draw.fraction == 0.0:
             return self
         lo, hi = self.cpg.period
@@ -389,7 +391,14 @@ class GaitSpec(Strict):
 # that trains differently must hash differently.
 V1_VALUES: dict[str, dict[str, object]] = {
     "Policy": {"low_observes_command": False},
-    "PolicyNet": {"noise_hold": 1, "std_type": "softplus", "init": "orthogonal", "monotone": "none"},
+    "PolicyNet": {
+        "noise_hold": 1,
+        "std_type": "softplus",
+        "init": "orthogonal",
+        "monotone": "none",
+        "initial_min_std": None,
+        "min_std_until": 1.0,
+    },
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
     "Train": {"random_period": RandomPeriod()},
     "Term": {"initial_weight": None},

@@ -150,15 +150,21 @@ def test_rollout_graph_equals_the_rollout_op_by_op(deterministic_physics, spec_n
 
 
 @cuda
-def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
+@pytest.mark.parametrize("moving_floor", [False, True], ids=["spec", "moving-std-floor"])
+def test_training_with_graphs_equals_training_op_by_op(deterministic_physics, moving_floor):
     """Whole iterations (rollout and both updates) with and without the graphs: the same parameters,
-    learning rates, generator states and logged numbers."""
+    learning rates, generator states and logged numbers; with the CPG policy's std floor moving at every
+    iteration (policy.high.initial_min_std), which the replays must read from its device tensor."""
     from gaitspec.io import load_spec
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.runner import Runner
 
     spec = load_spec(SPECS / "multigait.yaml")
-    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
+    train = {"num_envs": 256, "rollout_steps": 10} | ({"iterations": 4} if moving_floor else {})
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update=train)})
+    if moving_floor:  # 0.2 -> 0.05 over a budget of 4 iterations
+        high = spec.policy.high.model_copy(update={"initial_min_std": 0.2, "min_std": 0.05})
+        spec = spec.model_copy(update={"policy": spec.policy.model_copy(update={"high": high})})
     runners = []
     for cuda_graph in (True, False):
         torch.manual_seed(spec.seed)
@@ -179,6 +185,10 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics):
                     key,
                 )
         assert stats[0].reward == pytest.approx(stats[1].reward, rel=1e-5)
+        if moving_floor:
+            floor = 0.2 - 0.15 * iteration / 4
+            assert graphed.high.actor_critic.std_floor.item() == pytest.approx(floor)
+            assert stats[0].high["std"] >= floor - 1e-6
 
 
 # The learner options of rsl_rl's kind (tests/test_learner_options.py), all on.

@@ -109,6 +109,15 @@ def test_train_cfg_carries_the_specs_ppo_settings():
     assert cfg["num_steps_per_env"] == spec.train.rollout_steps
 
 
+def test_train_cfg_refuses_what_rsl_rls_distribution_cannot_hold():
+    spec = load_spec(SPECS / "baseline.yaml")
+    low = spec.policy.low.model_copy(update={"initial_min_std": 0.5})
+    with pytest.raises(ValueError, match="policy.low.initial_min_std: rsl_rl's GaussianDistribution has a fixed"):
+        rsl_rl_train_cfg(spec.model_copy(update={"policy": spec.policy.model_copy(update={"low": low})}))
+    with pytest.raises(ValueError, match="cpg.amplitude_std: rsl_rl's GaussianDistribution takes one init_std"):
+        rsl_rl_train_cfg(load_spec(SPECS / "multigait.yaml"))
+
+
 def test_a_diverged_world_is_a_termination_with_reward_zero_and_is_counted():
     env = GaitVecEnv(small("baseline"), device="cpu")
     actions = torch.zeros(env.num_envs, env.num_actions)

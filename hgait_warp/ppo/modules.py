@@ -155,6 +155,8 @@ class ActorCritic(nn.Module):
             raise ValueError(f"min_std must lie in [0, init_std={min(stds)}], got {min_std}")
         self.num_obs, self.num_actions = num_obs, num_actions
         self.min_std, self.learn_std, self.std_type = float(min_std), bool(learn_std), std_type
+        # the floor as a device tensor, so that set_min_std moves it under a captured CUDA graph too
+        self.register_buffer("std_floor", torch.tensor(self._floor_value()), persistent=False)
         self.actor = mlp(num_obs, actor_hidden, num_actions, activation, ACTOR_OUTPUT_GAIN, init, monotone)
         self.critic = mlp(num_obs, critic_hidden, 1, activation, CRITIC_OUTPUT_GAIN, init)
         if output_bias is not None:
@@ -190,7 +192,7 @@ class ActorCritic(nn.Module):
             critic_hidden=list(critic_hidden) if critic_hidden is not None else list(net.hidden),
             activation=net.activation,
             init_std=net.init_std if init_std is None else init_std,
-            min_std=net.min_std,
+            min_std=net.min_std_at(0, 1),
             learn_std=net.learn_std,
             output_bias=output_bias,
             std_type=net.std_type,
@@ -198,13 +200,22 @@ class ActorCritic(nn.Module):
             monotone=net.monotone,
         )
 
+    def set_min_std(self, min_std: float) -> None:
+        """Move a learned std's floor (a spec's ``initial_min_std`` schedule); in place, no host sync."""
+        self.min_std = float(min_std)
+        self.std_floor.fill_(self._floor_value())
+
+    def _floor_value(self) -> float:
+        # 'scalar' clamps at the floor, which STD_FLOOR bounds; 'softplus' adds min_std itself (0 allowed)
+        return max(self.min_std, STD_FLOOR) if self.std_type == "scalar" else self.min_std
+
     @property
     def std(self) -> Tensor:
         """[num_actions], always >= max(min_std, STD_FLOOR) and finite for a finite raw parameter."""
         if self.learn_std and self.std_type == "scalar":
-            return self.std_param.clamp_min(max(self.min_std, STD_FLOOR))
+            return self.std_param.clamp_min(self.std_floor)
         if self.learn_std:
-            return (self.min_std + F.softplus(self.std_param)).clamp_min(STD_FLOOR)
+            return (self.std_floor + F.softplus(self.std_param)).clamp_min(STD_FLOOR)
         return self.std_fixed
 
     def act(self, obs: Tensor, generator: torch.Generator | None = None, noise: Tensor | None = None):

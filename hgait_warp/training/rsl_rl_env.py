@@ -147,6 +147,8 @@ def rsl_rl_train_cfg(spec: GaitSpec, logger: str = "tensorboard") -> dict:
     p, net = spec.ppo, spec.policy.low
     if spec.cpg.amplitude_std is not None:
         raise ValueError("cpg.amplitude_std: rsl_rl's GaussianDistribution takes one init_std for every action")
+    if net.initial_min_std is not None:
+        raise ValueError("policy.low.initial_min_std: rsl_rl's GaussianDistribution has a fixed std_range")
     critic_hidden = spec.policy.critic_hidden or net.hidden
     distribution = {
         "class_name": "GaussianDistribution",

@@ -91,6 +91,9 @@ class Runner:
             if self.cuda_graph:
                 raise ValueError("a given low-level learner runs op by op: pass cuda_graph=False")
             self.low = low
+        # the learners whose std floor moves over the budget (policy.*.initial_min_std); a given low level is frozen
+        nets = ((None if low is not None else self.low, spec.policy.low), (self.high, spec.policy.high))
+        self._moving_floors = [(ppo, net) for ppo, net in nets if ppo is not None and net.initial_min_std is not None]
         self.iteration = 0
         self.env_steps = 0
         self.cost_scale = spec.curriculum.k_c0
@@ -150,6 +153,8 @@ class Runner:
         start = time.perf_counter()
         if self.random_period is not None:
             self.random_period.start_iteration(self.iteration)
+        for ppo, net in self._moving_floors:
+            ppo.actor_critic.set_min_std(net.min_std_at(self.iteration, self.spec.train.iterations))
         try:
             acc = self.rollout()
             for learner in self.learners():  # multi-GPU: merge every rank's new samples (collective)
