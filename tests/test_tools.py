@@ -5,6 +5,7 @@ profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -450,3 +451,29 @@ def test_eval_overrides_changes_only_what_it_sets_and_names_a_bad_field(tmp_path
     capsys.readouterr()
     assert tool.main([str(run), *opts, "--set", "cpg.amplitude_mni=0.5"]) == 2
     assert "amplitude_mni" in capsys.readouterr().err
+
+
+def test_noisy_reward_against_hand_computed_cases(tmp_path):
+    tool = load_tool("noisy_reward")
+    held, tent = [0.1, 0.2, 0.3], [0.0, 1.0, 0.0]  # R(T) = 1 - 10 |T - 0.2|, beyond the ends too
+    # far from the clamp, symmetric noise: E[R] = 1 - 10 E|T - 0.2| = 1 - 10 std sqrt(2 / pi) at mean 0.2
+    assert tool.noisy_reward(0.2, 0.02, 0.0, 1.2, held, tent) == pytest.approx(1 - 0.2 * (2 / math.pi) ** 0.5, abs=1e-4)
+    mean, _ = tool.best_mean(0.02, 0.0, 1.2, held, tent)
+    assert mean == pytest.approx(0.2, abs=0.003)
+    # the clamp at the best period: every sample below it runs at the best, so the best mean lies below it
+    mean, value = tool.best_mean(0.05, 0.2, 1.2, held, tent)
+    assert mean < 0.2 and value == pytest.approx(1.0, abs=1e-3)
+    # a reward that falls off 4x faster above its best than below: the noise pulls the mean down
+    skewed = [0.6, 1.0, -0.6]  # slopes +4 and -16 per 0.1 s
+    mean, _ = tool.best_mean(0.05, 0.0, 1.2, held, skewed)
+    assert mean < 0.19
+    lines = tmp_path / "rvp.jsonl"
+    lines.write_text("".join(json.dumps({"period": t, "reward": r}) + "\n" for t, r in [(0.3, 0.0), (0.2, 1.0)]))
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "noisy_reward.py"), str(lines), "--floor", "0.2", "--stds", "0.05"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    row = json.loads(out)
+    assert row["at_clamp"] and row["period"] == 0.2 and row["reward_best_period"] == 0.2
