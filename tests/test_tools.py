@@ -1,6 +1,7 @@
 """The diagnostics under tools/ keep working: train_high_level.py trains a high level over a frozen low
 level and reports the period it picks per command; reward_vs_period.py scores held periods;
-profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py trains both learners."""
+profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py trains both learners;
+noisy_reward.py gives the mean period that clamped exploration noise prefers."""
 
 from __future__ import annotations
 

@@ -64,7 +64,8 @@ def main() -> None:
     held = ["curriculum.schedule=iteration", f"curriculum.k_c0={args.cost_scale}"]
     try:
         spec = apply_overrides(spec, args.overrides).model_copy(update={"seed": args.seed})
-        spec = apply_overrides(spec, [f"train.num_envs={args.envs}", *held])
+        # the budget is --iterations, so that what a spec schedules over it (policy.high.initial_min_std) fits
+        spec = apply_overrides(spec, [f"train.num_envs={args.envs}", f"train.iterations={args.iterations}", *held])
     except OverrideError as exc:
         parser.error(str(exc))
     torch.manual_seed(args.seed)  # the high level's initial weights, as hgait train seeds them
@@ -83,6 +84,7 @@ def main() -> None:
                         "tracking_error": round(stats.tracking_error, 3),
                         "kl": round(stats.high["kl"], 5),
                         "lr": stats.high["lr"],
+                        "std": round(stats.high["std"], 4),
                         "period_at": dict(zip(map(str, PROBE), (round(p, 3) for p in periods))),
                         "seconds": round(time.time() - start),
                     }
