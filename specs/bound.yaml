@@ -17,7 +17,7 @@ ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advanta
 # trot's CPG bounds loss and command-observing low level; the range floored at 0.2 s, where bound's CPG policy
 # otherwise parks at the 0.1 s clamp from 0.6 m/s
 ppo_high: {bounds_loss_coef: 10}
-# The CPG policy as multigait's (results/README.md): exploration noise held 1 s so that a period's speed
+# The CPG policy as multigait's (results/experiments.md): exploration noise held 1 s so that a period's speed
 # shows in the return, its std learnt from 0.2 with a floor of 0.1. The low level's thigh amplitude
 # starts at 0.5 with its own quiet noise, so that the thighs keep striding instead of dying out.
 policy:

@@ -12,7 +12,7 @@ bands:
 transition:
   mode: jump
 # Our design for one GPU, the recipe of experiment 1's specs (trot.yaml says why each line is there; the
-# evidence is results/README.md, quiet-q: 4 of 5 seeds beat the paper at every speed, 2 of 7 before).
+# evidence is results/experiments.md, quiet-q: 4 of 5 seeds beat the paper at every speed, 2 of 7 before).
 # Thousands of envs instead of the paper's 100, a KL-adaptive learning rate (rsl_rl's rule), issue 23's learner.
 train:
   num_envs: 8192

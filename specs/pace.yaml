@@ -14,17 +14,17 @@ train:
   # every speed, and the CPG policy's choice follows the command instead of parking at one period.
   random_period: {fraction: 0.5, draw: command, period: [0.1, 1.0]}
 ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advantage_norm: rollout}
-# The CPG policy as multigait's (results/README.md): exploration noise held 1 s so that a period's speed
+# The CPG policy as multigait's (results/experiments.md): exploration noise held 1 s so that a period's speed
 # shows in the return, its std learnt from 0.2 with a floor of 0.1. The low level's thigh amplitude
 # starts at 0.5 with its own quiet noise, so that the thighs keep striding instead of dying out.
 # The low level observes the command (a departure from the paper), as trot's: every seed of three then tracks
-# within 0.03 m/s at every speed, at lower power than without it at 1.5 m/s (results/README.md, quiet-q).
+# within 0.03 m/s at every speed, at lower power than without it at 1.5 m/s (results/experiments.md, quiet-q).
 policy:
   high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
   low_observes_command: true
 # The CPG period may reach 1.2 s while the draws keep 0.1-1.0 s, as trot's: with it every seed of three beats
-# the paper at every speed (results/README.md, quiet-m).
+# the paper at every speed (results/experiments.md, quiet-m).
 cpg: {amplitude_std: 0.25, initial_amplitude: 0.5, period: [0.1, 1.2]}
 # c2 on the forward velocity, as the paper's code; c3 prices mechanical power (0.3 x sum |tau qdot|)
 # instead of the paper's torque norm, which let power grow to 600-1 000 W at 1.5 m/s. The cost

@@ -226,7 +226,7 @@ def test_every_tool_starts(tool):
 
 
 def test_openloop_cpg_stands_at_zero_amplitude_and_walks_backward_on_thighs_alone():
-    # results/README.md: a thigh swing without lifted calves walks the robot backward, whichever A's sign
+    # results/experiments.md: a thigh swing without lifted calves walks the robot backward, whichever A's sign
     import numpy as np
 
     tool = load_tool("openloop_cpg")

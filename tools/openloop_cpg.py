@@ -1,6 +1,6 @@
 """Walk the Laikago open loop in plain MuJoCo: thighs on the CPG (nominal + action_scale A sin(theta_i)), calves
 bent by action_scale LIFT while the schedule says swing (cos theta_i < 0), no policy. Prints the mean forward
-speed, power, how often the feet touch down in the scheduled stance and swing (results/README.md: why a
+speed, power, how often the feet touch down in the scheduled stance and swing (results/experiments.md: why a
 positive amplitude first costs tracking), and how the thighs follow their targets: the amplitude of the
 joint's swing and its lag behind the target (first harmonic over the legs, after the first 0.3 s).
 

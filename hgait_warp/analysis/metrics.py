@@ -136,7 +136,7 @@ def commands_at_period_limit(
     per_command: Sequence[Mapping[str, Any]], period_range: Sequence[float], tol: float = PERIOD_LIMIT_TOL
 ) -> list[float]:
     """The commands at which the mean CPG period sits at an end of the CPG's range: there the high level no
-    longer chooses a period, and the low level sets the speed alone (results/README.md, item quiet-s)."""
+    longer chooses a period, and the low level sets the speed alone (results/experiments.md, item quiet-s)."""
     lo, hi = (float(x) for x in period_range)
     out = []
     for row in per_command:

@@ -1,7 +1,7 @@
 """Random CPG periods for a share of the worlds while training (``train.random_period``).
 
 Where the CPG policy settles on one period early, the low level learns to walk at that period only (a
-period held at any other leaves it far slower: results/README.md). In the first ``round(fraction · N)``
+period held at any other leaves it far slower: results/experiments.md). In the first ``round(fraction · N)``
 worlds the period the env gets is drawn uniformly from ``period`` (``draw: command``: it follows the
 command linearly, with a jitter, since the low level sees no command) and held for ``hold`` seconds, so the
 low level meets every period; the CPG policy's samples from those worlds are masked out of its update.
