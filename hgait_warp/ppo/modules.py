@@ -222,12 +222,13 @@ class ActorCritic(nn.Module):
         """Sample a ~ pi(.|obs) (a = mean + std * noise, ``noise`` ~ N(0, 1) drawn here unless given).
         Returns (actions, log_prob, value, mean, std), std expanded to the mean's shape."""
         mean = self.actor(obs)
-        std = self.std.expand_as(mean)
+        per_action = self.std  # once: each read of the property dispatches its ops again
+        std = per_action.expand_as(mean)
         if noise is None:
             noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
         actions = torch.addcmul(mean, std, noise)  # mean + std * noise
         # = gaussian_log_prob(actions, mean, std), since (actions - mean) / std = noise; fewer kernels
-        log_prob = -0.5 * noise.square().sum(-1) - (self.std.log() + LOG_SQRT_2PI).sum()
+        log_prob = -0.5 * noise.square().sum(-1) - (per_action.log() + LOG_SQRT_2PI).sum()
         return actions, log_prob, self.critic(obs).squeeze(-1), mean, std
 
     def act_inference(self, obs: Tensor) -> Tensor:
