@@ -108,6 +108,59 @@ def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
     assert step.joint_energy.sum() == pytest.approx(step.energy, rel=1e-12) and step.energy > 0
 
 
+def test_substep_contacts_leave_the_physics_alone_and_match_a_hand_rolled_loop():
+    # recording after every mj_step is read-only; each row is the foot test on that step's (pre-integration) state
+    spec = _spec()
+    a, b, c = MujocoLaikago(spec), MujocoLaikago(spec), MujocoLaikago(spec)
+    targets = R.nominal_joint_pos(spec.robot) + 0.3
+    h = spec.costs.contact_height
+    qa, da = R.joint_qpos_adr(c.model, spec.robot), R.joint_dof_adr(c.model, spec.robot)
+    act = R.actuator_ids(c.model, spec.robot)
+    for _ in range(30):  # the robot drops onto its feet: contacts appear
+        plain, recorded = a.step(targets), b.step(targets, substep_contact_height=h)
+        hand = []
+        for _ in range(spec.timing.decimation):
+            q, qd = c.data.qpos[qa], c.data.qvel[da]
+            c.data.ctrl[act] = pd_torque(q, qd, targets, spec.robot.kp, spec.robot.kd, R.torque_limits(spec.robot))
+            mujoco.mj_step(c.model, c.data)
+            hand.append(c.foot_contact(h))
+        mujoco.mj_kinematics(c.model, c.data)
+        assert plain.substep_contact is None and recorded.substep_contact.shape == (spec.timing.decimation, 4)
+        np.testing.assert_array_equal(recorded.substep_contact, np.array(hand))
+        assert np.array_equal(a.data.qpos, b.data.qpos) and plain.energy == recorded.energy
+    assert recorded.substep_contact.any()
+
+
+def test_physics_rate_footfalls_resolve_a_phase_between_control_steps():
+    # A bound at T = 0.1 s: 10 control steps of 4 physics steps. FR lands at physics step 0 of each cycle, the hind
+    # legs 22 physics steps (0.55 cycle) later; each foot stays down 20 physics steps. Sampled at each control
+    # step's last physics step (as the eval reads its contacts), the hind legs land 5 control steps after FR: 0.5.
+    from hgait_warp.analysis import metrics
+
+    cycles, per_cycle, decimation = 6, 40, 4
+    t = np.arange(cycles * per_cycle)
+    lands = {0: 0, 1: 0, 2: 22, 3: 22}
+    fine = np.stack([((t - lands[leg]) % per_cycle) < 20 for leg in range(4)], axis=-1)  # (physics steps, 4)
+    steps = cycles * per_cycle // decimation
+    sub = fine.reshape(steps, 1, decimation, 4)
+    ones = np.ones((steps, 1))
+    traj = {
+        "command": 1.2 * ones, "velocity": 1.2 * ones, "velocity_yz": 0 * ones, "power": 100 * ones,
+        "period": 0.1 * ones, "gait": np.zeros((steps, 1), int), "alive": ones.astype(bool),
+        "contact": sub[:, :, -1, :], "substep_contact": sub, "dt": 0.01, "mass": 20.0, "gravity": 9.81,
+    }  # fmt: skip
+    bound = [[math.pi, math.pi, 0.0, 0.0]]
+    (coarse,) = metrics.summarize_by_command(traj, 0, phase_vectors=bound, debounce_steps=2)
+    fine_traj = pl.physics_rate(traj)
+    assert fine_traj["dt"] == pytest.approx(0.0025) and fine_traj["contact"].shape == (cycles * per_cycle, 1, 4)
+    np.testing.assert_array_equal(fine_traj["contact"][:, 0], fine)
+    assert fine_traj["command"].shape == (cycles * per_cycle, 1)
+    (exact,) = metrics.summarize_by_command(fine_traj, 0, phase_vectors=bound, debounce_steps=8)
+    np.testing.assert_allclose(coarse["footfall_phase"], [0.0, 0.0, 0.5, 0.5], atol=1e-9)
+    np.testing.assert_allclose(exact["footfall_phase"], [0.0, 0.0, 0.55, 0.55], atol=1e-9)
+    assert exact["fidelity_error_max"] == pytest.approx(0.05) and exact["stride_period"] == pytest.approx(0.1)
+
+
 def test_perturbations_change_the_model_and_pushes_the_velocity():
     spec = _spec()
     plain = MujocoLaikago(spec)

@@ -1,7 +1,8 @@
 """The diagnostics under tools/ keep working: train_high_level.py trains a high level over a frozen low
 level and reports the period it picks per command; reward_vs_period.py scores held periods;
 profile_iteration.py times and profiles a training iteration; compare_rsl_rl.py trains both learners;
-noisy_reward.py gives the mean period that clamped exploration noise prefers."""
+noisy_reward.py gives the mean period that clamped exploration noise prefers; footfall_fine.py times footfalls to a
+physics step."""
 
 from __future__ import annotations
 
@@ -478,3 +479,19 @@ def test_noisy_reward_against_hand_computed_cases(tmp_path):
     ).stdout
     row = json.loads(out)
     assert row["at_clamp"] and row["period"] == 0.2 and row["reward_best_period"] == 0.2
+
+
+def test_footfall_fine_measures_both_rates_of_one_walk():
+    proc = run_tool(
+        str(ROOT / "tools" / "footfall_fine.py"), str(ROOT / "results" / "multigait"), "--commands", "1.2",
+        "--seconds", "2", "--warmup", "0.5",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    row = json.loads(proc.stdout)
+    assert row["command"] == 1.2 and row["gait"] == "bound"
+    coarse, fine = row["control_rate"], row["physics_rate"]
+    assert coarse["expected_footfall_phase"] == fine["expected_footfall_phase"] == [0.0, 0.0, 0.5, 0.5]
+    # the same touchdowns, timed to a control step (10 ms) or a physics step (2.5 ms)
+    assert fine["stride_period"] == pytest.approx(coarse["stride_period"], abs=0.01)
+    for a, b in zip(coarse["footfall_phase"], fine["footfall_phase"]):
+        assert min(abs(a - b), 1 - abs(a - b)) <= 0.01 / fine["stride_period"] + 1e-9

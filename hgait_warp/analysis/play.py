@@ -110,6 +110,7 @@ class StepRecord:
     contact: np.ndarray  # (4,) bool
     fell: bool
     targets: np.ndarray  # (nj,) the joint targets the controller gave for this step, rad
+    substep_contact: np.ndarray | None = None  # (decimation, 4) after each physics step (Player.substep_contacts)
 
 
 @dataclass
@@ -121,6 +122,7 @@ class Player:
     friction: float | None = None
     mass_scale: float = 1.0
     pushes: Pushes = field(default_factory=Pushes)
+    substep_contacts: bool = False  # also record the foot contacts of every physics step (footfalls at 2.5 ms)
 
     def __post_init__(self):
         self.robot = MujocoLaikago(self.spec, friction=self.friction, mass_scale=self.mass_scale)
@@ -151,7 +153,8 @@ class Player:
         with torch.inference_mode():
             targets, self.state = self.controller.step(obs, cmd, self.state)
         joint_targets = targets[0].double().numpy()
-        result = self.robot.step(joint_targets)
+        height = self.spec.costs.contact_height
+        result = self.robot.step(joint_targets, substep_contact_height=height if self.substep_contacts else None)
         self.n += 1
         qvel = self.robot.data.qvel
         return StepRecord(
@@ -166,6 +169,7 @@ class Player:
             contact=self.robot.foot_contact(self.spec.costs.contact_height),
             fell=result.fell,
             targets=joint_targets,
+            substep_contact=result.substep_contact,
         )
 
     def gait_name(self, code: int) -> str:
@@ -204,16 +208,35 @@ def rollout(player: Player, command: Callable[[float], float] | float, seconds: 
     rec["gait"] = np.full((steps, 1), -1, dtype=int)
     rec["contact"] = np.zeros((steps, 1, 4), dtype=bool)
     rec["alive"] = np.zeros((steps, 1), dtype=bool)
+    if player.substep_contacts:
+        rec["substep_contact"] = np.zeros((steps, 1, player.robot.decimation, 4), dtype=bool)
     for i in range(steps):
         r = player.step(profile(i * player.robot.control_dt))
         for k in ("command", "velocity", "velocity_yz", "power", "period", "gait"):
             rec[k][i, 0] = getattr(r, k)
         rec["contact"][i, 0] = r.contact
+        if player.substep_contacts:
+            rec["substep_contact"][i, 0] = r.substep_contact
         if r.fell:
             rec["command"][i:, 0] = r.command  # the fallen robot keeps its command (grouping)
             break
         rec["alive"][i, 0] = True
     return {**rec, "dt": player.robot.control_dt, "mass": player.robot.mass, "gravity": metrics.GRAVITY}
+
+
+def physics_rate(traj: dict) -> dict:
+    """A rollout's trajectory at the physics rate: its per-control-step arrays held over their
+    ``decimation`` physics steps and its contacts those of each physics step (``substep_contact``),
+    so that the footfall measure resolves a phase to one physics step instead of one control step."""
+    sub = np.asarray(traj["substep_contact"], bool)  # (T, N, decimation, 4)
+    steps, n, decimation, legs = sub.shape
+    out = {
+        k: np.repeat(v, decimation, axis=0)
+        for k, v in traj.items()
+        if isinstance(v, np.ndarray) and k not in ("contact", "substep_contact")
+    }
+    out["contact"] = sub.transpose(0, 2, 1, 3).reshape(steps * decimation, n, legs)
+    return {**out, "dt": traj["dt"] / decimation, "mass": traj["mass"], "gravity": traj["gravity"]}
 
 
 def _stack(trajs: list[dict]) -> dict:

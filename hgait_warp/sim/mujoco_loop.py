@@ -64,6 +64,7 @@ class ControlStep:
     energy: float
     fell: bool
     joint_energy: np.ndarray
+    substep_contact: np.ndarray | None = None  # (decimation, 4): foot_contact after each physics step, if asked
 
 
 class MujocoLaikago:
@@ -107,15 +108,28 @@ class MujocoLaikago:
     def observe(self) -> np.ndarray:
         return robot_obs(self.model, self.data, self.spec.robot)
 
-    def step(self, targets: np.ndarray) -> ControlStep:
-        """One control step: ``decimation`` x (PD torque into ctrl, ``mj_step``) holding ``targets``."""
+    def step(self, targets: np.ndarray, substep_contact_height: float | None = None) -> ControlStep:
+        """One control step: ``decimation`` x (PD torque into ctrl, ``mj_step``) holding ``targets``.
+        With ``substep_contact_height`` also the foot contacts after every physics step (the contact list
+        and the poses mj_step leaves are both of its pre-integration state, so they agree)."""
         m, d = self.model, self.data
+        contacts: list[np.ndarray] = []
+        after_step = (
+            None
+            if substep_contact_height is None
+            else lambda: contacts.append(self.foot_contact(substep_contact_height))
+        )
         energy, self.tau[:], joint_energy = _pd_steps(
-            m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation
+            m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation, after_step
         )
         # mj_step leaves the poses of the pre-integration state; the feet's height is read after it
         mujoco.mj_kinematics(m, d)
-        return ControlStep(energy=energy, fell=self._touches(self._fall_geoms), joint_energy=joint_energy)
+        return ControlStep(
+            energy=energy,
+            fell=self._touches(self._fall_geoms),
+            joint_energy=joint_energy,
+            substep_contact=np.array(contacts) if contacts else None,
+        )
 
     def _touches(self, geoms: set[int]) -> bool:
         c = self.data.contact
@@ -153,9 +167,11 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
     return energy
 
 
-def _pd_steps(model, data, targets, kp, kd, limit, qa, da, act, decimation) -> tuple[float, np.ndarray, np.ndarray]:
-    """``decimation`` x (PD torque into ctrl, ``mj_step``); the energy sum |tau . qd| dt, the last tau,
-    and the energy per joint."""
+def _pd_steps(
+    model, data, targets, kp, kd, limit, qa, da, act, decimation, after_step=None
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """``decimation`` x (PD torque into ctrl, ``mj_step``, then ``after_step()`` if given); the energy sum
+    |tau . qd| dt, the last tau, and the energy per joint."""
     energy, tau, per_joint = 0.0, np.zeros(len(qa)), np.zeros(len(qa))
     for _ in range(decimation):
         q, qd = data.qpos[qa], data.qvel[da]
@@ -165,4 +181,6 @@ def _pd_steps(model, data, targets, kp, kd, limit, qa, da, act, decimation) -> t
         energy += float(power.sum()) * model.opt.timestep
         per_joint += power * model.opt.timestep
         mujoco.mj_step(model, data)
+        if after_step is not None:
+            after_step()
     return energy, tau, per_joint
