@@ -110,6 +110,34 @@ def test_reward_vs_period_scores_each_held_period(tmp_path):
         assert line["reward"] <= sum(line["terms"].values()) + 1e-3
 
 
+def test_reward_vs_period_noise_redraws_the_clamped_period_every_hold(tmp_path):
+    tool = load_tool("reward_vs_period")
+    spec = load_spec(ROOT / "specs" / "pace.yaml")  # CPG range 0.1-1.2 s, control_dt 0.01
+    draws = {}
+    for mean in (0.15, 0.6):
+        period, on_step = tool.noisy_period(spec, mean, 0.2, 0.05, 64, 7, "cpu")
+        seen = [period.clone()]
+        for done in range(1, 11):
+            on_step(done, 10)
+            seen.append(period.clone())
+        # a new draw after every 5 steps (0.05 s), held in between
+        assert all(torch.equal(seen[i], seen[i - 1]) != (i % 5 == 0) for i in range(1, 11))
+        draws[mean] = torch.stack([seen[0], seen[5], seen[10]])
+    gen = torch.Generator().manual_seed(7)
+    eps = torch.stack([torch.randn(64, 1, generator=gen) for _ in range(3)])  # the same draws for every mean
+    for mean, got in draws.items():
+        torch.testing.assert_close(got, (mean + 0.2 * eps).clamp(0.1, 1.2))
+    assert (draws[0.15] == 0.1).any()  # the clamp is part of what the policy meets
+    controller = untrained_pace_controller(tmp_path)
+    proc = run_tool(
+        str(ROOT / "tools" / "reward_vs_period.py"), str(controller), "--command", "0.6", "--periods", "0.4",
+        "--noise", "0.1", "--envs", "2", "--seconds", "1", "--warmup", "0.5",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (line,) = [json.loads(x) for x in proc.stdout.splitlines() if x.startswith("{")]
+    assert line["period"] == 0.4 and line["noise"] == 0.1 and line["hold"] == 1.0
+
+
 def test_profile_iteration_prints_the_split_and_the_tables():
     proc = run_tool(
         str(ROOT / "tools" / "profile_iteration.py"),

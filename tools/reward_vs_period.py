@@ -7,6 +7,10 @@ out).
 
 Prints one JSON line per period. The high level maximises this reward, not the tracking error alone: where
 they disagree, the high level is right to pick what it picks.
+
+With --noise STD the period is not held but redrawn every --hold seconds as clamp(T + STD eps) in each env, as the
+CPG policy explores around a mean T during training (the same draws for every T): the reward that policy climbs,
+the transients of each change included.
 """
 
 from __future__ import annotations
@@ -15,11 +19,31 @@ import argparse
 import json
 
 import numpy as np
+import torch
 
 from gaitspec.overrides import apply_overrides
 from hgait_warp.analysis.evaluate import load, rollout
 from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.sim.warp_log import configure
+
+
+def noisy_period(spec, mean: float, std: float, hold: float, envs: int, seed: int, device: str):
+    """An (envs, 1) period tensor redrawn as clamp(mean + std eps) every ``hold`` s, and the rollout's on_step
+    hook that redraws it; eps from ``seed``, the same sequence whatever the mean."""
+    lo, hi = spec.cpg.period
+    gen = torch.Generator().manual_seed(seed)
+    hold_steps = max(1, int(round(hold / spec.timing.control_dt)))
+    period = torch.empty(envs, 1, device=device)
+
+    def draw() -> None:
+        period.copy_((mean + std * torch.randn(envs, 1, generator=gen)).clamp(lo, hi))
+
+    def on_step(done: int, _steps: int) -> None:
+        if done % hold_steps == 0:
+            draw()
+
+    draw()
+    return period, on_step
 
 
 def main() -> None:
@@ -33,6 +57,9 @@ def main() -> None:
     parser.add_argument("--warmup", type=float, default=2.0)
     parser.add_argument("--cost-scale", type=float, default=None, help="k_c (default: the spec's k_c0)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--noise", type=float, default=0.0, help="the CPG policy's period std around each T, s")
+    parser.add_argument("--hold", type=float, default=1.0, help="seconds one noise draw is held (noise_hold)")
+    parser.add_argument("--seed", type=int, default=0, help="the noise draws")
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -47,6 +74,9 @@ def main() -> None:
     spec = apply_overrides(spec, args.overrides)
     start = int(round(args.warmup / spec.timing.control_dt))
     for period in (float(p) for p in args.periods.split(",")):
+        held, on_step = period, None
+        if args.noise > 0:
+            held, on_step = noisy_period(spec, period, args.noise, args.hold, args.envs, args.seed, args.device)
         run = rollout(
             controller,
             spec,
@@ -54,8 +84,9 @@ def main() -> None:
             args.seconds,
             args.device,
             perturb_seconds=args.warmup / 2,
-            period=period,
+            period=held,
             cost_scale=args.cost_scale,
+            on_step=on_step,
         )
         alive = run.alive[start:]
         terms = run.reward_terms[start:][alive]
@@ -63,6 +94,7 @@ def main() -> None:
             json.dumps(
                 {
                     "period": period,
+                    **({"noise": args.noise, "hold": args.hold} if args.noise > 0 else {}),
                     "reward": round(float(run.reward[start:][alive].mean()), 4),
                     "tracking_error": round(float(np.abs(run.velocity - run.command)[start:][alive].mean()), 4),
                     "speed": round(float(run.velocity[start:][alive].mean()), 3),

@@ -88,7 +88,7 @@ def rollout(
     perturb_seconds: float = 0.0,
     perturb_std: float = 0.3,
     seed: int = 0,
-    period: float | None = None,
+    period: float | torch.Tensor | None = None,
     cost_scale: float | None = None,
     on_step=None,
     per_world=None,
@@ -102,7 +102,8 @@ def rollout(
     would on a real robot — the spread of the measures over envs means something.
 
     ``period`` (s) holds the CPG period there instead of asking the high level: what the low level
-    makes of a period it is given (a diagnostic of the hierarchy). ``cost_scale``: the curriculum's
+    makes of a period it is given (a diagnostic of the hierarchy); an (N, 1) tensor is read at every CPG
+    step, so that ``on_step`` may change it. ``cost_scale``: the curriculum's
     k_c for the recorded reward (default: its start, ``curriculum.k_c0``). ``on_step(done, steps)``
     hears of each control step recorded. ``per_world``: a ``Randomization`` per env that holds its robot
     and floor (within what ``spec.randomization`` switches on), for many conditions in one rollout."""
@@ -117,7 +118,10 @@ def rollout(
     env = GaitEnv(spec, n, device=device)
     if period is not None and not env.hierarchical:
         raise ValueError("--period: a fixed CPG period needs a hierarchical controller; this one is end_to_end")
-    fixed_period = None if period is None else torch.full((n, 1), float(period), device=device)
+    if isinstance(period, torch.Tensor):
+        fixed_period = period
+    else:
+        fixed_period = None if period is None else torch.full((n, 1), float(period), device=device)
     env.fix_command(commands)
     if per_world is not None:
         env.world.domain.hold_per_world(per_world)
