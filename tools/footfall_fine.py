@@ -18,28 +18,18 @@ from hgait_warp.analysis import metrics
 from hgait_warp.analysis.play import Player, load, physics_rate, rollout
 from hgait_warp.sim.warp_log import configure
 
-# the eval's debounce, 2 control steps, kept in seconds at the physics rate
-DEBOUNCE_CONTROL_STEPS = 2
-
-
 FOOTFALL = ("footfall_phase", "expected_footfall_phase", "fidelity_error", "fidelity_error_max", "stride_period")
-
-
-def summary(traj: dict, warmup_steps: int, spec, debounce: int) -> dict:
-    """The eval's per-command summary of a one-command trajectory."""
-    phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names}
-    (row,) = metrics.summarize_by_command(
-        traj, warmup_steps, phase_vectors=phases, gait_names=list(spec.gait_names), debounce_steps=debounce
-    )
-    return row
 
 
 def measure(player: Player, command: float, seconds: float, warmup: float) -> dict:
     traj = rollout(player, command, seconds)
     decimation = player.robot.decimation
     warmup_steps = int(round(warmup / player.robot.control_dt))
-    control = summary(traj, warmup_steps, player.spec, DEBOUNCE_CONTROL_STEPS)
-    fine = summary(physics_rate(traj), warmup_steps * decimation, player.spec, DEBOUNCE_CONTROL_STEPS * decimation)
+    (control,) = metrics.summarize_spec_by_command(traj, warmup_steps, player.spec)
+    # the eval's debounce kept in seconds: DEBOUNCE_STEPS control steps of decimation physics steps each
+    (fine,) = metrics.summarize_spec_by_command(
+        physics_rate(traj), warmup_steps * decimation, player.spec, metrics.DEBOUNCE_STEPS * decimation
+    )
     result = {k: control[k] for k in ("command", "gait", "period", "speed")}
     result["control_rate"] = {k: control[k] for k in FOOTFALL}
     result["physics_rate"] = {k: fine[k] for k in FOOTFALL}

@@ -215,10 +215,7 @@ def evaluate(
         controller, spec, cmds, seconds, device, perturb_seconds=warmup / 2, period=period, on_step=heard("commands")
     ).as_trajectory()
     warmup_steps = int(round(warmup / spec.timing.control_dt))
-    phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
-    per_command = metrics.summarize_by_command(
-        traj, warmup_steps, phase_vectors=phases, gait_names=spec.gait_names or None
-    )
+    per_command = metrics.summarize_spec_by_command(traj, warmup_steps, spec)
     result = {
         "controller": spec.name,
         "spec": spec.name,
@@ -227,7 +224,7 @@ def evaluate(
         "seed": spec.seed,
         "per_command": per_command,
         "speed_power": metrics.speed_power_pairs(traj, warmup_steps),
-        "gaits": phases or {},
+        "gaits": metrics.spec_phase_vectors(spec) or {},
         "contacts": {
             f"{c:g} m/s": metrics.contact_trace(traj, env=i * envs_per_command, start=warmup_steps, steps=200)
             for i, c in enumerate(commands)

@@ -58,6 +58,7 @@ ENERGY_BIN_CENTERS = (0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5)
 ENERGY_BIN_WIDTH = 0.2
 FIDELITY_TARGET = 0.05  # cycles: issue 17's bar, every leg's touchdown within 0.05 cycle of its spec's
 GRAVITY = 9.81
+DEBOUNCE_STEPS = 2  # the eval's: a contact run shorter than 2 control steps is a flicker, not a step
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,7 +261,7 @@ def summarize_by_command(
     warmup_steps: int = 0,
     phase_vectors: Mapping[Any, Sequence[float]] | Sequence[Sequence[float]] | None = None,
     gait_names: Sequence[str] | None = None,
-    debounce_steps: int = 2,
+    debounce_steps: int = DEBOUNCE_STEPS,
 ) -> list[dict[str, Any]]:
     """One summary per distinct command value, ascending; envs are grouped by their command at
     step 0 (rounded to 1e-6 m/s). ``phase_vectors`` maps a gait code to its phase vector
@@ -361,6 +362,25 @@ def summarize_by_command(
             }
         )
     return summaries
+
+
+def summarize_spec_by_command(
+    traj: Mapping[str, Any], warmup_steps: int, spec: Any, debounce_steps: int = DEBOUNCE_STEPS
+) -> list[dict[str, Any]]:
+    """:func:`summarize_by_command` with a spec's gaits (a ``gaitspec.GaitSpec``): their phase vectors and
+    names, none for an end-to-end spec."""
+    return summarize_by_command(
+        traj,
+        warmup_steps,
+        phase_vectors=spec_phase_vectors(spec),
+        gait_names=spec.gait_names or None,
+        debounce_steps=debounce_steps,
+    )
+
+
+def spec_phase_vectors(spec: Any) -> dict[str, list[float]] | None:
+    """{gait name: phase vector (radians)} of a spec's gaits in code order; None for an end-to-end spec."""
+    return {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
 
 
 def speed_power_pairs(

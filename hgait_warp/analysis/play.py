@@ -166,7 +166,7 @@ class Player:
             joint_power=result.joint_energy / dt,
             period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
-            contact=self.robot.foot_contact(self.spec.costs.contact_height),
+            contact=self.robot.foot_contact(height),
             fell=result.fell,
             targets=joint_targets,
             substep_contact=result.substep_contact,
@@ -258,10 +258,7 @@ def sim_to_sim(
     if commands:
         traj = _stack([rollout(player, c, seconds) for c in commands])
         warmup_steps = int(round(warmup / player.robot.control_dt))
-        phases = {name: list(spec.gaits[name].phase) for name in spec.gait_names} or None
-        result["per_command"] = metrics.summarize_by_command(
-            traj, warmup_steps, phase_vectors=phases, gait_names=spec.gait_names or None
-        )
+        result["per_command"] = metrics.summarize_spec_by_command(traj, warmup_steps, spec)
     if sweep_seconds > 0:
         sweep = rollout(player, sweep_profile(sweep_seconds), sweep_seconds)
         result["sweep"] = {

@@ -15,6 +15,7 @@ from matplotlib.patches import Patch
 from hgait_warp.analysis.eval_result import column, fmt, number, numbers, paper_energy, paper_key, paper_tracking
 from hgait_warp.analysis.footfalls import footfall_phases
 from hgait_warp.analysis.metrics import (
+    DEBOUNCE_STEPS,
     ENERGY_BIN_CENTERS,
     ENERGY_BIN_WIDTH,
     LEGS,
@@ -280,7 +281,7 @@ def plot_contacts(
         ax.set_xlim(0, max(c.shape[0] * dt, dt))
         ax.set_xlabel("time (s)")
         ax.set_ylabel("leg")
-        foot = footfall_phases(c, dt, debounce_steps=2)
+        foot = footfall_phases(c, dt, debounce_steps=DEBOUNCE_STEPS)
         pattern = " ".join(f"{leg} {fmt(p, 2)}" for leg, p in zip(LEGS[1:], foot.phase[1:]))
         ax.set_title(
             f"{name}: touchdown phase vs FR (cycles): {pattern}; stride {fmt(foot.stride_period, 2)} s", fontsize=9
