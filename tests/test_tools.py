@@ -523,3 +523,15 @@ def test_footfall_fine_measures_both_rates_of_one_walk():
     assert fine["stride_period"] == pytest.approx(coarse["stride_period"], abs=0.01)
     for a, b in zip(coarse["footfall_phase"], fine["footfall_phase"]):
         assert min(abs(a - b), 1 - abs(a - b)) <= 0.01 / fine["stride_period"] + 1e-9
+
+
+def test_cpg_period_means_clamped_are_the_periods_the_eval_measured():
+    # The CPG policy sees the command alone, so at a held command its mean period clamped to the CPG range is the
+    # period the GPU eval recorded at every step (eval.json, per command).
+    proc = run_tool(str(ROOT / "tools" / "cpg_period_means.py"), str(ROOT / "results" / "multigait"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    row = json.loads(proc.stdout)
+    lo, hi = row["cpg_period"]
+    evaluated = json.loads((ROOT / "results" / "multigait" / "eval.json").read_text())["per_command"]
+    for c in evaluated:
+        assert min(max(row["mean_period"][f"{c['command']:g}"], lo), hi) == pytest.approx(c["period"], abs=2e-4)
