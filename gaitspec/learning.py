@@ -17,13 +17,16 @@ class PolicyNet(Strict):
     min_std: NonNegative = 0.0
     initial_min_std: NonNegative | None = Field(
         None,
-        description="the std's floor at the first iteration, moved linearly to `min_std` over the first "
-        "`min_std_until` of the training budget (our design: explore widely while the policy chooses, then narrow "
-        "the noise so that its mean settles where the reward is best, not where the noisy reward is); None: "
-        "`min_std` throughout",
+        description="the std's floor at the first iteration, held until `min_std_from` of the training budget and "
+        "moved linearly to `min_std` by `min_std_until` (our design: explore widely while the policy chooses, then "
+        "narrow the noise so that its mean settles where the reward is best, not where the noisy reward is); "
+        "None: `min_std` throughout",
+    )
+    min_std_from: Annotated[float, Field(ge=0.0, lt=1.0)] = Field(
+        0.0, description="share of the training budget's iterations at which the floor starts to move"
     )
     min_std_until: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
-        1.0, description="share of the training budget's iterations over which the floor moves to `min_std`"
+        1.0, description="share of the training budget's iterations by which the floor has moved to `min_std`"
     )
     learn_std: bool = True
     noise_hold: Annotated[int, Field(ge=1, le=100000)] = Field(
@@ -56,13 +59,18 @@ class PolicyNet(Strict):
                 raise ValueError("initial_min_std: a fixed std (learn_std: false) has no floor to move")
             if self.initial_min_std > self.init_std:
                 raise ValueError(f"initial_min_std {self.initial_min_std} exceeds init_std {self.init_std}")
+        elif (self.min_std_from, self.min_std_until) != (0.0, 1.0):
+            raise ValueError("min_std_from and min_std_until schedule a floor that moves: set initial_min_std")
+        if self.min_std_from >= self.min_std_until:
+            raise ValueError(f"min_std_from {self.min_std_from} must come before min_std_until {self.min_std_until}")
         return self
 
     def min_std_at(self, iteration: int, iterations: int) -> float:
         """The std's floor during ``iteration`` (0-based) of a budget of ``iterations``."""
         if self.initial_min_std is None:
             return self.min_std
-        progress = min(1.0, iteration / max(1.0, self.min_std_until * iterations))
+        start, end = self.min_std_from * iterations, self.min_std_until * iterations
+        progress = min(1.0, max(0.0, iteration - start) / max(1.0, end - start))
         return self.initial_min_std + (self.min_std - self.initial_min_std) * progress
 
 

@@ -397,6 +397,7 @@ V1_VALUES: dict[str, dict[str, object]] = {
         "init": "orthogonal",
         "monotone": "none",
         "initial_min_std": None,
+        "min_std_from": 0.0,
         "min_std_until": 1.0,
     },
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},

@@ -33,6 +33,13 @@ def test_the_floor_moves_linearly_from_initial_min_std_to_min_std_by_min_std_unt
     assert PolicyNet(hidden=[8], min_std=0.2).min_std_at(7, 10) == 0.2  # no schedule: min_std throughout
 
 
+def test_the_floor_holds_until_min_std_from_then_moves():
+    net = PolicyNet(hidden=[8], init_std=0.2, min_std=0.02, initial_min_std=0.1, min_std_from=0.5, min_std_until=0.8)
+    # budget 100: 0.1 to iteration 50, then 0.1 - 0.08 * (i - 50) / 30, 0.02 from iteration 80
+    for i, floor in [(0, 0.1), (50, 0.1), (65, 0.06), (77, 0.028), (80, 0.02), (99, 0.02)]:
+        assert net.min_std_at(i, 100) == pytest.approx(floor, abs=1e-12)
+
+
 @pytest.mark.parametrize(
     ("high", "message"),
     [
@@ -40,6 +47,11 @@ def test_the_floor_moves_linearly_from_initial_min_std_to_min_std_by_min_std_unt
         ({"init_std": 0.2, "initial_min_std": 0.3}, "policy.high: initial_min_std 0.3 exceeds init_std 0.2"),
         ({"min_std_until": 0.0}, "policy.high.min_std_until: Input should be greater than 0"),
         ({"initial_min_std": -0.1}, "policy.high.initial_min_std: Input should be greater than or equal to 0"),
+        (
+            {"initial_min_std": 0.1, "min_std_from": 0.7, "min_std_until": 0.5},
+            "policy.high: min_std_from 0.7 must come before min_std_until 0.5",
+        ),
+        ({"min_std_from": 0.5}, "policy.high: min_std_from and min_std_until schedule a floor that moves"),
     ],
 )
 def test_a_bad_floor_schedule_is_a_spec_error_naming_the_field(high, message):
