@@ -12,7 +12,8 @@ bands:
 transition:
   mode: jump
 # Our design for one GPU, the recipe of experiment 1's specs (trot.yaml says why each line is there; the
-# evidence is results/experiments.md, quiet-q: 4 of 5 seeds beat the paper at every speed, 2 of 7 before).
+# evidence is results/experiments.md: quiet-q's recipe beat the paper at every speed on 4 of 5 seeds; with the
+# sharper kernel and the CPG std floor below, on 5 of 5, "quiet-zd").
 # Thousands of envs instead of the paper's 100, a KL-adaptive learning rate (rsl_rl's rule), issue 23's learner.
 train:
   num_envs: 8192
@@ -23,16 +24,18 @@ ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advanta
 # The bounds loss keeps the CPG policy's mean inside the period's range.
 ppo_high: {bounds_loss_coef: 10}
 # The CPG policy explores with noise held 1 s (20 steps), so that a period's speed shows in the return, and
-# learns its std from 0.2 (the paper: white noise, std 0.1 fixed). The low level observes the command (a
-# departure from the paper): it took the bound band's periods off the 0.1 s clamp and 1.5 m/s within 0.05 m/s.
+# learns its std from 0.2 down to a floor of 0.1 (the paper: white noise, std 0.1 fixed; with a 0.05 floor the
+# std collapsed and 1 of 5 seeds missed the paper). The low level observes the command (a departure from the
+# paper): it took the bound band's periods off the 0.1 s clamp and 1.5 m/s within 0.05 m/s.
 policy:
-  high: {hidden: [128], init_std: 0.2, min_std: 0.05, learn_std: true, noise_hold: 20}
+  high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
   low_observes_command: true
 # Quiet thigh amplitude from 0.5; the period may reach 1.2 s while the draws keep 0.1-1.0 s.
 cpg: {amplitude_std: 0.25, initial_amplitude: 0.5, period: [0.1, 1.2]}
 # c2 on the forward velocity |v_x - v_cmd|, as the paper's code (its text's x, y, z prefers the shortest period
 # however badly it tracks); c3 prices mechanical power (0.3 x sum |tau qdot|); the cost curriculum over the
-# budget, so k_c ends near 1 as after the paper's 10 000 iterations.
-costs: {linear_velocity_error: forward, torque_norm: power, torque: {weight: 0.3}}
+# budget, so k_c ends near 1 as after the paper's 10 000 iterations. c2's second kernel sharpened to 30 (as
+# bound.yaml): the trot and pace bands track within 0.02 m/s.
+costs: {linear_velocity_error: forward, torque_norm: power, torque: {weight: 0.3}, linear_kernel_sharpness: [1, 30]}
 curriculum: {schedule: budget}

@@ -57,7 +57,9 @@ def test_shipped_spec_has_the_papers_values(path):
         assert spec.cpg.period == (0.2, 1.2) and spec.train.random_period.period == (0.2, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)
-    assert spec.costs.linear_kernel_sharpness == ((1.0, 30.0) if path.stem == "bound" else (1.0, 10.0))
+    # c2's second kernel sharper in bound and multigait (their specs say why)
+    sharp = path.stem in ("bound", "multigait")
+    assert spec.costs.linear_kernel_sharpness == ((1.0, 30.0) if sharp else (1.0, 10.0))
     assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
     assert spec.policy.high.activation == spec.policy.low.activation == "leaky_relu"
     if path.stem != "walk":  # our own gait, over the speeds a walk covers
