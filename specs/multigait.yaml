@@ -13,7 +13,7 @@ transition:
   mode: jump
 # Our design for one GPU, the recipe of experiment 1's specs (trot.yaml says why each line is there; the
 # evidence is results/experiments.md: quiet-q's recipe beat the paper at every speed on 4 of 5 seeds; with the
-# sharper kernel and the CPG std floor below, on 5 of 5, "quiet-zd").
+# sharper kernel and the CPG std floor below, on 5 of 5, "quiet-zd" and "quiet-ze").
 # Thousands of envs instead of the paper's 100, a KL-adaptive learning rate (rsl_rl's rule), issue 23's learner.
 train:
   num_envs: 8192
@@ -24,11 +24,16 @@ ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advanta
 # The bounds loss keeps the CPG policy's mean inside the period's range.
 ppo_high: {bounds_loss_coef: 10}
 # The CPG policy explores with noise held 1 s (20 steps), so that a period's speed shows in the return, and
-# learns its std from 0.2 down to a floor of 0.1 (the paper: white noise, std 0.1 fixed; with a 0.05 floor the
-# std collapsed and 1 of 5 seeds missed the paper). The low level observes the command (a departure from the
-# paper): it took the bound band's periods off the 0.1 s clamp and 1.5 m/s within 0.05 m/s.
+# learns its std from 0.2 down to a floor (the paper: white noise, std 0.1 fixed). The floor holds at 0.1 for the
+# first half of the budget (a 0.05 floor collapsed the std and 1 of 5 seeds missed the paper) and then moves to
+# 0.02 by 80 %: under 0.1 of noise the bound band's best mean sits at the 0.1 s clamp, under the narrower one it
+# strides at 0.13-0.16 s for about a third less power; narrowing from the start stranded one seed of two. The low
+# level observes the command (a departure from the paper): it took the bound band's periods off the 0.1 s clamp
+# and 1.5 m/s within 0.05 m/s.
 policy:
-  high: {hidden: [128], init_std: 0.2, min_std: 0.1, learn_std: true, noise_hold: 20}
+  high:
+    {hidden: [128], init_std: 0.2, learn_std: true, noise_hold: 20,
+     initial_min_std: 0.1, min_std: 0.02, min_std_from: 0.5, min_std_until: 0.8}
   low: {hidden: [128, 128], min_std: 0.2, std_type: scalar}
   low_observes_command: true
 # Quiet thigh amplitude from 0.5; the period may reach 1.2 s while the draws keep 0.1-1.0 s.

@@ -51,14 +51,14 @@ def test_shipped_spec_has_the_papers_values(path):
     assert spec.timing.control_dt == 0.01 and 1 / spec.timing.control_dt == pytest.approx(100)  # 100 Hz
     assert spec.timing.cpg_dt == 0.05 and 1 / spec.timing.cpg_dt == pytest.approx(20)  # 20 Hz
     # their CPG may reach 1.2 s (trot.yaml says why); the draws keep the paper's range
-    if path.stem in ("trot", "pace", "multigait"):
+    if path.stem in ("trot", "pace", "multigait", "multigait-smooth"):
         assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
     elif path.stem == "bound":  # floored at 0.2 s, and c2's second kernel sharper (bound.yaml says why)
         assert spec.cpg.period == (0.2, 1.2) and spec.train.random_period.period == (0.2, 1.0)
     else:
         assert spec.cpg.period == (0.1, 1.0)
-    # c2's second kernel sharper in bound and multigait (their specs say why)
-    sharp = path.stem in ("bound", "multigait")
+    # c2's second kernel sharper in bound and both multigaits (their specs say why)
+    sharp = path.stem in ("bound", "multigait", "multigait-smooth")
     assert spec.costs.linear_kernel_sharpness == ((1.0, 30.0) if sharp else (1.0, 10.0))
     assert spec.policy.high.hidden == [128] and spec.policy.low.hidden == [128, 128]
     assert spec.policy.high.activation == spec.policy.low.activation == "leaky_relu"
@@ -320,7 +320,7 @@ def test_the_budget_schedule_reaches_k_c_final_at_the_end_of_the_budget():
 def test_the_budget_schedule_is_validated_and_hashed():
     with pytest.raises(ValueError, match="k_c_final .* must exceed k_c0"):
         gaitspec.Curriculum(schedule="budget", k_c0=0.5, k_c_final=0.4)
-    spec = load_spec(ROOT / "specs" / "multigait-smooth.yaml")
+    spec = load_spec(ROOT / "specs" / "multigait-robust.yaml")  # the paper's schedule
     budget = spec.model_copy(update={"curriculum": gaitspec.Curriculum(schedule="budget")})
     assert budget.hash() != spec.hash() and budget.compat_hash() != spec.compat_hash()
     # the paper's schedule stays out of the hash at its defaults: shipped provenance keeps matching

@@ -33,6 +33,13 @@ def test_the_floor_moves_linearly_from_initial_min_std_to_min_std_by_min_std_unt
     assert PolicyNet(hidden=[8], min_std=0.2).min_std_at(7, 10) == 0.2  # no schedule: min_std throughout
 
 
+def fixed_floor_policy() -> dict:
+    """multigait's policy with the CPG policy's floor fixed (the spec's own schedule left out)."""
+    base = make_spec("multigait").policy.model_dump()
+    base["high"].update(initial_min_std=None, min_std=0.1, min_std_from=0.0, min_std_until=1.0)
+    return base
+
+
 def test_the_floor_holds_until_min_std_from_then_moves():
     net = PolicyNet(hidden=[8], init_std=0.2, min_std=0.02, initial_min_std=0.1, min_std_from=0.5, min_std_until=0.8)
     # budget 100: 0.1 to iteration 50, then 0.1 - 0.08 * (i - 50) / 30, 0.02 from iteration 80
@@ -55,14 +62,14 @@ def test_the_floor_holds_until_min_std_from_then_moves():
     ],
 )
 def test_a_bad_floor_schedule_is_a_spec_error_naming_the_field(high, message):
-    base = make_spec("multigait").policy.model_dump()
+    base = fixed_floor_policy()
     with pytest.raises(ValidationError) as exc:
         make_spec("multigait", policy={**base, "high": {**base["high"], **high}})
     assert message in error_summary(exc.value)
 
 
 def test_the_amplitudes_own_std_may_not_start_below_a_moving_floor():
-    base = make_spec("multigait").policy.model_dump()  # cpg.amplitude_std 0.25
+    base = fixed_floor_policy()  # cpg.amplitude_std 0.25
     with pytest.raises(ValidationError) as exc:
         make_spec("multigait", policy={**base, "low": {**base["low"], "initial_min_std": 0.3}})
     assert "cpg.amplitude_std (0.25) lies below policy.low.initial_min_std (0.3)" in error_summary(exc.value)
@@ -88,7 +95,7 @@ def test_the_std_follows_the_moved_floor_as_its_float64_formula(std_type):
 
 
 def test_the_runner_sets_each_iterations_floor_before_its_rollout():
-    base = make_spec("multigait").policy.model_dump()
+    base = fixed_floor_policy()
     high = {**base["high"], "init_std": 0.2, "min_std": 0.02, "initial_min_std": 0.1, "min_std_until": 0.5}
     low = {**base["low"], "init_std": 1.0, "min_std": 0.2, "initial_min_std": 0.25}
     spec = make_spec(
