@@ -112,6 +112,12 @@ def bench(
             f"iteration: rollout {r.rollout_ms:.0f} ms (env {r.rollout_env_ms:.0f}; op by op "
             f"{r.rollout_eager_ms:.0f}) + update {r.update_ms:.0f} ms (op by op {r.update_eager_ms:.0f})"
         )
+        # the physics the rollout pays: the ceiling's step from the training's own states
+        err.print(
+            f"  physics from the training's states {r.physics_at_training_states_per_s:,.0f}/s "
+            f"({r.physics_at_training_states_per_s / r.physics_steps_per_s:.2f} of the standing ceiling) · "
+            f"train {r.train_vs_physics_at_training_states:.2f} of it"
+        )
         # domain randomisation's price on the env step
         err.print(
             f"  randomisation: env {r.randomized_env_steps_per_s:,.0f}/s vs {r.nominal_env_steps_per_s:,.0f}/s "

@@ -35,6 +35,8 @@ ROW_FIELDS = {
     "randomized_env_steps_per_s",
     "nominal_env_steps_per_s",
     "randomization_cost",
+    "physics_at_training_states_per_s",
+    "train_vs_physics_at_training_states",
 }
 
 
@@ -79,6 +81,8 @@ def test_bench_json_on_the_cpu(tmp_path):
     dec = data["decimation"]
     assert abs(row["env_vs_physics"] - row["env_steps_per_s"] * dec / row["physics_steps_per_s"]) < 1e-9
     assert abs(row["kernels_speedup"] - row["eager_torch_ms"] / row["gait_kernels_ms"]) < 1e-9
+    loaded = row["train_env_steps_per_s"] * dec / row["physics_at_training_states_per_s"]
+    assert abs(row["train_vs_physics_at_training_states"] - loaded) < 1e-9
     cost = row["nominal_env_steps_per_s"] / row["randomized_env_steps_per_s"] - 1
     assert abs(row["randomization_cost"] - cost) < 1e-9
     assert row["nominal_env_steps_per_s"] == row["env_steps_per_s"]  # multigait randomises nothing itself
@@ -91,6 +95,45 @@ def test_bench_json_on_the_cpu(tmp_path):
         < 1e-6 * row["rollout_env_ms"]
     )
     assert plot.stat().st_size > 0
+
+
+def test_the_training_state_ceiling_restarts_each_chunk_from_the_same_states_bit_for_bit():
+    # physics_from_current_states times chunks that each start from a snapshot of the worlds: the chunks load the
+    # physics alike only if the restore brings back everything mujoco_warp.step reads, and the worlds must be
+    # left as they were (the bench times it in the middle of a trained env)
+    import mujoco_warp as mjw
+    import numpy as np
+    import torch
+    import warp as wp
+
+    from hgait_warp.analysis.bench import PHYSICS_STATE, physics_from_current_states, snapshot_physics
+    from hgait_warp.sim.env import GaitEnv
+
+    env = GaitEnv(load_spec(DEFAULT_SPEC), 4, device="cpu", seed=3)
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(20):  # walking states: feet in and out of contact, torques, warm starts
+        env.step(torch.randn(4, env.num_actions, generator=gen))
+    world, d = env.world, env.world.d
+
+    def state() -> dict:
+        return {name: getattr(d, name).numpy().copy() for name in PHYSICS_STATE}
+
+    before = state()
+    restore = snapshot_physics(world)
+    runs = []
+    for _ in range(2):
+        for _ in range(6):
+            mjw.step(world.m, d)
+        runs.append(state())
+        restore()
+    for name in PHYSICS_STATE:
+        np.testing.assert_array_equal(runs[0][name], runs[1][name], err_msg=name)
+        np.testing.assert_array_equal(state()[name], before[name], err_msg=name)
+    assert not np.array_equal(runs[0]["qpos"], before["qpos"])  # the steps did move the robots
+    assert physics_from_current_states(world, steps=8) > 0
+    wp.synchronize()
+    for name in PHYSICS_STATE:
+        np.testing.assert_array_equal(state()[name], before[name], err_msg=name)
 
 
 def test_bench_rejects_bad_env_counts():

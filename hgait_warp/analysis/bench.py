@@ -46,6 +46,10 @@ class BenchRow:
     )  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
     nominal_env_steps_per_s: float = math.nan  # the env step with it off
     randomization_cost: float = math.nan  # randomised / nominal step time - 1
+    # the ceiling's bare mujoco_warp.step from the training's own states after its iterations (walking, contacts of
+    # every gait phase) instead of the standing pose: what the rollout's physics costs, and training's share of it
+    physics_at_training_states_per_s: float = math.nan
+    train_vs_physics_at_training_states: float = math.nan
 
 
 def array_bytes(*objects, _seen: set | None = None) -> int:
@@ -136,6 +140,32 @@ def physics_ceiling(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: i
         lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device
     )
     return num_envs * steps / elapsed
+
+
+# What mujoco_warp.step reads of the previous step: restoring these restores the next step bit for bit.
+PHYSICS_STATE = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "qfrc_applied", "xfrc_applied", "time")
+
+
+def snapshot_physics(world: LaikagoWorld) -> Callable[[], None]:
+    """A copy of every world's physics state; the returned function writes it back."""
+    saved = {name: wp.clone(getattr(world.d, name)) for name in PHYSICS_STATE}
+
+    def restore() -> None:
+        for name, array in saved.items():
+            wp.copy(getattr(world.d, name), array)
+
+    return restore
+
+
+def physics_from_current_states(world: LaikagoWorld, steps: int) -> float:
+    """Physics steps per second (summed over worlds) of bare ``mjw.step`` as ``physics_ceiling`` times it, but each
+    0.1 s chunk starting from the worlds' states at the call (ctrl held) instead of the standing pose: the contact
+    load of whatever brought them there. The states are restored afterwards."""
+    restore = snapshot_physics(world)
+    chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
+    elapsed = timed_chunks(lambda: mjw.step(world.m, world.d), steps, chunk, restore, world.device)
+    restore()
+    return world.num_envs * steps / elapsed
 
 
 def world_step_rate(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
@@ -328,6 +358,7 @@ def bench_one(
     else:  # the CPU has no allocator statistics: add up the arrays themselves
         used = array_bytes(env, runner)
     bytes_per_env = used / num_envs
+    loaded_rate = physics_from_current_states(env.world, steps=repeats * dec)  # after the memory figures: it copies
     rand_rate, nominal_rate = randomization_rates(spec, num_envs, device, repeats, t_env)
     env_rate = num_envs / t_env
     train_rate = num_envs / t_train
@@ -352,6 +383,8 @@ def bench_one(
         randomized_env_steps_per_s=rand_rate,
         nominal_env_steps_per_s=nominal_rate,
         randomization_cost=nominal_rate / rand_rate - 1.0,
+        physics_at_training_states_per_s=loaded_rate,
+        train_vs_physics_at_training_states=train_rate * dec / loaded_rate,
     )
     return row
 
