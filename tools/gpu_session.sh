@@ -8,6 +8,8 @@
 #                                              # the budget curriculum needs them), CAP s at most, over SEEDS
 #   bash tools/gpu_session.sh next CAP CONTROLLER SEEDS [NAME "SPEC OPTS"]  # the last sweep's winner
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
+#   bash tools/gpu_session.sh bench-one [ENVS] # issue 21: hgait bench at one env count (16 384) with the physics from
+#                                              # the training's states, and the graphed profile: about a minute
 #   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch and
 #                                              # pydantic only: on a bare machine, carry a pydantic-only part
 #                                              # (PKGS="pydantic==2.14.4 pydantic-core==2.50.5 typing-inspection
@@ -140,6 +142,14 @@ case "$phase" in
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs 16384 > "$OUT/profile-graph.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile.txt" "$OUT/profile-graph.txt"
     ;;
+  bench-one)
+    # issue 21 in a minute beside a sweep session: the bench at one env count, its physics also timed from the
+    # training's own states (physics_at_training_states_per_s), then the graphed profile of the same count
+    hg bench --device "$DEVICE" --num-envs "${1:-16384}" --repeats 20 --train-iterations 2 --out "$OUT/bench-one.json"
+    python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs "${1:-16384}" \
+      > "$OUT/profile-graph.txt" 2>&1
+    grep -E "steps per iteration|^profiled" "$OUT/profile-graph.txt"
+    ;;
   levers)
     # issue 21's fusion levers alone, torch only (no Warp wheels needed: it runs on a bare machine in a minute or two)
     nvidia-smi --query-gpu=name --format=csv,noheader
@@ -227,5 +237,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | robust [CAP] | curves RUN... | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | bench-one [ENVS] | robust [CAP] | curves RUN... | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
