@@ -363,8 +363,8 @@ def test_initial_amplitude_is_the_amplitude_outputs_bias_and_out_of_the_hash_at_
     from gaitspec import load_spec
     from hgait_warp.training.learners import make_learners
 
-    # multigait-smooth: the paper's CPG defaults (multigait's spec sets the amplitude's own)
-    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait-smooth.yaml")
+    # multigait-robust: the paper's CPG defaults (multigait's spec sets the amplitude's own)
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait-robust.yaml")
     torch.manual_seed(0)
     low_default, _ = make_learners(spec, 4, "cpu")
     swinging = spec.model_copy(update={"cpg": spec.cpg.model_copy(update={"initial_amplitude": 0.5})})
@@ -386,8 +386,8 @@ def test_amplitude_std_is_the_amplitude_outputs_own_initial_std_and_out_of_the_h
     from gaitspec import load_spec
     from hgait_warp.training.learners import make_learners
 
-    # multigait-smooth: the paper's CPG defaults (multigait's spec sets the amplitude's own)
-    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait-smooth.yaml")
+    # multigait-robust: the paper's CPG defaults (multigait's spec sets the amplitude's own)
+    spec = load_spec(Path(__file__).resolve().parents[1] / "specs" / "multigait-robust.yaml")
     low_net = spec.policy.low.model_copy(update={"std_type": std_type})
     spec = spec.model_copy(update={"policy": spec.policy.model_copy(update={"low": low_net})})
     quiet = spec.model_copy(update={"cpg": spec.cpg.model_copy(update={"amplitude_std": 0.25})})

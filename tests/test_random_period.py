@@ -139,7 +139,7 @@ def test_a_resumed_run_draws_what_the_uninterrupted_run_draws(tmp_path):
 
 
 def test_off_by_default_and_out_of_the_hash():
-    spec = load_spec(SPECS / "multigait-smooth.yaml")  # no period draws in it
+    spec = load_spec(SPECS / "multigait-robust.yaml")  # no period draws in it
     assert spec.train.random_period.fraction == 0.0
     assert "random_period" not in spec.model_dump(mode="json", exclude=spec._unset_since_v1())["train"]
     assert (
