@@ -535,3 +535,48 @@ def test_cpg_period_means_clamped_are_the_periods_the_eval_measured():
     evaluated = json.loads((ROOT / "results" / "multigait" / "eval.json").read_text())["per_command"]
     for c in evaluated:
         assert min(max(row["mean_period"][f"{c['command']:g}"], lo), hi) == pytest.approx(c["period"], abs=2e-4)
+
+
+def test_ship_run_supersedes_another_spec_and_links_the_seeds(tmp_path):
+    # results/ as the repository keeps it: the shipped controller, its seeds as links (seed 1 the shipped folder),
+    # a sweep's runs; shipping a run of another spec moves the old one aside under its commit, not over it
+    ship_run = load_tool("ship_run")
+    results, source = tmp_path / "results", ROOT / "results"
+
+    def place(src: Path, dest: Path) -> Path:
+        dest.mkdir(parents=True)
+        for name in ("controller.pt", "spec.yaml", "provenance.json", "eval.json"):
+            shutil.copy(src / name, dest / name)
+        return dest
+
+    old = place(source / "superseded" / "multigait-b339dfd", results / "multigait")
+    old_s2 = place(source / "sweeps" / "quiet-zb" / "multigait-sharp-hs10-s2", results / "sweeps" / "a" / "old-s2")
+    ship_run.link(old, results / "seeds" / "multigait" / "seed-1")
+    ship_run.link(old_s2, results / "seeds" / "multigait" / "seed-2")
+    new_s1 = place(source / "sweeps" / "quiet-ze" / "multigait-hdelay-s1", results / "sweeps" / "b" / "new-s1")
+    new_s2 = place(source / "sweeps" / "quiet-ze" / "multigait-hdelay-s2", results / "sweeps" / "b" / "new-s2")
+    old_bytes = (old / "controller.pt").read_bytes()
+
+    ship_run.ship(new_s1, "multigait", main=True, force=False, results=results)
+    moved = results / "superseded" / "multigait-b339dfd"  # the old one's provenance commit
+    assert (moved / "controller.pt").read_bytes() == old_bytes
+    old_seeds = results / "seeds" / "multigait-b339dfd"
+    assert (old_seeds / "seed-1").resolve() == moved.resolve()
+    assert (old_seeds / "seed-2").resolve() == old_s2.resolve()
+    assert (results / "multigait" / "controller.pt").read_bytes() == (new_s1 / "controller.pt").read_bytes()
+    seed_1 = results / "seeds" / "multigait" / "seed-1"
+    assert (
+        os.readlink(seed_1) == os.path.join("..", "..", "multigait")
+        and not (results / "seeds/multigait/seed-2").exists()
+    )
+
+    ship_run.ship(new_s2, "multigait", main=False, force=False, results=results)  # a seed inside results/: a link
+    assert (results / "seeds" / "multigait" / "seed-2").resolve() == new_s2.resolve()
+    with pytest.raises(SystemExit, match="seed-2: exists"):
+        ship_run.ship(new_s2, "multigait", main=False, force=False, results=results)
+    with pytest.raises(SystemExit, match="of the same spec"):  # another seed of the shipped spec needs --force
+        ship_run.ship(new_s2, "multigait", main=True, force=False, results=results)
+    elsewhere = place(new_s2, tmp_path / "runs" / "x")  # a run outside results/: copied
+    ship_run.ship(elsewhere, "trot", main=False, force=False, results=results)
+    copied = results / "seeds" / "trot" / "seed-2"
+    assert not copied.is_symlink() and (copied / "eval.json").read_bytes() == (new_s2 / "eval.json").read_bytes()
