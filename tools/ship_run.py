@@ -56,10 +56,6 @@ def link(target: Path, at: Path) -> None:
     at.symlink_to(os.path.relpath(target.resolve(), at.parent.resolve()))
 
 
-def provenance(folder: Path) -> dict:
-    return json.loads((folder / "provenance.json").read_text())
-
-
 def spec_of(folder: Path) -> str:
     """The hash of the run's spec with its seed set aside: equal for two seeds of one spec."""
     spec = load_spec(folder / "spec.yaml")
@@ -69,7 +65,7 @@ def spec_of(folder: Path) -> str:
 def supersede(controller: str, results: Path) -> Path:
     """Move results/<controller> and its seeds aside under the commit that trained it; returns the new folder."""
     shipped = results / controller
-    commit = str(provenance(shipped).get("commit", "unknown"))[:7]
+    commit = str(json.loads((shipped / "provenance.json").read_text()).get("commit", "unknown"))[:7]
     moved = results / "superseded" / f"{controller}-{commit}"
     if moved.exists():
         raise SystemExit(f"{moved}: exists already; move {shipped} aside by hand")
@@ -109,7 +105,10 @@ def ship(run: Path, controller: str, main: bool, force: bool, results: Path = RE
     if dest.exists() or dest.is_symlink():
         if not force:
             raise SystemExit(f"{dest}: exists (pass --force to replace it)")
-        dest.unlink() if dest.is_symlink() else shutil.rmtree(dest)
+        if dest.is_symlink():
+            dest.unlink()
+        else:
+            shutil.rmtree(dest)
     if main:  # the spec's own seed is the shipped folder
         link(results / controller, dest)
     elif inside:

@@ -135,11 +135,15 @@ def physics_ceiling(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: i
     time the worlds go back to the nominal pose (untimed), so the load is that of a standing robot."""
     world = LaikagoWorld(spec, num_envs, device=device, **world_options)
     all_worlds = wp.ones(num_envs, dtype=int, device=world.device)
+    return bare_step_rate(world, steps, lambda: world.reset_worlds(all_worlds))
+
+
+def bare_step_rate(world: LaikagoWorld, steps: int, reset: Callable[[], None]) -> float:
+    """Physics steps per second (summed over worlds) of ``steps`` bare ``mjw.step`` calls, in chunks of
+    BENCH_CHUNK_SECONDS of simulated time that each start from ``reset()`` (untimed)."""
     chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
-    elapsed = timed_chunks(
-        lambda: mjw.step(world.m, world.d), steps, chunk, lambda: world.reset_worlds(all_worlds), world.device
-    )
-    return num_envs * steps / elapsed
+    elapsed = timed_chunks(lambda: mjw.step(world.m, world.d), steps, chunk, reset, world.device)
+    return world.num_envs * steps / elapsed
 
 
 # What mujoco_warp.step reads of the previous step: restoring these restores the next step bit for bit.
@@ -162,10 +166,9 @@ def physics_from_current_states(world: LaikagoWorld, steps: int) -> float:
     0.1 s chunk starting from the worlds' states at the call (ctrl held) instead of the standing pose: the contact
     load of whatever brought them there. The states are restored afterwards."""
     restore = snapshot_physics(world)
-    chunk = max(1, round(BENCH_CHUNK_SECONDS / world.sim_dt))
-    elapsed = timed_chunks(lambda: mjw.step(world.m, world.d), steps, chunk, restore, world.device)
+    rate = bare_step_rate(world, steps, restore)
     restore()
-    return world.num_envs * steps / elapsed
+    return rate
 
 
 def world_step_rate(spec: GaitSpec, num_envs: int, device: str = "cpu", steps: int = 200, **world_options) -> float:
