@@ -6,6 +6,7 @@ physics step."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -577,6 +578,9 @@ def test_ship_run_supersedes_another_spec_and_links_the_seeds(tmp_path):
     with pytest.raises(SystemExit, match="of the same spec"):  # another seed of the shipped spec needs --force
         ship_run.ship(new_s2, "multigait", main=True, force=False, results=results)
     elsewhere = place(new_s2, tmp_path / "runs" / "x")  # a run outside results/: copied
+    (elsewhere / "metrics.jsonl").write_text('{"iteration": 0}\n')
     ship_run.ship(elsewhere, "trot", main=False, force=False, results=results)
     copied = results / "seeds" / "trot" / "seed-2"
     assert not copied.is_symlink() and (copied / "eval.json").read_bytes() == (new_s2 / "eval.json").read_bytes()
+    packed = (copied / "metrics.jsonl.gz").read_bytes()  # as `gzip -n`: no name flag, a zero timestamp
+    assert gzip.decompress(packed) == b'{"iteration": 0}\n' and packed[3] & 0x08 == 0 and packed[4:8] == bytes(4)

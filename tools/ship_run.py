@@ -45,9 +45,13 @@ def copy_run(run: Path, dest: Path) -> None:
     for name in FILES:
         if (run / name).is_file():
             shutil.copy2(run / name, dest / name)
-    if (run / "metrics.jsonl").is_file():
-        with open(run / "metrics.jsonl", "rb") as src, gzip.open(dest / "metrics.jsonl.gz", "wb", mtime=0) as out:
-            shutil.copyfileobj(src, out)
+    if (run / "metrics.jsonl.gz").is_file():  # a run shipped already (a sweep's): packed as it is
+        shutil.copy2(run / "metrics.jsonl.gz", dest / "metrics.jsonl.gz")
+    elif (run / "metrics.jsonl").is_file():
+        # as `gzip -n`: neither the name nor a timestamp in the header, so that a re-ship leaves the bytes alone
+        with open(run / "metrics.jsonl", "rb") as src, open(dest / "metrics.jsonl.gz", "wb") as raw:
+            with gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as out:
+                shutil.copyfileobj(src, out)
 
 
 def link(target: Path, at: Path) -> None:
