@@ -10,6 +10,8 @@
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh bench-one [ENVS] # issue 21: hgait bench at one env count (16 384) with the physics from
 #                                              # the training's states, and the graphed profile: about a minute
+#   bash tools/gpu_session.sh scale [COUNTS]   # issue 21: hgait bench at 262 144 / 524 288 / 1 048 576 envs, one
+#                                              # process each (a count that does not fit leaves the others)
 #   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch and
 #                                              # pydantic only: on a bare machine, carry a pydantic-only part
 #                                              # (PKGS="pydantic==2.14.4 pydantic-core==2.50.5 typing-inspection
@@ -150,6 +152,15 @@ case "$phase" in
       > "$OUT/profile-graph.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile-graph.txt"
     ;;
+  scale)
+    # issue 21's scale: the bench beyond 65 536 envs, up to the memory estimate's reach (≈ 1.7 M on 80 GB at
+    # 48.9 KB an env), each count in its own process (its own $OUT/bench-N.json) so that one that does not fit
+    # leaves the others
+    for n in ${1:-262144 524288 1048576}; do
+      timeout "${SCALE_LIMIT:-150}" python3 -m cli bench --device "$DEVICE" --num-envs "$n" --repeats 5 \
+        --train-iterations 1 --out "$OUT/bench-$n.json" 2>&1 | grep -E "^measured|out of memory|Error" | tail -3
+    done
+    ;;
   levers)
     # issue 21's fusion levers alone, torch only (no Warp wheels needed: it runs on a bare machine in a minute or two)
     nvidia-smi --query-gpu=name --format=csv,noheader
@@ -237,5 +248,5 @@ case "$phase" in
     cat /tmp/next.txt
     budget_runs "$cap" /tmp/next.txt
     ;;
-  *) echo "usage: $0 bench [ENV_COUNTS] | bench-one [ENVS] | robust [CAP] | curves RUN... | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
+  *) echo "usage: $0 bench [ENV_COUNTS] | bench-one [ENVS] | scale [COUNTS] | robust [CAP] | curves RUN... | train SECS ENVS | sweep SECS ENVS FILE | budget CAP FILE [SEEDS] | checked CAP FILE [SEEDS] | learning [SEEDS] | learning-low [SEEDS] [PERIOD] | next CAP CONTROLLER SEEDS [NAME SPEC] | all TOTAL ENVS" >&2; exit 2 ;;
 esac
