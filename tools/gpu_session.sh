@@ -147,9 +147,13 @@ case "$phase" in
   bench-one)
     # issue 21 in a minute beside a sweep session: the bench at one env count, its physics also timed from the
     # training's own states (physics_at_training_states_per_s), then the graphed profile of the same count
-    hg bench --device "$DEVICE" --num-envs "${1:-16384}" --repeats 20 --train-iterations 2 --out "$OUT/bench-one.json"
+    # (BENCH_FLAGS=--compile-updates: the same with each learner's loss compiled, its profile too)
+    # shellcheck disable=SC2086  # BENCH_FLAGS are flags
+    hg bench --device "$DEVICE" --num-envs "${1:-16384}" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} \
+      --out "$OUT/bench-one.json"
+    # shellcheck disable=SC2086
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs "${1:-16384}" \
-      > "$OUT/profile-graph.txt" 2>&1
+      ${BENCH_FLAGS:-} > "$OUT/profile-graph.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile-graph.txt"
     ;;
   scale)

@@ -71,12 +71,18 @@ def main() -> None:
         help="replay the rollout and the updates as CUDA graphs (GPU; the default)",
     )
     parser.add_argument("--count-ops", action="store_true", help="count the torch ops instead of timing (op by op)")
+    parser.add_argument(
+        "--compile-updates", action="store_true", help="torch.compile each learner's loss (hgait train's)"
+    )
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = parser.parse_args()
 
     spec = apply_overrides(load_spec(args.spec), args.overrides)
     runner = Runner(
-        spec, GaitEnv(spec, args.num_envs, device=args.device), cuda_graph=args.cuda_graph and not args.count_ops
+        spec,
+        GaitEnv(spec, args.num_envs, device=args.device),
+        cuda_graph=args.cuda_graph and not args.count_ops,
+        compile_updates=args.compile_updates,
     )
     if args.count_ops:
         runner.step()
