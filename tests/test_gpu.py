@@ -191,6 +191,33 @@ def test_training_with_graphs_equals_training_op_by_op(deterministic_physics, mo
             assert stats[0].high["std"] >= floor - 1e-6
 
 
+@cuda
+def test_overlapped_updates_equal_the_updates_one_after_the_other(deterministic_physics):
+    """The CPG policy's update on a side stream beside the low level's (the default with the graphs) changes no
+    number: the same parameters, Adam states, generator states and logged numbers, bit for bit, and the side
+    stream's work is done before the next rollout reads the CPG policy."""
+    from gaitspec.io import load_spec
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
+    runners = []
+    for overlap in (True, False):
+        torch.manual_seed(spec.seed)
+        runners.append(Runner(spec, GaitEnv(spec, 256, device="cuda:0"), overlap_updates=overlap))
+    overlapped, serial = runners
+    assert overlapped._side_stream is not None and serial._side_stream is None
+    for iteration in range(4):  # op by op, capture + replay, replay, replay
+        stats = [runner.step() for runner in runners]
+        for a, b in zip(overlapped.learners(), serial.learners()):
+            assert torch.equal(a.generator.get_state(), b.generator.get_state()), iteration
+            for x, y in zip(a._update_state(), b._update_state()):
+                assert torch.equal(x, y), (iteration, float((x - y).abs().max()))
+        assert stats[0].high == stats[1].high and stats[0].low == stats[1].low, iteration
+        assert stats[0].reward == stats[1].reward, iteration
+
+
 # The learner options of rsl_rl's kind (tests/test_learner_options.py), all on.
 RSL_LIKE = {
     "net": {"std_type": "scalar", "init": "torch"},

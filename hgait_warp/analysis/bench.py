@@ -195,7 +195,7 @@ def iteration_split(runner, device: str, iterations: int = 1) -> tuple[float, fl
     rollout = update = 0.0
     for _ in range(iterations):
         rollout += timed(runner.rollout, device, 1, warmup=0)
-        update += timed(lambda: [learner.update() for learner in runner.learners()], device, 1, warmup=0)
+        update += timed(runner.update, device, 1, warmup=0)
     return rollout / iterations, update / iterations
 
 

@@ -12,6 +12,7 @@ device tensors, except ``lr``, ``skipped_steps`` and ``nan_restored`` which are 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -119,6 +120,15 @@ def adaptive_lr(lr: Tensor, kl: Tensor, desired_kl: float, lr_min: float = LR_MI
 
 
 # --------------------------------------------------------------------------- the learner
+class PendingUpdate(NamedTuple):
+    """An update launched on the device (PPO.launch_update) and not yet checked."""
+
+    state: list[Tensor]  # what the update changes in place
+    saved: list[Tensor]  # their values before it, for the NaN guard
+    sums: dict[str, Tensor]  # the logged terms summed over the steps taken
+    steps: Tensor  # how many steps were taken
+
+
 class PPO:
     """One PPO learner: an ActorCritic, its optional observation normaliser, rollout storage and optimiser.
 
@@ -308,6 +318,11 @@ class PPO:
         """Epochs x minibatches of clipped-PPO steps over the stored rollout, then clear the storage.
         A NaN guard: a step with a non-finite loss or gradient is skipped, and an update that leaves any
         parameter or optimiser state non-finite is undone."""
+        return self.finish_update(self.launch_update())
+
+    def launch_update(self) -> PendingUpdate:
+        """update()'s device work, queued on the current stream without a host sync (the Runner queues the two
+        learners' on two streams, so that they overlap); finish_update() completes it."""
         if not self.storage.full:
             raise RuntimeError(f"update() needs a full rollout: {self.storage.step}/{self.storage.num_steps} steps")
         if not self.storage.returns_ready:
@@ -317,6 +332,11 @@ class PPO:
         sums, steps = self._optimise_graph() if self.cuda_graph else self._optimise()
         if self.obs_normalizer is not None and self.cfg.normalizer_update == "update":
             self.obs_normalizer.refresh()  # the rollout's observations, for the next rollout
+        return PendingUpdate(state, saved, sums, steps)
+
+    def finish_update(self, pending: PendingUpdate) -> dict[str, Tensor | float | int | bool]:
+        """The NaN guard and the logged numbers of a launched update (its one host sync), then clear the storage."""
+        state, saved, sums, steps = pending
         finite = torch.stack([torch.isfinite(t).all() for t in state]).all()
         all_finite, taken, lr = torch.stack([finite.to(self.lr.dtype), steps, self.lr]).tolist()  # the one sync
         nan_restored = not all_finite

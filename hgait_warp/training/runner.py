@@ -52,7 +52,8 @@ class Runner:
     ``fixed_period`` (s) the CPG policy's (every world walks on it and the CPG policy learns nothing), and
     ``curriculum`` maps k_c to the next iteration's (default: the spec's curriculum).
     ``compile_updates``: each learner's minibatch loss as ``torch.compile``d functions (PPO's ``compile_loss``;
-    the same updates to float rounding, faster on a GPU, compiled at the first update)."""
+    the same updates to float rounding, faster on a GPU, compiled at the first update). ``overlap_updates``: with
+    the graphs on one GPU, the CPG policy's update runs on a side stream beside the low level's (the same numbers)."""
 
     WARP_MODULES = ("hgait_warp.training.rollout_stats",)  # its own kernels: GaitEnv(preload=) compiles them early
 
@@ -66,6 +67,7 @@ class Runner:
         fixed_period: float | None = None,
         curriculum: Callable[[float], float] | None = None,
         compile_updates: bool = False,
+        overlap_updates: bool = True,
     ):
         self.spec = spec
         self.env = env
@@ -81,6 +83,9 @@ class Runner:
         self.curriculum = curriculum or (
             lambda k_c: self.spec.curriculum.advance(k_c, self.iteration, self.spec.train.iterations)
         )
+        # the two updates overlap on a GPU (Runner.update); not across GPUs, whose collectives keep one order
+        overlap = overlap_updates and self.cuda_graph and self.world_size == 1 and self.high is not None
+        self._side_stream = torch.cuda.Stream(self.device) if overlap else None
         self._rollout_graph = Graphed(
             "the rollout",
             self._collect,
@@ -160,8 +165,7 @@ class Runner:
             for learner in self.learners():  # multi-GPU: merge every rank's new samples (collective)
                 if learner.obs_normalizer is not None and self.world_size > 1:
                     learner.obs_normalizer.all_reduce_stats()
-            low_stats = self.low.update()
-            high_stats = self.high.update() if self.high is not None else {}
+            low_stats, high_stats = self.update()
         except GraphCaptureError as exc:
             raise RuntimeError(f"{exc}; train with --no-cuda-graph") from exc
         self.cost_scale = self.curriculum(self.cost_scale)
@@ -196,6 +200,22 @@ class Runner:
             diverged=diverged,
             falls=float(acc["falls"]) / steps,
         )
+
+    def update(self) -> tuple[dict, dict]:
+        """Both learners' PPO updates. Replayed as CUDA graphs on one GPU, the CPG policy's (small kernels that
+        leave most of the card idle) runs on a side stream beside the low level's: independent parameters,
+        storages and generators, so the numbers are those of one after the other."""
+        if self.high is None:
+            return self.low.update(), {}
+        if self._side_stream is None:
+            return self.low.update(), self.high.update()
+        main = torch.cuda.current_stream(self.device)
+        self._side_stream.wait_stream(main)  # the rollout that filled its storage
+        with torch.cuda.stream(self._side_stream):
+            high = self.high.launch_update()
+        low = self.low.launch_update()
+        main.wait_stream(self._side_stream)  # what follows on the main stream (the checks, the next rollout)
+        return self.low.finish_update(low), self.high.finish_update(high)
 
     def learn(self, iterations: int, on_iteration: Callable[[IterationStats], None] | None = None) -> None:
         """Train until ``self.iteration == iterations``."""
