@@ -7,6 +7,7 @@ physics step."""
 from __future__ import annotations
 
 import gzip
+import importlib.metadata
 import json
 import math
 import os
@@ -191,6 +192,7 @@ def test_compare_rsl_rl_trains_both_learners_and_reports_quarters(tmp_path):
     ]
     assert runs[1]["overrides"] == ["train.rollout_steps=10", "policy.low.std_type=scalar"]
     assert all(r["device"] and r["commit"] for r in runs)  # each run says where and from which code
+    assert all(r["versions"]["rsl-rl-lib"] == importlib.metadata.version("rsl-rl-lib") for r in runs)  # and with what
     for r in runs:  # --details: the same per-iteration series from both learners
         details = r["details"]
         assert sorted(details) == ["kl", "lr", "std", "surrogate", "terms", "value"]

@@ -34,6 +34,7 @@ import torch
 from cli.side_by_side import SweepFileError, parse_seeds
 from gaitspec.io import load_spec
 from gaitspec.overrides import OverrideError, apply_overrides
+from hgait_warp.analysis.bench import versions
 from hgait_warp.analysis.seeds import Spread
 from hgait_warp.provenance import device_name, git_commit
 from hgait_warp.sim.warp_log import configure
@@ -216,6 +217,7 @@ def main() -> int:
         return 2
     torch.set_num_threads(args.threads)
     commit = git_commit()  # the code this process runs, read once: a commit made meanwhile is not it
+    packages = versions(("torch", "rsl-rl-lib", "mujoco-warp"))  # rows of other versions are other curves
     done = {(r["learner"], r["seed"], r.get("period")) for r in read_runs(args.out)}
     for seed in seeds:
         for name, kind, overrides in learners:
@@ -237,6 +239,7 @@ def main() -> int:
                 "iterations": args.iterations,
                 "device": device_name(args.device),
                 "commit": commit,
+                "versions": packages,
                 "seconds": round(time.perf_counter() - start, 1),
                 "reward": series["reward"],
                 "tracking": series["tracking"],

@@ -392,9 +392,10 @@ def bench_one(
     return row
 
 
-def versions() -> dict[str, str]:
+def versions(packages: tuple[str, ...] = ("warp-lang", "mujoco", "mujoco-warp", "torch")) -> dict[str, str]:
+    """The installed version of each distribution in ``packages`` ("not installed" where missing)."""
     out = {}
-    for pkg in ("warp-lang", "mujoco", "mujoco-warp", "torch"):
+    for pkg in packages:
         try:
             out[pkg] = importlib.metadata.version(pkg)
         except importlib.metadata.PackageNotFoundError:
