@@ -146,8 +146,9 @@ def bare_step_rate(world: LaikagoWorld, steps: int, reset: Callable[[], None]) -
     return world.num_envs * steps / elapsed
 
 
-# What mujoco_warp.step reads of the previous step: restoring these restores the next step bit for bit.
-PHYSICS_STATE = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart", "qfrc_applied", "xfrc_applied", "time")
+# What mujoco_warp.step reads of the previous step: restoring these restores the next step bit for bit (the step
+# state, and the applied forces that a push writes, which a checkpoint need not carry).
+PHYSICS_STATE = (*LaikagoWorld.STEP_STATE, "qfrc_applied", "xfrc_applied")
 
 
 def snapshot_physics(world: LaikagoWorld) -> Callable[[], None]:

@@ -253,13 +253,10 @@ class GaitEnv:
         return count
 
     # ------------------------------------------------------------------ checkpoints
-    # The simulator fields that carry state from one step to the next; the rest is recomputed.
-    _WORLD_STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl", "time")
-
     def state_dict(self) -> dict[str, np.ndarray]:
         """Everything needed to continue the rollout exactly (host copies: checkpoint time only)."""
         state = {f"gait.{name}": arr.numpy().copy() for name, arr in vars(self.buf).items()}
-        for name in self._WORLD_STATE:
+        for name in LaikagoWorld.STEP_STATE:
             state[f"world.{name}"] = getattr(self.world.d, name).numpy().copy()
         for name, arr in self.world.domain.state_arrays().items():
             state[f"domain.{name}"] = arr.numpy().copy()

@@ -86,6 +86,9 @@ class LaikagoWorld:
     Legs are [FR, FL, RR, RL]; joints leg by leg, (hip,) thigh, calf.
     """
 
+    # The MuJoCo Warp fields that carry state from one step to the next; the rest is recomputed.
+    STEP_STATE = ("qpos", "qvel", "act", "qacc_warmstart", "ctrl", "time")
+
     def __init__(
         self,
         spec: GaitSpec,
