@@ -586,3 +586,5 @@ def test_ship_run_supersedes_another_spec_and_links_the_seeds(tmp_path):
     assert not copied.is_symlink() and (copied / "eval.json").read_bytes() == (new_s2 / "eval.json").read_bytes()
     packed = (copied / "metrics.jsonl.gz").read_bytes()  # as `gzip -n`: no name flag, a zero timestamp
     assert gzip.decompress(packed) == b'{"iteration": 0}\n' and packed[3] & 0x08 == 0 and packed[4:8] == bytes(4)
+    ship_run.copy_run(copied, tmp_path / "again")  # a run shipped already keeps its packed metrics as they are
+    assert (tmp_path / "again" / "metrics.jsonl.gz").read_bytes() == packed
