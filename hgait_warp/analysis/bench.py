@@ -39,8 +39,8 @@ class BenchRow:
     rollout_eager_ms: float  # the same rollout op by op, without the rollout's CUDA graph (CPU: = rollout_ms)
     update_ms: float  # one iteration's PPO updates (both levels)
     update_eager_ms: float  # the same updates op by op, without their CUDA graphs (CPU: = update_ms)
-    bytes_per_env: float  # device memory of env + learners, per env
-    max_envs_estimate: int  # device memory free at start / bytes per env
+    bytes_per_env: float  # device memory of env + learners at training's peak (CUDA: graph pools included), per env
+    max_envs_estimate: int  # device memory free at start / bytes per env: the most envs that train
     randomized_env_steps_per_s: float = (
         math.nan
     )  # the env step with domain randomisation (the spec's, else BENCH_RANDOMIZATION)
@@ -326,7 +326,9 @@ def bench_one(
     cuda = device.startswith("cuda")
     free_before = torch.cuda.mem_get_info(torch.device(device))[0] if cuda else _free_host_memory()
     wp_before = wp.get_mempool_used_mem_current(device) if cuda else 0
-    torch_before = torch.cuda.memory_allocated(torch.device(device)) if cuda else 0
+    torch_before = torch.cuda.memory_reserved(torch.device(device)) if cuda else 0
+    if cuda:
+        torch.cuda.reset_peak_memory_stats(torch.device(device))
     spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": num_envs})})
     env = GaitEnv(spec, num_envs, device=device)
     # op by op timed beside it (rollout_eager_ms, update_eager_ms)
@@ -347,6 +349,12 @@ def bench_one(
     _sync(device)
     t_train = (time.perf_counter() - start) / (train_iterations * spec.train.rollout_steps)
     t_rollout, t_update = iteration_split(runner, device)  # where one more iteration's time goes
+    if cuda:  # training's peak: the graphs' private pools and torch's cache count, as they do toward an OOM
+        used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
+            torch.cuda.max_memory_reserved(torch.device(device)) - torch_before
+        )
+    else:  # the CPU has no allocator statistics: add up the arrays themselves
+        used = array_bytes(env, runner)
     graph_users = [runner, *runner.learners()]  # the graphs' gain, in the same run: one iteration op by op
     graphed = [user.cuda_graph for user in graph_users]
     for user in graph_users:
@@ -355,12 +363,6 @@ def bench_one(
     for user, on in zip(graph_users, graphed):
         user.cuda_graph = on
 
-    if cuda:  # what the allocators handed out (covers scratch the solver keeps)
-        used = (wp.get_mempool_used_mem_current(device) - wp_before) + (
-            torch.cuda.memory_allocated(torch.device(device)) - torch_before
-        )
-    else:  # the CPU has no allocator statistics: add up the arrays themselves
-        used = array_bytes(env, runner)
     bytes_per_env = used / num_envs
     loaded_rate = physics_from_current_states(env.world, steps=repeats * dec)  # after the memory figures: it copies
     rand_rate, nominal_rate = randomization_rates(spec, num_envs, device, repeats, t_env)
