@@ -100,6 +100,8 @@ compare_learners() {
   python3 tools/compare_rsl_rl.py "$spec" "$@" --device "$DEVICE" --num-envs 8192 --iterations 150 \
     --seeds "$seeds" --learner rsl_rl --learner hgait \
     --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
+    --learner 'combo-init=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout
+      policy.low.init=torch' \
     --out "$out" 2>&1 | grep -v "^Module "
 }
 
