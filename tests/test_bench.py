@@ -184,3 +184,46 @@ def test_the_eager_torch_step_computes_what_the_gait_kernels_compute(overrides):
     eager["targets"] = env.world.torch.targets.clone()
     for name, value in kernels.items():
         torch.testing.assert_close(eager[name], value, rtol=1e-4, atol=1e-5, check_dtype=False, msg=name)
+
+
+def test_merged_bench_runs_keep_every_row_in_env_order_and_refuse_another_machine(tmp_path):
+    # tools/merge_bench.py: the scale phase benches each env count in its own process, then merges
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent.parent / "tools"))
+    import merge_bench
+
+    def result(counts, device="NVIDIA H100 80GB HBM3"):
+        rows = [
+            {"num_envs": n, "physics_steps_per_s": 4.0 * n, "env_steps_per_s": n, "train_env_steps_per_s": n / 2}
+            for n in counts
+        ]
+        return {
+            "device": device,
+            "commit": "abc",
+            "spec": "multigait",
+            "spec_hash": "h",
+            "decimation": 4,
+            "rollout_steps": 50,
+            "compiled_updates": False,
+            "rows": rows,
+        }
+
+    files = []
+    for i, counts in enumerate(([262144], [4096, 65536], [16384])):
+        files.append(tmp_path / f"bench-{i}.json")
+        files[-1].write_text(json.dumps(result(counts)))
+    out, fig = tmp_path / "scale.json", tmp_path / "scale.png"
+    assert merge_bench.main([*map(str, files), "--out", str(out), "--plot", str(fig)]) == 0
+    merged = json.loads(out.read_text())
+    assert [r["num_envs"] for r in merged["rows"]] == [4096, 16384, 65536, 262144]
+    assert merged["device"] == "NVIDIA H100 80GB HBM3" and fig.stat().st_size > 0
+
+    other = tmp_path / "h200.json"
+    other.write_text(json.dumps(result([524288], device="NVIDIA H200")))
+    assert merge_bench.main([str(files[0]), str(other), "--out", str(tmp_path / "bad.json")]) == 1
+    assert not (tmp_path / "bad.json").exists()
+    twice = tmp_path / "twice.json"
+    twice.write_text(json.dumps(result([16384])))
+    assert merge_bench.main([str(files[2]), str(twice), "--out", str(tmp_path / "bad.json")]) == 1

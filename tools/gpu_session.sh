@@ -10,8 +10,8 @@
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh bench-one [ENVS] # issue 21: hgait bench at one env count (16 384) with the physics from
 #                                              # the training's states, and the graphed profile: about a minute
-#   bash tools/gpu_session.sh scale [COUNTS]   # issue 21: hgait bench at 262 144 / 524 288 / 1 048 576 envs, one
-#                                              # process each (a count that does not fit leaves the others)
+#   bash tools/gpu_session.sh scale [COUNTS]   # issue 21: hgait bench at 4 096-65 536, 262 144 and the largest count
+#                                              # that fits, one process each, merged (scale.json, scale.png)
 #   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch and
 #                                              # pydantic only: on a bare machine, carry a pydantic-only part
 #                                              # (PKGS="pydantic==2.14.4 pydantic-core==2.50.5 typing-inspection
@@ -159,13 +159,32 @@ case "$phase" in
     grep -E "steps per iteration|^profiled" "$OUT/profile-graph.txt"
     ;;
   scale)
-    # issue 21's scale: the bench beyond 65 536 envs, up to the memory estimate's reach (≈ 1.7 M on 80 GB at
-    # 48.9 KB an env), each count in its own process (its own $OUT/bench-N.json) so that one that does not fit
-    # leaves the others
-    for n in ${1:-262144 524288 1048576}; do
-      timeout "${SCALE_LIMIT:-150}" python3 -m cli bench --device "$DEVICE" --num-envs "$n" --repeats 5 \
-        --train-iterations 1 --out "$OUT/bench-$n.json" 2>&1 | grep -E "^measured|out of memory|Error" | tail -3
-    done
+    # issue 21's scale: 4 096 / 16 384 / 65 536 envs in one process, then 262 144, then the largest count the
+    # memory figure of that run promises (95 % of max_envs_estimate in steps of 16 384; 80 % if that does not fit),
+    # each in its own process so that one that does not fit leaves the others; merged into $OUT/scale.json and
+    # its figure. COUNTS instead: only those, one process each, not merged
+    bench_to() {
+      timeout "${SCALE_LIMIT:-200}" python3 -m cli bench --device "$DEVICE" --num-envs "$1" --repeats "${2:-5}" \
+        --train-iterations "${3:-1}" --out "$OUT/bench-$4.json" 2>&1 | grep -E "^measured|out of memory|Error" | tail -3
+      [ -s "$OUT/bench-$4.json" ]
+    }
+    if [ -n "${1:-}" ]; then
+      for n in $1; do bench_to "$n" 5 1 "$n" || true; done
+    else
+      small=${SCALE_SMALL:-4096,16384,65536} mid=${SCALE_MID:-262144}
+      bench_to "$small" 20 2 small || true
+      bench_to "$mid" 5 1 "$mid" || true
+      est=$(python3 -c "import json; print(json.load(open('$OUT/bench-$mid.json'))['rows'][0]['max_envs_estimate'])" \
+        2>/dev/null || echo 0)
+      for share in 95 80; do
+        n=$(( est * share / 100 / 16384 * 16384 ))
+        [ "$n" -gt "$mid" ] || break
+        echo "== the memory figure's reach: $est envs; trying $n ($share %)"
+        bench_to "$n" 5 1 "$n" && break
+        rm -f "$OUT/bench-$n.json"
+      done
+      python3 tools/merge_bench.py "$OUT"/bench-*.json --out "$OUT/scale.json" --plot "$OUT/scale.png"
+    fi
     ;;
   levers)
     # issue 21's fusion levers alone, torch only (no Warp wheels needed: it runs on a bare machine in a minute or two)

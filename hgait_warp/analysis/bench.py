@@ -6,6 +6,7 @@ are the numbers that matter; absolute numbers always carry the device name.
 
 from __future__ import annotations
 
+import gc
 import importlib.metadata
 import math
 import os
@@ -365,6 +366,10 @@ def bench_one(
 
     bytes_per_env = used / num_envs
     loaded_rate = physics_from_current_states(env.world, steps=repeats * dec)  # after the memory figures: it copies
+    del runner, env  # the randomised env below would otherwise sit beside them: at the largest count, no room
+    gc.collect()
+    if cuda:
+        torch.cuda.empty_cache()
     rand_rate, nominal_rate = randomization_rates(spec, num_envs, device, repeats, t_env)
     env_rate = num_envs / t_env
     train_rate = num_envs / t_train
@@ -438,6 +443,22 @@ def run_bench(
         "compiled_updates": compile_updates,  # Runner(compile_updates): the learners' losses torch.compile'd
         "rows": [asdict(r) for r in rows],
     }
+
+
+def merge(results: list[dict]) -> dict:
+    """One result from several runs of ``run_bench`` (each env count in its own process, so that one that does not
+    fit leaves the others): their rows by env count; every run must share device, commit, spec and options."""
+    same = ("device", "commit", "spec_hash", "decimation", "rollout_steps", "compiled_updates")
+    first = results[0]
+    for i, other in enumerate(results[1:], start=1):
+        for key in same:
+            if other.get(key) != first.get(key):
+                raise ValueError(f"result {i}: {key} {other.get(key)!r} differs from the first's {first.get(key)!r}")
+    rows = sorted((row for r in results for row in r["rows"]), key=lambda row: row["num_envs"])
+    counts = [row["num_envs"] for row in rows]
+    if len(set(counts)) != len(counts):
+        raise ValueError(f"an env count is measured twice: {counts}")
+    return {**first, "rows": rows}
 
 
 def plot(result: dict, path) -> None:
