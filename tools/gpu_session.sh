@@ -29,7 +29,7 @@
 #                                              # hgait eval --robustness of each into $OUT
 #   bash tools/gpu_session.sh curves RUN...    # issue 19: hgait eval --robustness of each RUN, side by side
 #   bash tools/gpu_session.sh learning [SEEDS] # issue 23 on the GPU: the baseline trained by rsl_rl, hgait and
-#                                              # hgait's rsl_rl-matching combination, 8 192 envs x 150 iterations
+#                                              # hgait's two rsl_rl-matching combinations (LEARNERS picks)
 #   bash tools/gpu_session.sh learning-low [SEEDS] [PERIOD]  # the same on multigait's low level, period held
 #   bash tools/gpu_session.sh all TOTAL ENVS   # bench + train in one call of TOTAL seconds: training gets
 #                                              # what the bench leaves, less EVAL_MARGIN for eval and packing
@@ -92,17 +92,24 @@ budget_runs() {
   pack_runs ${SLICE:+runs/*/checkpoints/latest.pt}
 }
 
-# Issue 23: SPEC trained by rsl_rl, hgait and hgait's rsl_rl-matching combination, 8 192 envs x 150
-# iterations, over SEEDS, into OUT (more compare_rsl_rl.py options after those three).
+# Issue 23: SPEC trained by rsl_rl, hgait and hgait's rsl_rl-matching combinations, 8 192 envs x 150
+# iterations, over SEEDS, into OUT (more compare_rsl_rl.py options after those three). LEARNERS picks some of
+# them (default: all four; e.g. LEARNERS="rsl_rl combo-init" when device time is short).
+COMBO='hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout'
 compare_learners() {
-  local spec=$1 out=$2 seeds=$3
+  local spec=$1 out=$2 seeds=$3 name
   shift 3
+  local learners=()
+  for name in ${LEARNERS:-rsl_rl hgait combo combo-init}; do
+    case "$name" in
+      rsl_rl | hgait) learners+=(--learner "$name") ;;
+      combo) learners+=(--learner "combo=$COMBO") ;;
+      combo-init) learners+=(--learner "combo-init=$COMBO policy.low.init=torch") ;;
+      *) echo "LEARNERS: unknown learner $name (rsl_rl, hgait, combo, combo-init)" >&2; return 2 ;;
+    esac
+  done
   python3 tools/compare_rsl_rl.py "$spec" "$@" --device "$DEVICE" --num-envs 8192 --iterations 150 \
-    --seeds "$seeds" --learner rsl_rl --learner hgait \
-    --learner 'combo=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout' \
-    --learner 'combo-init=hgait policy.low.std_type=scalar ppo.grad_clip=per_network ppo.advantage_norm=rollout
-      policy.low.init=torch' \
-    --out "$out" 2>&1 | grep -v "^Module "
+    --seeds "$seeds" "${learners[@]}" --out "$out" 2>&1 | grep -v "^Module "
 }
 
 phase=${1:-}
