@@ -174,3 +174,8 @@ class Train(Strict):
     )
     checkpoint_every: Annotated[int, Field(ge=1)] = 100
     random_period: RandomPeriod = RandomPeriod()
+    matmul_precision: Literal["highest", "high"] = Field(
+        "highest",
+        description="the policies' and their updates' float32 matmuls: highest (float32) or high (TF32 tensor cores "
+        "on an NVIDIA GPU, about 3 significant digits in the inputs; on the CPU the same as highest)",
+    )

@@ -401,7 +401,7 @@ V1_VALUES: dict[str, dict[str, object]] = {
         "min_std_until": 1.0,
     },
     "Cpg": {"initial_amplitude": 0.0, "amplitude_std": None, "amplitude_min": 0.0},
-    "Train": {"random_period": RandomPeriod()},
+    "Train": {"random_period": RandomPeriod(), "matmul_precision": "highest"},
     "Term": {"initial_weight": None},
     "Ppo": {
         "bounds_loss_coef": 0.0,

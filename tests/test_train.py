@@ -158,6 +158,38 @@ def test_compiled_updates_train_as_the_eager_ones(tmp_path):
             torch.testing.assert_close(pb[key], pa[key], rtol=1e-4, atol=1e-5, msg=f"{level} {key}")
 
 
+def test_tf32_matmuls_hold_inside_the_rollout_and_the_updates_only_and_train_the_cpu_bit_for_bit(monkeypatch):
+    # train.matmul_precision (issue 21): TF32 on a GPU; Warp's CPU device and torch's CPU matmuls have no TF32
+    spec = small_spec("multigait")
+    seen: list[tuple[str, str]] = []
+    collect, update = Runner._collect, Runner._update
+
+    def watch(name, fn):
+        def wrapped(self):
+            seen.append((name, torch.get_float32_matmul_precision()))
+            return fn(self)
+
+        return wrapped
+
+    monkeypatch.setattr(Runner, "_collect", watch("rollout", collect))
+    monkeypatch.setattr(Runner, "_update", watch("update", update))
+    params = {}
+    for level in ("highest", "high"):
+        run_spec = spec.model_copy(update={"train": spec.train.model_copy(update={"matmul_precision": level})})
+        torch.manual_seed(0)
+        runner = Runner(run_spec, GaitEnv(run_spec, 4, "cpu", seed=0))
+        seen.clear()
+        for _ in range(2):
+            runner.step()
+        assert seen == [("rollout", level), ("update", level)] * 2
+        assert torch.get_float32_matmul_precision() == "highest"  # the process's own again
+        params[level] = [p.detach().clone() for ppo in runner.learners() for p in ppo.actor_critic.parameters()]
+    assert all(torch.equal(a, b) for a, b in zip(params["highest"], params["high"]))
+    assert (
+        spec.hash() == make_spec("multigait", train={**spec.train.model_dump(), "matmul_precision": "highest"}).hash()
+    )
+
+
 def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess.CompletedProcess]:
     """Run ``hgait`` command lines side by side (separate processes); wait for all of them."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "200"}

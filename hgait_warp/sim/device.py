@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import TypeVar
 
 import torch
@@ -98,6 +99,18 @@ def dry_launches(device: str, fn: Callable[[], object]) -> list[tuple[wp.Module,
         for name, fn_real in real.items():
             setattr(wp, name, fn_real)
     return list(found)
+
+
+@contextmanager
+def matmul_precision(level: str) -> Iterator[None]:
+    """torch's float32 matmul precision at ``level`` inside (``train.matmul_precision``), as it was after: the
+    setting is the process's, and an evaluation beside a training run keeps its own."""
+    before = torch.get_float32_matmul_precision()
+    torch.set_float32_matmul_precision(level)
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(before)
 
 
 def resolve_device(name: str) -> str:

@@ -30,7 +30,7 @@ from gaitspec.io import dump_spec
 from hgait_warp.cuda_graph import GraphCaptureError, Graphed
 from hgait_warp.gait.costs import TERM_NAMES
 from hgait_warp.ppo import PPO, all_reduce_grads
-from hgait_warp.sim.device import capture_graph
+from hgait_warp.sim.device import capture_graph, matmul_precision
 from hgait_warp.sim.env import GaitEnv
 from hgait_warp.sim.play_loop import play
 from hgait_warp.training import distributed as hd
@@ -119,8 +119,10 @@ class Runner:
     def rollout(self) -> dict[str, torch.Tensor]:
         """Collect one rollout into both learners' storages; returns the logged sums (device tensors)."""
         if not self.cuda_graph:
-            return self._collect()
-        acc = self._rollout_graph()
+            with matmul_precision(self.spec.train.matmul_precision):
+                return self._collect()
+        with matmul_precision(self.spec.train.matmul_precision):  # the capture's kernels keep it in the replays
+            acc = self._rollout_graph()
         for learner in self.learners():
             learner.storage.mark_written()
         return dict(acc)  # after a replay, the graph's own tensors, which the next replay overwrites
@@ -205,6 +207,10 @@ class Runner:
         """Both learners' PPO updates. Replayed as CUDA graphs on one GPU, the CPG policy's (small kernels that
         leave most of the card idle) runs on a side stream beside the low level's: independent parameters,
         storages and generators, so the numbers are those of one after the other."""
+        with matmul_precision(self.spec.train.matmul_precision):
+            return self._update()
+
+    def _update(self) -> tuple[dict, dict]:
         if self.high is None:
             return self.low.update(), {}
         if self._side_stream is None:
