@@ -156,14 +156,16 @@ case "$phase" in
   bench-one)
     # issue 21 in a minute beside a sweep session: the bench at one env count, its physics also timed from the
     # training's own states (physics_at_training_states_per_s), then the graphed profile of the same count
-    # (BENCH_FLAGS=--compile-updates: the same with each learner's loss compiled, its profile too)
+    # (BENCH_FLAGS=--compile-updates: the same with each learner's loss compiled, its profile too; BENCH_NAME=x
+    # writes bench-one-x.json and profile-graph-x.txt, so that calls with other flags keep each other's files)
+    tag=${BENCH_NAME:+-$BENCH_NAME}
     # shellcheck disable=SC2086  # BENCH_FLAGS are flags
     hg bench --device "$DEVICE" --num-envs "${1:-16384}" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} \
-      --out "$OUT/bench-one.json"
+      --out "$OUT/bench-one$tag.json"
     # shellcheck disable=SC2086
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs "${1:-16384}" \
-      ${BENCH_FLAGS:-} > "$OUT/profile-graph.txt" 2>&1
-    grep -E "steps per iteration|^profiled" "$OUT/profile-graph.txt"
+      ${BENCH_FLAGS:-} > "$OUT/profile-graph$tag.txt" 2>&1
+    grep -E "steps per iteration|^profiled" "$OUT/profile-graph$tag.txt"
     ;;
   scale)
     # issue 21's scale: 4 096 / 16 384 / 65 536 envs in one process, then 262 144, then the largest count the
