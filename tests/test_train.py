@@ -185,9 +185,9 @@ def test_tf32_matmuls_hold_inside_the_rollout_and_the_updates_only_and_train_the
         assert torch.get_float32_matmul_precision() == "highest"  # the process's own again
         params[level] = [p.detach().clone() for ppo in runner.learners() for p in ppo.actor_critic.parameters()]
     assert all(torch.equal(a, b) for a, b in zip(params["highest"], params["high"]))
-    assert (
-        spec.hash() == make_spec("multigait", train={**spec.train.model_dump(), "matmul_precision": "highest"}).hash()
-    )
+    # out of the hash at its v1 value (shipped runs keep theirs), in it otherwise
+    tf32 = spec.model_copy(update={"train": spec.train.model_copy(update={"matmul_precision": "high"})})
+    assert "matmul_precision" in spec._unset_since_v1()["train"] and tf32.hash() != spec.hash()
 
 
 def run_cli(*commands: tuple[str, ...], timeout: float = 300) -> list[subprocess.CompletedProcess]:
