@@ -27,6 +27,12 @@ from gaitspec.fields import MAX_ENVS
 DEFAULT_SPEC = paper_spec("multigait")
 
 
+def write_json(path: Path, result: dict) -> None:
+    from hgait_warp.training.checkpoint import atomic_write_bytes
+
+    atomic_write_bytes(path, (json.dumps(result, indent=2) + "\n").encode())
+
+
 def _env_counts(text: str) -> list[int]:
     try:
         counts = [int(x) for x in text.split(",") if x.strip()]
@@ -134,13 +140,14 @@ def bench(
             on_row=show,
             compile_updates=compile_updates,
         )
-    except (RuntimeError, ValueError, MemoryError) as exc:
+    except lib.BenchFailed as exc:
+        if out is not None and exc.partial["rows"]:  # the counts measured before the failure are kept
+            write_json(out, {**exc.partial, "incomplete": str(exc)})
+            err.print(f"the {len(exc.partial['rows'])} env counts measured before it are in {out}")
         fail(f"benchmark failed: {exc}", FAILURE)
     text = json.dumps(result, indent=2)
     if out is not None:
-        from hgait_warp.training.checkpoint import atomic_write_bytes
-
-        atomic_write_bytes(out, (text + "\n").encode())
+        write_json(out, result)
     if plot is not None:
         lib.plot(result, plot)
     if as_json:

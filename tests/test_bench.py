@@ -227,3 +227,24 @@ def test_merged_bench_runs_keep_every_row_in_env_order_and_refuse_another_machin
     twice = tmp_path / "twice.json"
     twice.write_text(json.dumps(result([16384])))
     assert merge_bench.main([str(files[2]), str(twice), "--out", str(tmp_path / "bad.json")]) == 1
+
+
+def test_a_bench_that_fails_at_one_env_count_keeps_the_counts_before_it(tmp_path, monkeypatch):
+    # e.g. CUDA out of memory at the largest count: the JSON keeps the measured rows, says why it stopped, exit 1
+    from dataclasses import fields
+
+    from hgait_warp.analysis import bench as lib
+
+    def bench_one(spec, n, *args):
+        if n > 4:
+            raise RuntimeError("CUDA out of memory. Tried to allocate 3.12 GiB")
+        return lib.BenchRow(**{f.name: n if f.name == "num_envs" else 1.0 for f in fields(lib.BenchRow)})
+
+    monkeypatch.setattr(lib, "bench_one", bench_one)
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(app, ["bench", "--device", "cpu", "--num-envs", "4,8,16", "--out", str(out)])
+    assert result.exit_code == 1
+    assert "benchmark failed: CUDA out of memory" in result.output and "Traceback" not in result.output
+    partial = json.loads(out.read_text())
+    assert [row["num_envs"] for row in partial["rows"]] == [4]
+    assert partial["incomplete"].startswith("CUDA out of memory") and partial["spec"] == "multigait"

@@ -423,14 +423,30 @@ def run_bench(
     on_row: Callable[[BenchRow], None] | None = None,
     compile_updates: bool = False,
 ) -> dict:
+    rows = []
+    try:
+        for n in env_counts:
+            row = bench_one(spec, n, device, repeats, train_iterations, compile_updates)
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+    except (RuntimeError, ValueError, MemoryError) as exc:  # an env count that does not fit: keep the others
+        raise BenchFailed(str(exc), result_of(spec, device, compile_updates, rows)) from exc
+    return result_of(spec, device, compile_updates, rows)
+
+
+class BenchFailed(RuntimeError):
+    """A bench that stopped at an env count; ``partial`` is the result of the counts measured before it."""
+
+    def __init__(self, message: str, partial: dict):
+        super().__init__(message)
+        self.partial = partial
+
+
+def result_of(spec: GaitSpec, device: str, compile_updates: bool, rows: list[BenchRow]) -> dict:
+    """The bench's JSON: the machine, the code and the spec, then one row per env count."""
     from hgait_warp.provenance import device_name, git_commit
 
-    rows = []
-    for n in env_counts:
-        row = bench_one(spec, n, device, repeats, train_iterations, compile_updates)
-        rows.append(row)
-        if on_row is not None:
-            on_row(row)
     return {
         "device": device_name(device),
         "device_id": device,
@@ -458,7 +474,7 @@ def merge(results: list[dict]) -> dict:
     counts = [row["num_envs"] for row in rows]
     if len(set(counts)) != len(counts):
         raise ValueError(f"an env count is measured twice: {counts}")
-    return {**first, "rows": rows}
+    return {**{k: v for k, v in first.items() if k != "incomplete"}, "rows": rows}
 
 
 def plot(result: dict, path) -> None:
