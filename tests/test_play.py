@@ -94,18 +94,22 @@ def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
     a, b = MujocoLaikago(spec), MujocoLaikago(spec)
     targets = R.nominal_joint_pos(spec.robot) + 0.3
     dt = b.model.opt.timestep
-    ref = np.zeros(len(targets))
+    ref, ref_positive = np.zeros(len(targets)), np.zeros(len(targets))
     qa, da = R.joint_qpos_adr(b.model, spec.robot), R.joint_dof_adr(b.model, spec.robot)
     act = R.actuator_ids(b.model, spec.robot)
     for _ in range(spec.timing.decimation):
         q, qd = b.data.qpos[qa], b.data.qvel[da]
         tau = pd_torque(q, qd, targets, spec.robot.kp, spec.robot.kd, R.torque_limits(spec.robot))
         ref += np.abs(tau * qd) * dt
+        ref_positive += np.maximum(tau * qd, 0.0) * dt
         b.data.ctrl[act] = tau
         mujoco.mj_step(b.model, b.data)
     step = a.step(targets)
     np.testing.assert_allclose(step.joint_energy, ref, rtol=1e-12, atol=0)
     assert step.joint_energy.sum() == pytest.approx(step.energy, rel=1e-12) and step.energy > 0
+    # the positive part: work done on the legs; the absorbed rest is the energy less it
+    np.testing.assert_allclose(step.joint_positive_energy, ref_positive, rtol=1e-12, atol=0)
+    assert np.all(step.joint_positive_energy <= step.joint_energy + 1e-15)
 
 
 def test_substep_contacts_leave_the_physics_alone_and_match_a_hand_rolled_loop():

@@ -315,6 +315,12 @@ def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+def test_contact_softness_refuses_a_time_constant_under_two_physics_steps():
+    proc = run_tool(str(ROOT / "tools" / "contact_softness.py"), "results/multigait", "--timeconsts", "0.02,0.001")
+    assert proc.returncode == 2 and "below twice the physics step" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stdout == ""  # checked before any walking
+
+
 def test_bench_normalizer_candidate_keeps_the_statistics_and_the_tool_runs():
     tool = load_tool("bench_normalizer")
     from hgait_warp.ppo.normalizer import batch_stats

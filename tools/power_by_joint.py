@@ -8,6 +8,9 @@ power and each joint's share (W).
 
 ``--spectrum`` prints instead, per joint, how far its target moves (std, rad) and which share of that
 motion's variance lies above 2.5 times the gait frequency (jitter, rather than the stride itself).
+
+``--signed`` splits each joint's power into the work it does on the leg and the work it absorbs (W, "+ / −"):
+a joint held against the leg's swing shows as absorbed power.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
         "command": command,
         "speed": float(np.mean([r.velocity for r in records])),
         "power": np.mean([r.joint_power for r in records], axis=0),
+        "positive": np.mean([r.joint_positive_power for r in records], axis=0),
         "period": float(np.mean([r.period for r in records])),
         "targets": np.array([r.targets for r in records]),
     }
@@ -53,7 +57,10 @@ def main() -> int:
     ap.add_argument(
         "--spectrum", action="store_true", help="each joint target's std and its share above 2.5x the gait frequency"
     )
+    ap.add_argument("--signed", action="store_true", help="each joint's power as done / absorbed (W)")
     args = ap.parse_args()
+    if args.signed and args.spectrum:
+        ap.error("--signed and --spectrum: one at a time")
     controller, spec, _ = play.load(args.controller)
     if args.spectrum and spec.controller != "hierarchical":
         ap.error(f"--spectrum: {args.controller} is end-to-end; it has no gait period to split the motion at")
@@ -66,6 +73,8 @@ def main() -> int:
         if args.spectrum:
             std, high = target_spectrum(r["targets"], r["period"], player.robot.control_dt)
             cells = " | ".join(f"{s:.3f} ({h:.0%})" for s, h in zip(std, high))
+        elif args.signed:
+            cells = " | ".join(f"{p:.0f} / {t - p:.0f}" for p, t in zip(r["positive"], r["power"]))
         else:
             cells = " | ".join(f"{p:.0f}" for p in r["power"])
         print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {cells} |")

@@ -105,6 +105,7 @@ class StepRecord:
     velocity_yz: float
     power: float  # sum |tau . qd| averaged over the control step, W
     joint_power: np.ndarray  # the same per joint, W
+    joint_positive_power: np.ndarray  # its positive part per joint (tau . qd > 0), W; the rest is absorbed
     period: float  # CPG period, s (NaN end-to-end)
     gait: int  # gait code (-1 end-to-end)
     contact: np.ndarray  # (4,) bool
@@ -164,6 +165,7 @@ class Player:
             velocity_yz=float(abs(qvel[1]) + abs(qvel[2])),
             power=result.energy / dt,
             joint_power=result.joint_energy / dt,
+            joint_positive_power=result.joint_positive_energy / dt,
             period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
             contact=self.robot.foot_contact(height),

@@ -58,12 +58,14 @@ def pd_torque(
 @dataclass
 class ControlStep:
     """What one control step did: mechanical energy sum |tau . qd| dt over its physics steps (J), in
-    total and per joint, and whether a trunk, hip or thigh touched the floor at its last physics step
-    (the eval's fall)."""
+    total and per joint, the positive part of it per joint (work done on the legs; the rest, energy −
+    positive, is the work the joints absorbed), and whether a trunk, hip or thigh touched the floor at its
+    last physics step (the eval's fall)."""
 
     energy: float
     fell: bool
     joint_energy: np.ndarray
+    joint_positive_energy: np.ndarray
     substep_contact: np.ndarray | None = None  # (decimation, 4): foot_contact after each physics step, if asked
 
 
@@ -119,7 +121,7 @@ class MujocoLaikago:
             if substep_contact_height is None
             else lambda: contacts.append(self.foot_contact(substep_contact_height))
         )
-        energy, self.tau[:], joint_energy = _pd_steps(
+        energy, self.tau[:], joint_energy, positive = _pd_steps(
             m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation, after_step
         )
         # mj_step leaves the poses of the pre-integration state; the feet's height is read after it
@@ -128,6 +130,7 @@ class MujocoLaikago:
             energy=energy,
             fell=self._touches(self._fall_geoms),
             joint_energy=joint_energy,
+            joint_positive_energy=positive,
             substep_contact=np.array(contacts) if contacts else None,
         )
 
@@ -161,7 +164,7 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
     robot = spec.robot
     qa, da = laikago.joint_qpos_adr(model, robot), laikago.joint_dof_adr(model, robot)
     act = laikago.actuator_ids(model, robot)
-    energy, _, _ = _pd_steps(
+    energy, _, _, _ = _pd_steps(
         model, data, targets, robot.kp, robot.kd, laikago.torque_limits(robot), qa, da, act, spec.timing.decimation
     )
     return energy
@@ -169,18 +172,20 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
 
 def _pd_steps(
     model, data, targets, kp, kd, limit, qa, da, act, decimation, after_step=None
-) -> tuple[float, np.ndarray, np.ndarray]:
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """``decimation`` x (PD torque into ctrl, ``mj_step``, then ``after_step()`` if given); the energy sum
-    |tau . qd| dt, the last tau, and the energy per joint."""
-    energy, tau, per_joint = 0.0, np.zeros(len(qa)), np.zeros(len(qa))
+    |tau . qd| dt, the last tau, the energy per joint and its positive part (tau . qd > 0) per joint."""
+    energy, tau, per_joint, positive = 0.0, np.zeros(len(qa)), np.zeros(len(qa)), np.zeros(len(qa))
     for _ in range(decimation):
         q, qd = data.qpos[qa], data.qvel[da]
         tau = pd_torque(q, qd, targets, kp, kd, limit)
         data.ctrl[act] = tau
-        power = np.abs(tau * qd)
+        work = tau * qd
+        power = np.abs(work)
         energy += float(power.sum()) * model.opt.timestep
         per_joint += power * model.opt.timestep
+        positive += np.maximum(work, 0.0) * model.opt.timestep
         mujoco.mj_step(model, data)
         if after_step is not None:
             after_step()
-    return energy, tau, per_joint
+    return energy, tau, per_joint, positive
