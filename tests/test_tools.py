@@ -302,6 +302,19 @@ def test_power_by_joint_spectrum_splits_the_stride_from_the_jitter():
     assert high[0] == pytest.approx(0.1, rel=1e-9) and high[1] == 0.0
 
 
+def test_power_by_joint_counts_the_steps_whose_thigh_targets_sit_at_nominal():
+    # A = 0 (the ReLU clipped): every thigh target at the nominal angle; the calves may move
+    import numpy as np
+
+    tool = load_tool("power_by_joint")
+    spec = load_spec(ROOT / "specs" / "multigait.yaml")
+    q0 = spec.robot.nominal
+    still = [q0.thigh, q0.calf - 0.2] * 4
+    swing = [q0.thigh + 0.01, q0.calf, q0.thigh, q0.calf, q0.thigh, q0.calf, q0.thigh - 0.01, q0.calf]
+    targets = np.array([still, swing, still, still])
+    assert tool.zero_amplitude_share(targets, spec) == 0.75
+
+
 def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.export import export_controller

@@ -10,7 +10,8 @@ power and each joint's share (W).
 motion's variance lies above 2.5 times the gait frequency (jitter, rather than the stride itself).
 
 ``--signed`` splits each joint's power into the work it does on the leg and the work it absorbs (W, "+ / −"):
-a joint held against the leg's swing shows as absorbed power.
+a joint held against the leg's swing shows as absorbed power. A hierarchical controller's line adds the share of
+control steps at which its thigh amplitude A is 0 (every thigh target at the nominal angle: the ReLU clipped it).
 """
 
 from __future__ import annotations
@@ -36,6 +37,13 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
         "period": float(np.mean([r.period for r in records])),
         "targets": np.array([r.targets for r in records]),
     }
+
+
+def zero_amplitude_share(targets: np.ndarray, spec) -> float:
+    """The share of control steps whose thigh targets all sit at the nominal thigh angle: A = 0 there."""
+    per_leg = len(targets[0]) // 4
+    thighs = targets[:, per_leg - 2 :: per_leg]
+    return float(np.all(np.abs(thighs - spec.robot.nominal.thigh) < 1e-9, axis=1).mean())
 
 
 def target_spectrum(targets: np.ndarray, period: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +74,8 @@ def main() -> int:
         ap.error(f"--spectrum: {args.controller} is end-to-end; it has no gait period to split the motion at")
     player = play.Player(controller, spec)
     names = [n.removesuffix("_joint") for n in joint_names(spec.robot)]
+    zero = args.signed and spec.controller == "hierarchical"
+    names += ["steps at A = 0"] * zero
     print(f"| v* | v | period | power | {' | '.join(names)} |")
     print("|" + "---|" * (4 + len(names)))
     for command in (float(c) for c in args.commands.split(",")):
@@ -75,6 +85,8 @@ def main() -> int:
             cells = " | ".join(f"{s:.3f} ({h:.0%})" for s, h in zip(std, high))
         elif args.signed:
             cells = " | ".join(f"{p:.0f} / {t - p:.0f}" for p, t in zip(r["positive"], r["power"]))
+            if zero:
+                cells += f" | {zero_amplitude_share(r['targets'], spec):.0%}"
         else:
             cells = " | ".join(f"{p:.0f}" for p in r["power"])
         print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {cells} |")
