@@ -218,6 +218,30 @@ def test_overlapped_updates_equal_the_updates_one_after_the_other(deterministic_
         assert stats[0].reward == stats[1].reward, iteration
 
 
+@cuda
+def test_tf32_reaches_the_captured_kernels_and_the_graphs_still_equal_the_ops(deterministic_physics):
+    """train.matmul_precision: high (issue 21's TF32 lever): the graphed run and the op-by-op run under TF32 agree as
+    under float32, and they differ from the float32 run: the setting reached the kernels the graphs captured."""
+    from gaitspec.io import load_spec
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.runner import Runner
+
+    spec = load_spec(SPECS / "multigait.yaml")
+    spec = spec.model_copy(update={"train": spec.train.model_copy(update={"num_envs": 256, "rollout_steps": 10})})
+    params = {}
+    for level, cuda_graph in (("high", True), ("high", False), ("highest", True)):
+        run_spec = spec.model_copy(update={"train": spec.train.model_copy(update={"matmul_precision": level})})
+        torch.manual_seed(spec.seed)
+        runner = Runner(run_spec, GaitEnv(run_spec, 256, device="cuda:0"), cuda_graph=cuda_graph)
+        for _ in range(3):  # op by op, capture + replay, replay
+            runner.step()
+        assert torch.get_float32_matmul_precision() == "highest"
+        params[level, cuda_graph] = [p.detach().clone() for p in runner.low.actor_critic.parameters()]
+    for x, y in zip(params["high", True], params["high", False]):
+        assert torch.allclose(x, y, atol=1e-5, rtol=1e-5), float((x - y).abs().max())
+    assert any(not torch.equal(x, y) for x, y in zip(params["high", True], params["highest", True]))
+
+
 # The learner options of rsl_rl's kind (tests/test_learner_options.py), all on.
 RSL_LIKE = {
     "net": {"std_type": "scalar", "init": "torch"},
