@@ -145,13 +145,12 @@ def bench(
             write_json(out, {**exc.partial, "incomplete": str(exc)})
             err.print(f"the {len(exc.partial['rows'])} env counts measured before it are in {out}")
         fail(f"benchmark failed: {exc}", FAILURE)
-    text = json.dumps(result, indent=2)
     if out is not None:
         write_json(out, result)
     if plot is not None:
         lib.plot(result, plot)
     if as_json:
-        print(text)
+        print(json.dumps(result, indent=2))
     else:
         console.print(table)
         console.print(f"device: {result['device']} · commit {result['commit']} · spec {result['spec_hash'][:12]}")

@@ -35,19 +35,17 @@ def main() -> int:
         player = play.Player(controller, spec)
         player.model.geom_solref[:, 0] = timeconst
         for command in (float(c) for c in args.commands.split(",")):
-            player.reset(command)
-            dt = player.robot.control_dt
-            records = [player.step(command) for _ in range(round((args.warmup + args.seconds) / dt))]
-            records = records[round(args.warmup / dt) :]
-            v = np.array([r.velocity for r in records])
+            traj = play.rollout(player, command, args.warmup + args.seconds)  # NaN from a fall on
+            kept = slice(round(args.warmup / traj["dt"]), None)
+            v, power = traj["velocity"][kept, 0], traj["power"][kept, 0]
             row = {
                 "controller": args.controller,
                 "timeconst": timeconst,
                 "command": command,
-                "speed": round(float(v.mean()), 3),
-                "tracking_error": round(float(np.abs(v - command).mean()), 3),
-                "power": round(float(np.mean([r.power for r in records])), 1),
-                "fell": any(r.fell for r in records),
+                "speed": round(float(np.nanmean(v)), 3),
+                "tracking_error": round(float(np.nanmean(np.abs(v - command))), 3),
+                "power": round(float(np.nanmean(power)), 1),
+                "fell": not bool(traj["alive"][-1, 0]),
             }
             print(json.dumps(row), flush=True)
     return 0

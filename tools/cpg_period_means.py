@@ -17,7 +17,7 @@ import torch
 
 from gaitspec import GaitSpec
 from gaitspec.io import spec_from_yaml
-from hgait_warp.analysis.evaluate import load
+from hgait_warp.analysis.evaluate import ControllerNotFound, load
 from hgait_warp.sim.warp_log import configure
 from hgait_warp.training.checkpoint import load_checkpoint
 from hgait_warp.training.learners import make_learners
@@ -55,19 +55,19 @@ def main() -> None:
     commands = [float(c) for c in args.commands.split(",")]
     for path in args.controllers:
         iteration = None
-        if path.endswith(".pt") and "checkpoints" in path:
+        try:
+            controller, spec = load(path, "cpu")
+        except ControllerNotFound:  # not an exported controller: a training checkpoint, or an error of its own
             values, spec, iteration = checkpoint_means(path, commands)
         else:
-            controller, spec = load(path, "cpu")
             if spec.controller != "hierarchical":
                 raise SystemExit(f"{path}: an end-to-end controller has no CPG policy")
             values = cpg_means(controller, commands)
         means = {str(c): round(m, 4) for c, m in zip(commands, values)}
-        line = command_period(
-            torch.tensor(commands), spec.train.random_period.period or spec.cpg.period, spec.command.velocity
-        )
         row = {"controller": path, "cpg_period": list(spec.cpg.period), "mean_period": means}
-        if spec.train.random_period.fraction > 0 and spec.train.random_period.draw == "command":
+        draws = spec.train.random_period
+        if draws.fraction > 0 and draws.draw == "command":
+            line = command_period(torch.tensor(commands), draws.period or spec.cpg.period, spec.command.velocity)
             row["draws_centre"] = {str(c): round(float(t), 4) for c, t in zip(commands, line)}
         if iteration is not None:
             row["iteration"] = iteration

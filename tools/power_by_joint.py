@@ -21,7 +21,7 @@ import argparse
 import numpy as np
 
 from hgait_warp.analysis import play
-from hgait_warp.sim.robot import joint_names
+from hgait_warp.sim.robot import joint_kinds, joint_names
 
 
 def power_by_joint(player: play.Player, command: float, seconds: float, warmup: float) -> dict:
@@ -41,8 +41,8 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
 
 def zero_amplitude_share(targets: np.ndarray, spec) -> float:
     """The share of control steps whose thigh targets all sit at the nominal thigh angle: A = 0 there."""
-    per_leg = len(targets[0]) // 4
-    thighs = targets[:, per_leg - 2 :: per_leg]
+    kinds = joint_kinds(spec.robot)
+    thighs = targets[:, kinds.index("thigh") :: len(kinds)]
     return float(np.all(np.abs(thighs - spec.robot.nominal.thigh) < 1e-9, axis=1).mean())
 
 

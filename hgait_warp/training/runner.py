@@ -118,10 +118,9 @@ class Runner:
     # ------------------------------------------------------------------ one iteration
     def rollout(self) -> dict[str, torch.Tensor]:
         """Collect one rollout into both learners' storages; returns the logged sums (device tensors)."""
-        if not self.cuda_graph:
-            with matmul_precision(self.spec.train.matmul_precision):
+        with matmul_precision(self.spec.train.matmul_precision):  # a capture's kernels keep it in the replays
+            if not self.cuda_graph:
                 return self._collect()
-        with matmul_precision(self.spec.train.matmul_precision):  # the capture's kernels keep it in the replays
             acc = self._rollout_graph()
         for learner in self.learners():
             learner.storage.mark_written()
