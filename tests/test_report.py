@@ -253,9 +253,19 @@ def _close(a, b, rel):
     return a == b and type(a) is type(b)
 
 
+def _as_float32_values(x):
+    if isinstance(x, dict):
+        return {k: _as_float32_values(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_as_float32_values(v) for v in x]
+    return float(np.float32(x)) if isinstance(x, float) else x
+
+
 def test_eval_json_text_keeps_every_value_to_float32_precision_in_fewer_bytes():
-    # a shipped eval.json (traces, contacts, per-env points), and a hand-made one with the edge cases
+    # a shipped eval.json (traces, contacts, per-env points) with its floats as an evaluation holds them (float32
+    # values as Python floats: 0.30000001192092896), and a hand-made one with the edge cases
     shipped = json.loads((Path(__file__).resolve().parents[1] / "results" / "bound" / "eval.json").read_text())
+    shipped = _as_float32_values(shipped)
     edge = {"a": [-0.06, 1e-05, -2.5e-07, 3, None, True, False], "b": [[0, 1], [1, 0]], "c": ["trot", 0.5], "d": []}
     edge["e"] = [{"v": 0.3, "w": "x"}, {}]
     assert dumps_eval(edge) == (

@@ -53,8 +53,8 @@ def test_shipped_spec_has_the_papers_values(path):
     # their CPG may reach 1.2 s (trot.yaml says why); the draws keep the paper's range
     if path.stem in ("trot", "pace", "multigait", "multigait-smooth"):
         assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 1.0)
-    elif path.stem == "bound":  # floored at 0.2 s, and c2's second kernel sharper (bound.yaml says why)
-        assert spec.cpg.period == (0.2, 1.2) and spec.train.random_period.period == (0.2, 1.0)
+    elif path.stem == "bound":  # its draws end at 0.6 s (bound.yaml says why)
+        assert spec.cpg.period == (0.1, 1.2) and spec.train.random_period.period == (0.1, 0.6)
     else:
         assert spec.cpg.period == (0.1, 1.0)
     # c2's second kernel sharper in bound and both multigaits (their specs say why)

@@ -17,7 +17,7 @@ sim: {njmax: null, nconmax: null}
 command:
   velocity: [0.1, 1.5]
 cpg:
-  period: [0.2, 1.2]
+  period: [0.1, 1.2]
   initial_period: 0.5
   amplitude: relu
   initial_amplitude: 0.5
@@ -57,6 +57,9 @@ policy:
     activation: leaky_relu
     init_std: 1.0
     min_std: 0.2
+    initial_min_std: null
+    min_std_from: 0.0
+    min_std_until: 1.0
     learn_std: true
     noise_hold: 1
     std_type: scalar
@@ -66,7 +69,10 @@ policy:
     hidden: [128]
     activation: leaky_relu
     init_std: 0.2
-    min_std: 0.1
+    min_std: 0.02
+    initial_min_std: 0.1
+    min_std_from: 0.5
+    min_std_until: 0.8
     learn_std: true
     noise_hold: 20
     std_type: softplus
@@ -88,9 +94,10 @@ train:
     fraction: 0.5
     until: 1.0
     hold: 1.0
-    period: [0.2, 1.0]
+    period: [0.1, 0.6]
     draw: command
     jitter: 0.1
+  matmul_precision: highest
 seed: 1
 randomization:
   friction: null
