@@ -94,7 +94,7 @@ def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
     a, b = MujocoLaikago(spec), MujocoLaikago(spec)
     targets = R.nominal_joint_pos(spec.robot) + 0.3
     dt = b.model.opt.timestep
-    ref, ref_positive = np.zeros(len(targets)), np.zeros(len(targets))
+    ref, ref_positive, ref_damping = np.zeros(len(targets)), np.zeros(len(targets)), np.zeros(len(targets))
     qa, da = R.joint_qpos_adr(b.model, spec.robot), R.joint_dof_adr(b.model, spec.robot)
     act = R.actuator_ids(b.model, spec.robot)
     for _ in range(spec.timing.decimation):
@@ -102,6 +102,7 @@ def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
         tau = pd_torque(q, qd, targets, spec.robot.kp, spec.robot.kd, R.torque_limits(spec.robot))
         ref += np.abs(tau * qd) * dt
         ref_positive += np.maximum(tau * qd, 0.0) * dt
+        ref_damping += spec.robot.kd * qd**2 * dt
         b.data.ctrl[act] = tau
         mujoco.mj_step(b.model, b.data)
     step = a.step(targets)
@@ -110,6 +111,8 @@ def test_a_control_step_reports_each_joints_energy_summing_to_the_total():
     # the positive part: work done on the legs; the absorbed rest is the energy less it
     np.testing.assert_allclose(step.joint_positive_energy, ref_positive, rtol=1e-12, atol=0)
     assert np.all(step.joint_positive_energy <= step.joint_energy + 1e-15)
+    np.testing.assert_allclose(step.joint_damping_energy, ref_damping, rtol=1e-12, atol=0)
+    assert step.joint_damping_energy.sum() > 0
 
 
 def test_substep_contacts_leave_the_physics_alone_and_match_a_hand_rolled_loop():
@@ -133,6 +136,22 @@ def test_substep_contacts_leave_the_physics_alone_and_match_a_hand_rolled_loop()
         np.testing.assert_array_equal(recorded.substep_contact, np.array(hand))
         assert np.array_equal(a.data.qpos, b.data.qpos) and plain.energy == recorded.energy
     assert recorded.substep_contact.any()
+
+
+def test_a_standing_robots_feet_rest_one_radius_above_the_floor_and_its_joints_are_still():
+    # the swing apex of tools/power_by_joint.py reads foot_heights: on a robot settled on its feet each foot
+    # sphere's centre sits one radius above the floor (less MuJoCo's soft penetration); joint_velocity reads the
+    # joints' own dofs, in the project's order
+    spec = _spec()
+    robot = MujocoLaikago(spec)
+    targets = R.nominal_joint_pos(spec.robot)
+    for _ in range(150):  # 1.5 s: dropped onto its feet, settled
+        robot.step(targets)
+    radius = robot.model.geom_size[R.foot_geom_ids(robot.model), 0]
+    np.testing.assert_allclose(robot.foot_heights(), radius, atol=2e-3)
+    assert robot.foot_contact(spec.costs.contact_height).all()
+    robot.data.qvel[R.joint_dof_adr(robot.model, spec.robot)] = np.arange(8.0)
+    np.testing.assert_array_equal(robot.joint_velocity, np.arange(8.0))
 
 
 def test_physics_rate_footfalls_resolve_a_phase_between_control_steps():

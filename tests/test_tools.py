@@ -315,6 +315,42 @@ def test_power_by_joint_counts_the_steps_whose_thigh_targets_sit_at_nominal():
     assert tool.zero_amplitude_share(targets, spec) == 0.75
 
 
+def test_power_by_joint_swing_splits_each_joint_kind_by_its_legs_contact():
+    # two legs of (thigh, calf); leg 0 on the ground at steps 0-1, leg 1 at steps 2-3. Hand-computed: the thighs'
+    # stance steps are (leg 0: power 4, done 1 at steps 0-1) and (leg 1: 2, 2 at steps 2-3), averaged over 4 steps
+    # and 2 legs: stance done (1+1+2+2)/8 = 0.75, absorbed (3+3+0+0)/8 = 0.75; swing done 0, absorbed (3+3+4+4)/8
+    import numpy as np
+
+    tool = load_tool("power_by_joint")
+    contact = np.array([[1, 0], [1, 0], [0, 1], [0, 1]], dtype=bool)
+    thigh0 = [(4, 1), (4, 1), (3, 0), (3, 0)]  # leg 0's thigh: (power, done) per step
+    thigh1 = [(4, 0), (4, 0), (2, 2), (2, 2)]
+    power = np.zeros((4, 4))
+    done = np.zeros((4, 4))
+    power[:, 0], done[:, 0] = zip(*thigh0)
+    power[:, 2], done[:, 2] = zip(*thigh1)
+    speed = np.tile([-1.0, 5.0, 3.0, 7.0], (4, 1))  # |q̇| 1 / 3 for the thighs, whatever the contact
+    damping = np.tile([2.0, 0.0, 4.0, 0.0], (4, 1))  # stance (2+2+4+4)/8, swing the same
+    out = tool.split_by_contact(power, done, damping, speed, contact, ["thigh", "calf"])
+    assert out["thigh"]["stance"] == pytest.approx((0.75, 0.75)) and out["thigh"]["swing"] == pytest.approx((0.0, 1.75))
+    assert out["thigh"]["speed"] == pytest.approx((2.0, 2.0)) and out["calf"]["stance"] == (0.0, 0.0)
+    assert out["thigh"]["damping"] == pytest.approx((1.5, 1.5))
+    total = sum(out["thigh"]["stance"]) + sum(out["thigh"]["swing"])
+    assert total == pytest.approx(power[:, [0, 2]].mean())  # stance + swing is the joint's power
+
+
+def test_power_by_joint_swing_apex_counts_only_whole_swings():
+    import numpy as np
+
+    tool = load_tool("power_by_joint")
+    # leg 0: in the air at steps 1-3 (apex 0.07) and from step 6 to the end (not landed: left out); leg 1 never lifts
+    contact = np.array([[1, 1], [0, 1], [0, 1], [0, 1], [1, 1], [1, 1], [0, 1], [0, 1]], dtype=bool)
+    height = np.array(
+        [[0.02, 0.02], [0.05, 0.02], [0.07, 0.02], [0.04, 0.02], [0.02, 0.02], [0.02, 0.02]] + [[0.09, 0.02]] * 2
+    )
+    assert tool.swing_apexes(height, contact) == [0.07]
+
+
 def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.export import export_controller

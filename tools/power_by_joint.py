@@ -12,6 +12,12 @@ motion's variance lies above 2.5 times the gait frequency (jitter, rather than t
 ``--signed`` splits each joint's power into the work it does on the leg and the work it absorbs (W, "+ / −"):
 a joint held against the leg's swing shows as absorbed power. A hierarchical controller's line adds the share of
 control steps at which its thigh amplitude A is 0 (every thigh target at the nominal angle: the ReLU clipped it).
+
+``--swing`` splits it by the leg's contact instead: per joint kind (the mean over the four legs, W a joint) the work
+done / absorbed in stance and in swing, what the PD's damping term dissipates in each (kd q̇², W a joint: where it
+nears the absorbed power, the joint only damps a motion something else drives), the joints' mean speed in each
+(rad/s, read at the control steps' ends), and the swing feet's apex (the median over the swings of the highest foot-centre height, m; c6 asks for
+``costs.foot_clearance.target_height``).
 """
 
 from __future__ import annotations
@@ -36,7 +42,49 @@ def power_by_joint(player: play.Player, command: float, seconds: float, warmup: 
         "positive": np.mean([r.joint_positive_power for r in records], axis=0),
         "period": float(np.mean([r.period for r in records])),
         "targets": np.array([r.targets for r in records]),
+        "contact": np.array([r.contact for r in records], dtype=bool),
+        "foot_height": np.array([r.foot_height for r in records]),
+        "joint_velocity": np.array([r.joint_velocity for r in records]),
+        "joint_power": np.array([r.joint_power for r in records]),
+        "joint_positive": np.array([r.joint_positive_power for r in records]),
+        "joint_damping": np.array([r.joint_damping_power for r in records]),
     }
+
+
+def split_by_contact(
+    power: np.ndarray, positive: np.ndarray, damping: np.ndarray, speed: np.ndarray, contact: np.ndarray, kinds
+):
+    """Per joint kind, over the four legs: (stance done, stance absorbed, swing done, swing absorbed) and the damping
+    term's (stance, swing), W a joint averaged over every step (so stance + swing is the joint's power), and the mean
+    |q̇| in stance and in swing. ``power``, ``positive``, ``damping``, ``speed``: (steps, nj), legs in order,
+    ``kinds`` per leg; ``contact``: (steps, 4)."""
+    nk = len(kinds)
+    out = {}
+    for k, kind in enumerate(kinds):
+        cols = [leg * nk + k for leg in range(contact.shape[1])]
+        p, done, damp, qd = power[:, cols], positive[:, cols], damping[:, cols], np.abs(speed[:, cols])
+        absorbed = p - done
+        st = contact
+        out[kind] = {
+            "stance": (np.where(st, done, 0).mean(), np.where(st, absorbed, 0).mean()),
+            "swing": (np.where(~st, done, 0).mean(), np.where(~st, absorbed, 0).mean()),
+            "damping": (np.where(st, damp, 0).mean(), np.where(~st, damp, 0).mean()),
+            "speed": (qd[st].mean() if st.any() else np.nan, qd[~st].mean() if (~st).any() else np.nan),
+        }
+    return out
+
+
+def swing_apexes(height: np.ndarray, contact: np.ndarray) -> list[float]:
+    """The highest foot height of every whole swing (a liftoff to the next touchdown, both seen), all legs."""
+    apexes = []
+    for leg in range(contact.shape[1]):
+        up = np.flatnonzero(contact[:-1, leg] & ~contact[1:, leg]) + 1  # first step in the air
+        down = np.flatnonzero(~contact[:-1, leg] & contact[1:, leg]) + 1  # first step on the ground again
+        for start in up:
+            later = down[down > start]
+            if len(later):
+                apexes.append(float(height[start : later[0], leg].max()))
+    return apexes
 
 
 def zero_amplitude_share(targets: np.ndarray, spec) -> float:
@@ -66,13 +114,16 @@ def main() -> int:
         "--spectrum", action="store_true", help="each joint target's std and its share above 2.5x the gait frequency"
     )
     ap.add_argument("--signed", action="store_true", help="each joint's power as done / absorbed (W)")
+    ap.add_argument("--swing", action="store_true", help="done / absorbed in stance and in swing, the swing apex")
     args = ap.parse_args()
-    if args.signed and args.spectrum:
-        ap.error("--signed and --spectrum: one at a time")
+    if args.signed + args.spectrum + args.swing > 1:
+        ap.error("--signed, --spectrum and --swing: one at a time")
     controller, spec, _ = play.load(args.controller)
     if args.spectrum and spec.controller != "hierarchical":
         ap.error(f"--spectrum: {args.controller} is end-to-end; it has no gait period to split the motion at")
     player = play.Player(controller, spec)
+    if args.swing:
+        return print_swing(player, spec, args)
     names = [n.removesuffix("_joint") for n in joint_names(spec.robot)]
     zero = args.signed and spec.controller == "hierarchical"
     names += ["steps at A = 0"] * zero
@@ -90,6 +141,28 @@ def main() -> int:
         else:
             cells = " | ".join(f"{p:.0f}" for p in r["power"])
         print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {cells} |")
+    return 0
+
+
+def print_swing(player: play.Player, spec, args) -> int:
+    kinds = joint_kinds(spec.robot)
+    parts = ("stance", "swing", "damping stance / swing", "|q̇| stance / swing")
+    cells = [f"{k} {part}" for k in kinds for part in parts]
+    print(f"| v* | v | period | power | {' | '.join(cells)} | swing apex (m) |")
+    print("|" + "---|" * (5 + len(cells)))
+    for command in (float(c) for c in args.commands.split(",")):
+        r = power_by_joint(player, command, args.seconds, args.warmup)
+        split = split_by_contact(
+            r["joint_power"], r["joint_positive"], r["joint_damping"], r["joint_velocity"], r["contact"], kinds
+        )
+        row = []
+        for k in kinds:
+            (sd, sa), (wd, wa) = split[k]["stance"], split[k]["swing"]
+            (ds, dw), (vs, vw) = split[k]["damping"], split[k]["speed"]
+            row += [f"{sd:.1f} / {sa:.1f}", f"{wd:.1f} / {wa:.1f}", f"{ds:.1f} / {dw:.1f}", f"{vs:.1f} / {vw:.1f}"]
+        apex = swing_apexes(r["foot_height"], r["contact"])
+        row.append(f"{np.median(apex):.3f}" if apex else "–")
+        print(f"| {command:g} | {r['speed']:.2f} | {r['period']:.2f} | {r['power'].sum():.0f} | {' | '.join(row)} |")
     return 0
 
 

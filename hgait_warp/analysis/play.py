@@ -106,11 +106,14 @@ class StepRecord:
     power: float  # sum |tau . qd| averaged over the control step, W
     joint_power: np.ndarray  # the same per joint, W
     joint_positive_power: np.ndarray  # its positive part per joint (tau . qd > 0), W; the rest is absorbed
+    joint_damping_power: np.ndarray  # what the PD's damping term dissipates per joint, kd qd^2, W
     period: float  # CPG period, s (NaN end-to-end)
     gait: int  # gait code (-1 end-to-end)
     contact: np.ndarray  # (4,) bool
     fell: bool
     targets: np.ndarray  # (nj,) the joint targets the controller gave for this step, rad
+    foot_height: np.ndarray  # (4,) foot centres' height at the step's end, m
+    joint_velocity: np.ndarray  # (nj,) at the step's end, rad/s
     substep_contact: np.ndarray | None = None  # (decimation, 4) after each physics step (Player.substep_contacts)
 
 
@@ -166,11 +169,14 @@ class Player:
             power=result.energy / dt,
             joint_power=result.joint_energy / dt,
             joint_positive_power=result.joint_positive_energy / dt,
+            joint_damping_power=result.joint_damping_energy / dt,
             period=float(2 * math.pi / self.state["freq"][0]) if self.hierarchical else math.nan,
             gait=int(self.state["gait"][0]) if self.hierarchical else -1,
             contact=self.robot.foot_contact(height),
             fell=result.fell,
             targets=joint_targets,
+            foot_height=self.robot.foot_heights(),
+            joint_velocity=self.robot.joint_velocity,
             substep_contact=result.substep_contact,
         )
 

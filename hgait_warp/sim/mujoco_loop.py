@@ -59,13 +59,15 @@ def pd_torque(
 class ControlStep:
     """What one control step did: mechanical energy sum |tau . qd| dt over its physics steps (J), in
     total and per joint, the positive part of it per joint (work done on the legs; the rest, energy −
-    positive, is the work the joints absorbed), and whether a trunk, hip or thigh touched the floor at its
+    positive, is the work the joints absorbed), what the PD's damping term dissipates per joint (kd q̇² dt: a
+    joint that only damps a motion absorbs this much), and whether a trunk, hip or thigh touched the floor at its
     last physics step (the eval's fall)."""
 
     energy: float
     fell: bool
     joint_energy: np.ndarray
     joint_positive_energy: np.ndarray
+    joint_damping_energy: np.ndarray
     substep_contact: np.ndarray | None = None  # (decimation, 4): foot_contact after each physics step, if asked
 
 
@@ -121,7 +123,7 @@ class MujocoLaikago:
             if substep_contact_height is None
             else lambda: contacts.append(self.foot_contact(substep_contact_height))
         )
-        energy, self.tau[:], joint_energy, positive = _pd_steps(
+        energy, self.tau[:], joint_energy, positive, damping = _pd_steps(
             m, d, targets, self.kp, self.kd, self.limit, self._qadr, self._dadr, self._act, self.decimation, after_step
         )
         # mj_step leaves the poses of the pre-integration state; the feet's height is read after it
@@ -131,6 +133,7 @@ class MujocoLaikago:
             fell=self._touches(self._fall_geoms),
             joint_energy=joint_energy,
             joint_positive_energy=positive,
+            joint_damping_energy=damping,
             substep_contact=np.array(contacts) if contacts else None,
         )
 
@@ -145,8 +148,18 @@ class MujocoLaikago:
         d = self.data
         n = d.ncon
         listed = set(np.concatenate([d.contact.geom1[:n], d.contact.geom2[:n]]).tolist())
-        low = d.geom_xpos[self._foot_geoms, 2] < contact_height
+        low = self.foot_heights() < contact_height
         return np.array([int(g) in listed for g in self._foot_geoms]) & low
+
+    def foot_heights(self) -> np.ndarray:
+        """(4,) height of each foot sphere's centre above the floor, m, legs [FR, FL, RR, RL] (c6 and the contact
+        measure read the same point)."""
+        return self.data.geom_xpos[self._foot_geoms, 2].copy()
+
+    @property
+    def joint_velocity(self) -> np.ndarray:
+        """(nj,) the joints' velocities, rad/s, in the project's order."""
+        return self.data.qvel[self._dadr].copy()
 
     @property
     def forward_velocity(self) -> float:
@@ -164,7 +177,7 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
     robot = spec.robot
     qa, da = laikago.joint_qpos_adr(model, robot), laikago.joint_dof_adr(model, robot)
     act = laikago.actuator_ids(model, robot)
-    energy, _, _, _ = _pd_steps(
+    energy, *_ = _pd_steps(
         model, data, targets, robot.kp, robot.kd, laikago.torque_limits(robot), qa, da, act, spec.timing.decimation
     )
     return energy
@@ -172,10 +185,12 @@ def pd_control_step(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndar
 
 def _pd_steps(
     model, data, targets, kp, kd, limit, qa, da, act, decimation, after_step=None
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``decimation`` x (PD torque into ctrl, ``mj_step``, then ``after_step()`` if given); the energy sum
-    |tau . qd| dt, the last tau, the energy per joint and its positive part (tau . qd > 0) per joint."""
+    |tau . qd| dt, the last tau, the energy per joint, its positive part (tau . qd > 0) and the damping term's
+    kd qd² dt per joint."""
     energy, tau, per_joint, positive = 0.0, np.zeros(len(qa)), np.zeros(len(qa)), np.zeros(len(qa))
+    damping = np.zeros(len(qa))
     for _ in range(decimation):
         q, qd = data.qpos[qa], data.qvel[da]
         tau = pd_torque(q, qd, targets, kp, kd, limit)
@@ -185,7 +200,8 @@ def _pd_steps(
         energy += float(power.sum()) * model.opt.timestep
         per_joint += power * model.opt.timestep
         positive += np.maximum(work, 0.0) * model.opt.timestep
+        damping += kd * qd * qd * model.opt.timestep
         mujoco.mj_step(model, data)
         if after_step is not None:
             after_step()
-    return energy, tau, per_joint, positive
+    return energy, tau, per_joint, positive, damping
