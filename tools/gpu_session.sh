@@ -10,6 +10,8 @@
 #                                              # (tools/pick_variant.py) over SEEDS, plus NAME with its options
 #   bash tools/gpu_session.sh bench-one [ENVS] # issue 21: hgait bench at one env count (16 384) with the physics from
 #                                              # the training's states, and the graphed profile: about a minute
+#   bash tools/gpu_session.sh bench-ab TARBALL COMMIT [ENVS]  # issue 21: bench-one's bench in COMMIT's tree (a
+#                                              # carried git archive) and in this one, in turns, same machine
 #   bash tools/gpu_session.sh scale [COUNTS]   # issue 21: hgait bench at 4 096-65 536, 262 144 and the largest count
 #                                              # that fits, one process each, merged (scale.json, scale.png)
 #   bash tools/gpu_session.sh levers           # issue 21: bench_act and bench_update with torch.compile, torch and
@@ -166,6 +168,23 @@ case "$phase" in
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs "${1:-16384}" \
       ${BENCH_FLAGS:-} > "$OUT/profile-graph$tag.txt" 2>&1
     grep -E "steps per iteration|^profiled" "$OUT/profile-graph$tag.txt"
+    ;;
+  bench-ab)
+    # issue 21: is a slower bench the card's or the code's? bench-one's bench in another commit's tree and in this
+    # one, in turns (other, this, other, this) on the same warm machine. TARBALL: `git archive -o
+    # .gpu/tree-C.tar.gz C -- hgait_warp gaitspec cli specs pyproject.toml`, carried; COMMIT names it (C)
+    tarball=$1 other_commit=$2 other=/tmp/tree-other
+    rm -rf "$other" && mkdir -p "$other" && tar xzf "$tarball" -C "$other"
+    for round in 1 2; do
+      for side in other this; do
+        dir=$PWD commit=$HGAIT_COMMIT
+        [ "$side" = other ] && dir=$other commit=$other_commit
+        # shellcheck disable=SC2086  # BENCH_FLAGS are flags
+        (cd "$dir" && PYTHONPATH=/tmp/site:$dir HGAIT_COMMIT=$commit python3 -m cli bench --device "$DEVICE" \
+          --num-envs "${3:-16384}" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} \
+          --out "$OUT/bench-ab-$side-$round.json" 2>&1 | grep -E "^device|Error" | tail -2)
+      done
+    done
     ;;
   scale)
     # issue 21's scale: 4 096 / 16 384 / 65 536 envs in one process, then 262 144, then the largest count the
