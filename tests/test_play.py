@@ -138,7 +138,7 @@ def test_substep_contacts_leave_the_physics_alone_and_match_a_hand_rolled_loop()
     assert recorded.substep_contact.any()
 
 
-def test_a_standing_robots_feet_rest_one_radius_above_the_floor_and_its_joints_are_still():
+def test_a_standing_robots_feet_rest_one_radius_above_the_floor():
     # the swing apex of tools/power_by_joint.py reads foot_heights: on a robot settled on its feet each foot
     # sphere's centre sits one radius above the floor (less MuJoCo's soft penetration); joint_velocity reads the
     # joints' own dofs, in the project's order

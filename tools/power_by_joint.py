@@ -16,8 +16,8 @@ control steps at which its thigh amplitude A is 0 (every thigh target at the nom
 ``--swing`` splits it by the leg's contact instead: per joint kind (the mean over the four legs, W a joint) the work
 done / absorbed in stance and in swing, what the PD's damping term dissipates in each (kd q̇², W a joint: where it
 nears the absorbed power, the joint only damps a motion something else drives), the joints' mean speed in each
-(rad/s, read at the control steps' ends), and the swing feet's apex (the median over the swings of the highest foot-centre height, m; c6 asks for
-``costs.foot_clearance.target_height``).
+(rad/s, read at the control steps' ends), and the swing feet's apex (the median over the swings of the highest
+foot-centre height, m; c6 asks for ``costs.foot_clearance.target_height``).
 """
 
 from __future__ import annotations
@@ -31,23 +31,30 @@ from hgait_warp.sim.robot import joint_kinds, joint_names
 
 
 def power_by_joint(player: play.Player, command: float, seconds: float, warmup: float) -> dict:
-    """Mean power per joint (W), speed (m/s) and CPG period (s) over ``seconds`` after ``warmup``."""
+    """Mean power per joint (W), speed (m/s) and CPG period (s) over ``seconds`` after ``warmup``, and the
+    per-step arrays (steps, ...) the other modes split."""
     player.reset(command)
     dt = player.robot.control_dt
     records = [player.step(command) for _ in range(round((warmup + seconds) / dt))][round(warmup / dt) :]
+    steps = {
+        name: np.array([getattr(r, field) for r in records])
+        for name, field in (
+            ("targets", "targets"),
+            ("contact", "contact"),
+            ("foot_height", "foot_height"),
+            ("joint_velocity", "joint_velocity"),
+            ("joint_power", "joint_power"),
+            ("joint_positive", "joint_positive_power"),
+            ("joint_damping", "joint_damping_power"),
+        )
+    }
     return {
         "command": command,
         "speed": float(np.mean([r.velocity for r in records])),
-        "power": np.mean([r.joint_power for r in records], axis=0),
-        "positive": np.mean([r.joint_positive_power for r in records], axis=0),
+        "power": steps["joint_power"].mean(0),
+        "positive": steps["joint_positive"].mean(0),
         "period": float(np.mean([r.period for r in records])),
-        "targets": np.array([r.targets for r in records]),
-        "contact": np.array([r.contact for r in records], dtype=bool),
-        "foot_height": np.array([r.foot_height for r in records]),
-        "joint_velocity": np.array([r.joint_velocity for r in records]),
-        "joint_power": np.array([r.joint_power for r in records]),
-        "joint_positive": np.array([r.joint_positive_power for r in records]),
-        "joint_damping": np.array([r.joint_damping_power for r in records]),
+        **steps,
     }
 
 
@@ -63,8 +70,7 @@ def split_by_contact(
     for k, kind in enumerate(kinds):
         cols = [leg * nk + k for leg in range(contact.shape[1])]
         p, done, damp, qd = power[:, cols], positive[:, cols], damping[:, cols], np.abs(speed[:, cols])
-        absorbed = p - done
-        st = contact
+        absorbed, st = p - done, contact
         out[kind] = {
             "stance": (np.where(st, done, 0).mean(), np.where(st, absorbed, 0).mean()),
             "swing": (np.where(~st, done, 0).mean(), np.where(~st, absorbed, 0).mean()),
