@@ -351,6 +351,23 @@ def test_power_by_joint_swing_apex_counts_only_whole_swings():
     assert tool.swing_apexes(height, contact) == [0.07]
 
 
+def test_power_by_joint_set_walks_the_controller_under_the_changed_spec():
+    # --set robot.kd=0: the PD in plain MuJoCo has no damping term, so none is dissipated; a bad field is named
+    import numpy as np
+
+    from gaitspec.overrides import apply_overrides
+    from hgait_warp.analysis import play
+
+    tool = load_tool("power_by_joint")
+    controller, spec, _ = play.load(ROOT / "results" / "multigait")
+    player = play.Player(controller, apply_overrides(spec, ["robot.kd=0.0"]))
+    r = tool.power_by_joint(player, 0.6, seconds=0.2, warmup=0.1)
+    assert player.robot.kd == 0.0 and np.all(r["joint_damping"] == 0.0) and r["power"].sum() > 0
+    proc = run_tool(str(ROOT / "tools" / "power_by_joint.py"), "results/multigait", "--set", "robot.kdd=1")
+    assert proc.returncode == 2 and "unknown key 'kdd'; did you mean 'kd'?" in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
 def test_power_by_joint_spectrum_refuses_an_end_to_end_controller(tmp_path):
     from hgait_warp.sim.env import GaitEnv
     from hgait_warp.training.export import export_controller

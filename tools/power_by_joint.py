@@ -18,6 +18,9 @@ done / absorbed in stance and in swing, what the PD's damping term dissipates in
 nears the absorbed power, the joint only damps a motion something else drives), the joints' mean speed in each
 (rad/s, read at the control steps' ends), and the swing feet's apex (the median over the swings of the highest
 foot-centre height, m; c6 asks for ``costs.foot_clearance.target_height``).
+
+``--set FIELD=VALUE`` (repeatable) walks the controller under a changed spec, as ``tools/eval_overrides.py`` does
+in MuJoCo Warp: e.g. ``--set robot.kd=1.0`` at inference only.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import argparse
 
 import numpy as np
 
+from gaitspec.overrides import OverrideError, apply_overrides
 from hgait_warp.analysis import play
 from hgait_warp.sim.robot import joint_kinds, joint_names
 
@@ -121,10 +125,15 @@ def main() -> int:
     )
     ap.add_argument("--signed", action="store_true", help="each joint's power as done / absorbed (W)")
     ap.add_argument("--swing", action="store_true", help="done / absorbed in stance and in swing, the swing apex")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     args = ap.parse_args()
     if args.signed + args.spectrum + args.swing > 1:
         ap.error("--signed, --spectrum and --swing: one at a time")
     controller, spec, _ = play.load(args.controller)
+    try:
+        spec = apply_overrides(spec, args.overrides)
+    except OverrideError as exc:
+        ap.error(f"--set: {exc}")
     if args.spectrum and spec.controller != "hierarchical":
         ap.error(f"--spectrum: {args.controller} is end-to-end; it has no gait period to split the motion at")
     player = play.Player(controller, spec)
