@@ -20,9 +20,9 @@ ppo: {schedule: adaptive, learning_rate: 1.0e-3, grad_clip: per_network, advanta
 ppo_high: {bounds_loss_coef: 10}
 # The CPG policy as multigait's (results/experiments.md): exploration noise held 1 s so that a period's speed
 # shows in the return, its std learnt from 0.2 with a floor held at 0.1 for half the budget and moved to 0.02 by
-# 80 % (with the floor fixed at 0.1 the bound band parks at the 0.1 s clamp, and a 0.2 s range floor parked it
-# there instead). The low level's thigh amplitude starts at 0.5 with its own quiet noise, so that the thighs keep
-# striding instead of dying out.
+# 80 % (with the floor fixed at 0.1 the bound band parks at the 0.1 s clamp; the 0.2 s range floor used before
+# only moved it onto that floor). The low level's thigh amplitude starts at 0.5 with its own quiet noise, so that
+# the thighs keep striding instead of dying out.
 policy:
   high:
     {hidden: [128], init_std: 0.2, learn_std: true, noise_hold: 20,
