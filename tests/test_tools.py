@@ -612,6 +612,34 @@ def test_cpg_period_means_clamped_are_the_periods_the_eval_measured():
         assert min(max(row["mean_period"][f"{c['command']:g}"], lo), hi) == pytest.approx(c["period"], abs=2e-4)
 
 
+def test_cpg_period_means_of_a_checkpoint_are_its_cpg_learners_means(tmp_path):
+    # a training checkpoint (not an exported controller): its CPG learner rebuilt on the CPU gives the live learner's
+    # means, its normaliser's statistics included (moved off their initial values here, so a lost one shows)
+    import torch
+
+    from hgait_warp.sim.env import GaitEnv
+    from hgait_warp.training.checkpoint import save_checkpoint
+    from hgait_warp.training.runner import Runner
+    from tests.tiny_runs import tiny
+
+    tool = load_tool("cpg_period_means")
+    spec = tiny("multigait")
+    runner = Runner(spec, GaitEnv(spec, 4, "cpu"))
+    high = runner.high
+    with torch.no_grad():
+        for param in high.actor_critic.parameters():
+            param.add_(0.1 * torch.randn_like(param))
+    assert high.obs_normalizer is not None
+    high.obs_normalizer.update(torch.rand(64, 1) * 1.5)
+    path = tmp_path / "latest.pt"
+    save_checkpoint(path, runner.state_dict())
+    commands = [0.3, 0.9, 1.5]
+    means, loaded_spec, iteration = tool.checkpoint_means(str(path), commands)
+    with torch.no_grad():
+        live = high.act_inference(torch.tensor(commands).unsqueeze(1)).squeeze(1).tolist()
+    assert means == pytest.approx(live, rel=1e-6) and loaded_spec.hash() == spec.hash() and iteration == 0
+
+
 def test_ship_run_supersedes_another_spec_and_links_the_seeds(tmp_path):
     # results/ as the repository keeps it: the shipped controller, its seeds as links (seed 1 the shipped folder),
     # a sweep's runs; shipping a run of another spec moves the old one aside under its commit, not over it
