@@ -44,6 +44,11 @@ OUT=${OUT:-/tmp/out}
 DEVICE=${DEVICE:-cuda}
 mkdir -p "$OUT"
 hg() { python3 -m cli "$@"; }
+# bench-one's bench: ENVS envs into FILE, BENCH_FLAGS added (bench-ab runs it in two trees)
+# shellcheck disable=SC2086  # BENCH_FLAGS are flags
+bench_one_json() {
+  hg bench --device "$DEVICE" --num-envs "$1" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} --out "$2"
+}
 # A Warp kernel cache an earlier machine built (the startup phase packs it; sm_90 serves H100 and H200), carried
 # as .gpu/warp-cache.tar.gz.NN (parts of at most 15 MiB: what comes back from $OUT is cut at 16 MiB a file): a
 # fresh machine then loads the kernels instead of compiling them for 1-2 minutes.
@@ -161,9 +166,7 @@ case "$phase" in
     # (BENCH_FLAGS=--compile-updates: the same with each learner's loss compiled, its profile too; BENCH_NAME=x
     # writes bench-one-x.json and profile-graph-x.txt, so that calls with other flags keep each other's files)
     tag=${BENCH_NAME:+-$BENCH_NAME}
-    # shellcheck disable=SC2086  # BENCH_FLAGS are flags
-    hg bench --device "$DEVICE" --num-envs "${1:-16384}" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} \
-      --out "$OUT/bench-one$tag.json"
+    bench_one_json "${1:-16384}" "$OUT/bench-one$tag.json"
     # shellcheck disable=SC2086
     python3 tools/profile_iteration.py specs/multigait.yaml --device "$DEVICE" --num-envs "${1:-16384}" \
       ${BENCH_FLAGS:-} > "$OUT/profile-graph$tag.txt" 2>&1
@@ -179,10 +182,8 @@ case "$phase" in
       for side in other this; do
         dir=$PWD commit=$HGAIT_COMMIT
         [ "$side" = other ] && dir=$other commit=$other_commit
-        # shellcheck disable=SC2086  # BENCH_FLAGS are flags
-        (cd "$dir" && PYTHONPATH=/tmp/site:$dir HGAIT_COMMIT=$commit python3 -m cli bench --device "$DEVICE" \
-          --num-envs "${3:-16384}" --repeats 20 --train-iterations 2 ${BENCH_FLAGS:-} \
-          --out "$OUT/bench-ab-$side-$round.json" 2>&1 | grep -E "^device|Error" | tail -2)
+        (cd "$dir" && PYTHONPATH=/tmp/site:$dir HGAIT_COMMIT=$commit \
+          bench_one_json "${3:-16384}" "$OUT/bench-ab-$side-$round.json" 2>&1 | grep -E "^device|Error" | tail -2)
       done
     done
     ;;
